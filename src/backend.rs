@@ -1,0 +1,90 @@
+//! The stage interface both backends implement (DESIGN.md, "The one idea").
+//!
+//! [`crate::sim::Simulation`] calls these in the order of the seed's main loop (its §2.6),
+//! so the pipeline is written once; a cross-check is "upload the same state to two
+//! backends, run one stage, download, compare".
+
+use crate::cpu::pressure::{PressureParams, SolveStats};
+use crate::cpu::transfer::G2p;
+use crate::state::State;
+
+/// Small per-frame reduction results (see [`crate::metrics::FrameMetrics`] for units).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Measures {
+    /// Liquid area from the level set (m²).
+    pub volume: f64,
+    /// Grid kinetic energy (J/m).
+    pub kinetic_energy: f64,
+    /// Gravity potential energy of the liquid (J/m).
+    pub potential_energy: f64,
+    /// Particle kinetic + potential energy (J/m).
+    pub particle_energy: f64,
+    /// Mean pressure over liquid cells (Pa).
+    pub mean_pressure: f64,
+    /// Mean speed over liquid cells (m/s).
+    pub mean_speed: f64,
+    /// Largest speed over liquid cells (m/s).
+    pub max_speed: f64,
+    /// Largest |∇·u| over liquid cells (1/s).
+    pub max_divergence: f64,
+    /// Largest x of liquid in the bottom cell row (m).
+    pub front_x: f64,
+    /// Surface height in the first column (m).
+    pub surface_left: f64,
+    /// Surface height in the last column (m).
+    pub surface_right: f64,
+    /// Most particles in one cell.
+    pub max_particles_per_cell: usize,
+    /// Liquid cells.
+    pub liquid_cells: usize,
+}
+
+/// What a measure needs from the scene.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MeasureParams {
+    /// Density (kg/m³).
+    pub rho: f64,
+    /// Constant gravity (m/s²) the potential energy is measured against.
+    pub gravity: [f64; 2],
+    /// Mass of one particle (kg/m): initial liquid area × ρ / particle count.
+    pub particle_mass: f64,
+}
+
+/// One method per stage of the step, plus state transfer.
+pub trait Backend: Send {
+    /// Human-readable backend name (e.g. `cpu (2 threads)`).
+    fn name(&self) -> String;
+    /// Replaces the backend's state.
+    fn upload(&mut self, state: &State);
+    /// A host copy of the backend's state.
+    fn download(&self) -> State;
+    /// Particles → phi at cell centres, then redistancing; also bins the particles. The
+    /// active region is the particles' bounding box grown by `band` cells.
+    fn build_level_set(&mut self, band: usize);
+    /// phi < 0 → liquid, else air; scene solids stay solid.
+    fn classify_cells(&mut self);
+    /// Semi-Lagrangian RK3 + cubic advection of the face velocities over `dt` (s).
+    fn advect_velocity(&mut self, dt: f32);
+    /// Particle velocities → faces (`affine` for APIC); fills the validity masks.
+    fn particles_to_grid(&mut self, affine: bool);
+    /// Snapshot of the grid velocity for FLIP's `Δu`.
+    fn save_old_velocity(&mut self);
+    /// `u += a·dt` on every non-solid face near the liquid.
+    fn apply_forces(&mut self, accel: [f32; 2], dt: f32);
+    /// Assembles and solves the ghost-fluid Poisson equation.
+    fn solve_pressure(&mut self, dt: f32, rho: f32, params: &PressureParams) -> SolveStats;
+    /// `u −= dt/ρ ∇p`; solid faces 0.
+    fn project(&mut self, dt: f32, rho: f32);
+    /// Extends the liquid's face velocities `layers` faces into the air.
+    fn extrapolate_velocity(&mut self, layers: usize);
+    /// Grid → particle velocities.
+    fn grid_to_particles(&mut self, mode: G2p);
+    /// Particles by RK3 through the grid, pushed out of solids.
+    fn advect_particles(&mut self, dt: f32);
+    /// Number of particles (or markers).
+    fn particle_count(&self) -> usize;
+    /// Largest particle or face speed near the liquid (m/s), for the CFL substep count.
+    fn max_speed(&self) -> f32;
+    /// The frame's reductions.
+    fn measure(&mut self, params: &MeasureParams) -> Measures;
+}

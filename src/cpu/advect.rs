@@ -1,0 +1,142 @@
+//! Semi-Lagrangian advection of the face velocities (Stam 1999; Bridson 2nd ed., ch. 3).
+//!
+//! Each face is traced back with the seed's third-order Runge–Kutta scheme (its §2.2:
+//! `k1 = u(x)`, `k2 = u(x − ½Δt k1)`, `k3 = u(x − ¾Δt k2)`, `x' = x − Δt(2k1 + 3k2 + 4k3)/9`,
+//! Ralston's RK3) through the bilinear velocity, and the old field is sampled there with the
+//! clamped Catmull-Rom cubic. **Out of place**: reads `src`, writes `dst` — the seed's
+//! defect of overwriting the field it samples from cannot happen.
+
+use super::interp::sample_cubic_clamped;
+use super::transfer::{grid_velocity, FIXED};
+use crate::grid::{Field2, MacVel, U_FACE, V_FACE};
+use rayon::prelude::*;
+
+/// Backtraced departure point of `(x, y)` over `dt` (s) through `vel` (RK3, Ralston).
+#[inline]
+pub fn backtrace(vel: &MacVel, inv_dx: f32, dt: f32, x: f32, y: f32) -> (f32, f32) {
+    let k1 = grid_velocity(vel, inv_dx, x, y);
+    let k2 = grid_velocity(vel, inv_dx, x - 0.5 * dt * k1.0, y - 0.5 * dt * k1.1);
+    let k3 = grid_velocity(vel, inv_dx, x - 0.75 * dt * k2.0, y - 0.75 * dt * k2.1);
+    (
+        x - dt * (2.0 * k1.0 + 3.0 * k2.0 + 4.0 * k3.0) / 9.0,
+        y - dt * (2.0 * k1.1 + 3.0 * k2.1 + 4.0 * k3.1) / 9.0,
+    )
+}
+
+/// Forward RK3 (Ralston) displacement target of `(x, y)` over `dt` through `vel`.
+#[inline]
+pub fn trace_forward(vel: &MacVel, inv_dx: f32, dt: f32, x: f32, y: f32) -> (f32, f32) {
+    backtrace(vel, inv_dx, -dt, x, y)
+}
+
+/// Advects one component over the face window `[ia, ib) × [ja, jb)`.
+#[allow(clippy::too_many_arguments)]
+fn advect_component(
+    src_vel: &MacVel,
+    src: &Field2<f32>,
+    dst: &mut Field2<f32>,
+    fixed: &[u8],
+    s: crate::grid::Stagger,
+    dx: f32,
+    dt: f32,
+    (ia, ib, ja, jb): (usize, usize, usize, usize),
+) {
+    let inv_dx = 1.0 / dx;
+    let w = src.w;
+    dst.data[ja * w..jb * w]
+        .par_chunks_mut(w)
+        .enumerate()
+        .for_each(|(jr, row)| {
+            let j = ja + jr;
+            let y = (j as f32 + s.oy) * dx;
+            for (i, out) in row.iter_mut().enumerate().take(ib).skip(ia) {
+                if fixed[j * w + i] == FIXED {
+                    *out = 0.0;
+                    continue;
+                }
+                let x = (i as f32 + s.ox) * dx;
+                let (xb, yb) = backtrace(src_vel, inv_dx, dt, x, y);
+                *out = sample_cubic_clamped(src, s, inv_dx, xb, yb);
+            }
+        });
+}
+
+/// Semi-Lagrangian step of both components inside the face windows: `dst = advect(src)`.
+#[allow(clippy::too_many_arguments)]
+pub fn advect_velocity(
+    src: &MacVel,
+    dst: &mut MacVel,
+    mask_u: &[u8],
+    mask_v: &[u8],
+    dx: f32,
+    dt: f32,
+    win_u: (usize, usize, usize, usize),
+    win_v: (usize, usize, usize, usize),
+) {
+    advect_component(src, &src.u, &mut dst.u, mask_u, U_FACE, dx, dt, win_u);
+    advect_component(src, &src.v, &mut dst.v, mask_v, V_FACE, dx, dt, win_v);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grid::GridSize;
+
+    fn uniform(g: &GridSize, u: f32, v: f32) -> MacVel {
+        let mut m = MacVel::zeros(g);
+        m.u.fill(u);
+        m.v.fill(v);
+        m
+    }
+
+    #[test]
+    fn rk3_under_uniform_flow_moves_exactly_u_dt() {
+        let g = GridSize { nx: 16, ny: 16, dx: 0.1 };
+        let vel = uniform(&g, 0.3, -0.2);
+        let (x, y) = trace_forward(&vel, 10.0, 0.5, 0.8, 0.9);
+        assert!((x - (0.8 + 0.15)).abs() < 1e-6 && (y - (0.9 - 0.1)).abs() < 1e-6);
+        let (x, y) = backtrace(&vel, 10.0, 0.5, 0.8, 0.9);
+        assert!((x - 0.65).abs() < 1e-6 && (y - 1.0).abs() < 1e-6);
+    }
+
+    /// Advects a shear flow and checks that the result does not depend on the loop order or
+    /// the thread count: the out-of-place update makes every face independent.
+    #[test]
+    fn sl_advection_is_independent_of_order_and_threads() {
+        let g = GridSize { nx: 24, ny: 20, dx: 0.05 };
+        let mut src = MacVel::zeros(&g);
+        for j in 0..g.ny {
+            for i in 0..=g.nx {
+                src.u.set(i, j, (0.3 * j as f32).sin() + 0.01 * i as f32);
+            }
+        }
+        for j in 0..=g.ny {
+            for i in 0..g.nx {
+                src.v.set(i, j, (0.2 * i as f32).cos() * 0.5);
+            }
+        }
+        let mu = vec![0u8; src.u.data.len()];
+        let mv = vec![0u8; src.v.data.len()];
+        let wu = (0, g.nx + 1, 0, g.ny);
+        let wv = (0, g.nx, 0, g.ny + 1);
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let mut dst = MacVel::zeros(&g);
+            pool.install(|| advect_velocity(&src, &mut dst, &mu, &mv, g.dx, 0.04, wu, wv));
+            dst
+        };
+        let a = run(1);
+        let b = run(2);
+        assert_eq!(a, b);
+        // a reversed-order scalar loop gives the same values bit for bit
+        let inv = 1.0 / g.dx;
+        for j in (0..g.ny).rev() {
+            for i in (0..=g.nx).rev() {
+                let (x, y) = ((i as f32) * g.dx, (j as f32 + 0.5) * g.dx);
+                let (xb, yb) = backtrace(&src, inv, 0.04, x, y);
+                let val = sample_cubic_clamped(&src.u, U_FACE, inv, xb, yb);
+                assert_eq!(val.to_bits(), a.u.at(i, j).to_bits());
+            }
+        }
+    }
+}

@@ -1,0 +1,210 @@
+//! Samplers on staggered fields: bilinear (as indices + weights, so particle→grid and
+//! grid→particle share one stencil, the Jet way) and clamped Catmull-Rom bicubic.
+//!
+//! Positions are in metres; a field's sample `(i, j)` sits at `((i + ox)·dx, (j + oy)·dx)`.
+//! Positions outside the samples are clamped to the outermost samples (constant
+//! extrapolation), which is what a solid-walled box needs.
+
+use crate::grid::{Field2, Stagger};
+
+/// A bilinear stencil: the four sample indices and their weights (sum = 1).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Stencil4 {
+    /// Flat indices of `(i0,j0) (i0+1,j0) (i0,j0+1) (i0+1,j0+1)`.
+    pub idx: [usize; 4],
+    /// Bilinear weights in the same order.
+    pub w: [f32; 4],
+    /// Fractional offsets `(fx, fy)` in `[0, 1]` inside the stencil cell.
+    pub frac: (f32, f32),
+}
+
+/// Lower stencil index and fraction along one axis of `n` samples for grid coordinate `g`.
+#[inline]
+fn axis(g: f32, n: usize) -> (usize, f32) {
+    if n < 2 {
+        return (0, 0.0);
+    }
+    let gc = g.clamp(0.0, (n - 1) as f32);
+    let i0 = (gc.floor() as usize).min(n - 2);
+    (i0, gc - i0 as f32)
+}
+
+/// Bilinear stencil of a `w × h` field with staggering `s` at `(x, y)` (m).
+#[inline]
+pub fn bilinear_stencil(w: usize, h: usize, s: Stagger, inv_dx: f32, x: f32, y: f32) -> Stencil4 {
+    let (i0, fx) = axis(x * inv_dx - s.ox, w);
+    let (j0, fy) = axis(y * inv_dx - s.oy, h);
+    let i1 = (i0 + 1).min(w - 1);
+    let j1 = (j0 + 1).min(h - 1);
+    Stencil4 {
+        idx: [j0 * w + i0, j0 * w + i1, j1 * w + i0, j1 * w + i1],
+        w: [
+            (1.0 - fx) * (1.0 - fy),
+            fx * (1.0 - fy),
+            (1.0 - fx) * fy,
+            fx * fy,
+        ],
+        frac: (fx, fy),
+    }
+}
+
+/// Bilinear sample of `f` (staggering `s`) at `(x, y)` (m).
+#[inline]
+pub fn sample_bilinear(f: &Field2<f32>, s: Stagger, inv_dx: f32, x: f32, y: f32) -> f32 {
+    let st = bilinear_stencil(f.w, f.h, s, inv_dx, x, y);
+    let d = &f.data;
+    st.w[0] * d[st.idx[0]] + st.w[1] * d[st.idx[1]] + st.w[2] * d[st.idx[2]] + st.w[3] * d[st.idx[3]]
+}
+
+/// Bilinear sample and its spatial gradient (per metre) at `(x, y)`: the APIC affine
+/// term `C = Σ v_i ∇w_i` for multilinear weights (Jiang et al. 2015, §5.3).
+#[inline]
+pub fn sample_bilinear_grad(
+    f: &Field2<f32>,
+    s: Stagger,
+    inv_dx: f32,
+    x: f32,
+    y: f32,
+) -> (f32, [f32; 2]) {
+    let st = bilinear_stencil(f.w, f.h, s, inv_dx, x, y);
+    let d = &f.data;
+    let (a, b, c, e) = (d[st.idx[0]], d[st.idx[1]], d[st.idx[2]], d[st.idx[3]]);
+    let (fx, fy) = st.frac;
+    let val = st.w[0] * a + st.w[1] * b + st.w[2] * c + st.w[3] * e;
+    let gx = ((b - a) * (1.0 - fy) + (e - c) * fy) * inv_dx;
+    let gy = ((c - a) * (1.0 - fx) + (e - b) * fx) * inv_dx;
+    (val, [gx, gy])
+}
+
+/// Catmull-Rom weights for fraction `t` in `[0, 1]` (samples -1, 0, 1, 2).
+#[inline]
+fn catmull_rom_weights(t: f32) -> [f32; 4] {
+    let t2 = t * t;
+    let t3 = t2 * t;
+    [
+        0.5 * (-t3 + 2.0 * t2 - t),
+        0.5 * (3.0 * t3 - 5.0 * t2 + 2.0),
+        0.5 * (-3.0 * t3 + 4.0 * t2 + t),
+        0.5 * (t3 - t2),
+    ]
+}
+
+/// Value at integer sample `(i, j)` with linear extrapolation one sample past each border,
+/// so the cubic stencil reproduces linear fields exactly up to the walls.
+#[inline]
+fn extended(f: &Field2<f32>, i: isize, j: isize) -> f32 {
+    let (w, h) = (f.w as isize, f.h as isize);
+    let clamp_lin = |k: isize, n: isize| -> (isize, isize, f32) {
+        // returns (a, b, t): value = f(a) + t·(f(a) - f(b))
+        if k < 0 {
+            (0, 1.min(n - 1), (-k) as f32)
+        } else if k >= n {
+            (n - 1, (n - 2).max(0), (k - n + 1) as f32)
+        } else {
+            (k, k, 0.0)
+        }
+    };
+    let (ia, ib, ti) = clamp_lin(i, w);
+    let (ja, jb, tj) = clamp_lin(j, h);
+    let g = |ii: isize, jj: isize| f.data[(jj * w + ii) as usize];
+    let row = |jj: isize| g(ia, jj) + ti * (g(ia, jj) - g(ib, jj));
+    row(ja) + tj * (row(ja) - row(jb))
+}
+
+/// Bicubic (Catmull-Rom) sample at `(x, y)`, clamped to the min/max of the four nearest
+/// samples so it never overshoots (Bridson 2nd ed., §3.2; Fedkiw et al. 2001).
+pub fn sample_cubic_clamped(f: &Field2<f32>, s: Stagger, inv_dx: f32, x: f32, y: f32) -> f32 {
+    if f.w < 2 || f.h < 2 {
+        return sample_bilinear(f, s, inv_dx, x, y);
+    }
+    let (i0, fx) = axis(x * inv_dx - s.ox, f.w);
+    let (j0, fy) = axis(y * inv_dx - s.oy, f.h);
+    let wx = catmull_rom_weights(fx);
+    let wy = catmull_rom_weights(fy);
+    let (i0, j0) = (i0 as isize, j0 as isize);
+    let interior = i0 >= 1 && j0 >= 1 && i0 + 2 < f.w as isize && j0 + 2 < f.h as isize;
+    let mut acc = 0.0f32;
+    for (b, wyb) in wy.iter().enumerate() {
+        let jj = j0 - 1 + b as isize;
+        let mut rowv = 0.0f32;
+        for (a, wxa) in wx.iter().enumerate() {
+            let ii = i0 - 1 + a as isize;
+            let val = if interior {
+                f.data[(jj * f.w as isize + ii) as usize]
+            } else {
+                extended(f, ii, jj)
+            };
+            rowv += wxa * val;
+        }
+        acc += wyb * rowv;
+    }
+    let (iu, ju) = (i0 as usize, j0 as usize);
+    let c = [
+        f.at(iu, ju),
+        f.at(iu + 1, ju),
+        f.at(iu, ju + 1),
+        f.at(iu + 1, ju + 1),
+    ];
+    let lo = c[0].min(c[1]).min(c[2]).min(c[3]);
+    let hi = c[0].max(c[1]).max(c[2]).max(c[3]);
+    acc.clamp(lo, hi)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grid::{CENTRE, U_FACE, V_FACE};
+
+    fn linear_field(w: usize, h: usize, s: Stagger, dx: f32) -> Field2<f32> {
+        let mut f = Field2::new(w, h, 0.0);
+        for j in 0..h {
+            for i in 0..w {
+                let x = (i as f32 + s.ox) * dx;
+                let y = (j as f32 + s.oy) * dx;
+                f.set(i, j, 0.3 + 2.0 * x - 1.5 * y);
+            }
+        }
+        f
+    }
+
+    #[test]
+    fn samplers_reproduce_linear_fields() {
+        let dx = 0.1;
+        for (s, w, h) in [(CENTRE, 8, 6), (U_FACE, 9, 6), (V_FACE, 8, 7)] {
+            let f = linear_field(w, h, s, dx);
+            // Points spanning the sample hull, including the outermost samples.
+            for k in 0..57 {
+                let x = s.ox * dx + (w - 1) as f32 * dx * (k as f32 / 56.0);
+                let y = s.oy * dx + (h - 1) as f32 * dx * (((k * 7) % 57) as f32 / 56.0);
+                let exact = 0.3 + 2.0 * x - 1.5 * y;
+                let b = sample_bilinear(&f, s, 1.0 / dx, x, y);
+                let c = sample_cubic_clamped(&f, s, 1.0 / dx, x, y);
+                let (_, g) = sample_bilinear_grad(&f, s, 1.0 / dx, x, y);
+                assert!((b - exact).abs() < 1e-5, "bilinear {b} vs {exact}");
+                assert!((c - exact).abs() < 1e-5, "cubic {c} vs {exact} at {x},{y}");
+                assert!((g[0] - 2.0).abs() < 1e-3 && (g[1] + 1.5).abs() < 1e-3);
+            }
+        }
+    }
+
+    #[test]
+    fn cubic_never_overshoots_a_step() {
+        let mut f = Field2::new(8, 8, 0.0f32);
+        for j in 0..8 {
+            for i in 4..8 {
+                f.set(i, j, 1.0);
+            }
+        }
+        for k in 0..100 {
+            let x = 0.05 + 0.7 * k as f32 / 99.0;
+            let c = sample_cubic_clamped(&f, CENTRE, 10.0, x, 0.35);
+            assert!((0.0..=1.0).contains(&c));
+        }
+    }
+
+    #[test]
+    fn stencil_weights_sum_to_one() {
+        let st = bilinear_stencil(5, 4, U_FACE, 2.0, 0.77, 1.3);
+        assert!((st.w.iter().sum::<f32>() - 1.0).abs() < 1e-6);
+    }
+}

@@ -1,0 +1,191 @@
+//! The per-frame reductions: volume from the level set with sub-cell accuracy, energies,
+//! divergence, surface probes. Sums accumulate in `f64`.
+
+use crate::grid::{CellKind, Field2, GridSize, MacVel, Region};
+
+/// Fraction of a triangle where a linear function with corner values `a, b, c` is negative.
+#[inline]
+pub fn triangle_negative_fraction(a: f32, b: f32, c: f32) -> f64 {
+    let mut v = [a as f64, b as f64, c as f64];
+    v.sort_by(|x, y| x.total_cmp(y));
+    let [a, b, c] = v;
+    if c <= 0.0 {
+        1.0
+    } else if a >= 0.0 {
+        0.0
+    } else if b >= 0.0 {
+        // one corner inside
+        a * a / ((a - b) * (a - c))
+    } else {
+        // two corners inside
+        1.0 - c * c / ((c - a) * (c - b))
+    }
+}
+
+/// Liquid fraction of every cell of `region` (row-major over the region), exact for a planar
+/// interface: cell corners take the mean of their neighbouring centres, and the cell is cut
+/// into four triangles around its centre, each integrated exactly for linear `phi`.
+pub fn liquid_fractions(g: &GridSize, phi: &Field2<f32>, region: Region) -> Vec<f64> {
+    let (w, h) = (region.i1 - region.i0, region.j1 - region.j0);
+    // corners (i, j) for i in i0..=i1, j in j0..=j1
+    let cw = w + 1;
+    let mut corner = vec![0.0f32; cw * (h + 1)];
+    for cj in 0..=h {
+        for ci in 0..=w {
+            let (gi, gj) = ((region.i0 + ci) as isize, (region.j0 + cj) as isize);
+            let (mut s, mut n) = (0.0f32, 0);
+            for (di, dj) in [(-1, -1), (0, -1), (-1, 0), (0, 0)] {
+                let (ii, jj) = (gi + di, gj + dj);
+                if ii >= 0 && jj >= 0 && (ii as usize) < g.nx && (jj as usize) < g.ny {
+                    s += phi.at(ii as usize, jj as usize);
+                    n += 1;
+                }
+            }
+            corner[cj * cw + ci] = s / n as f32;
+        }
+    }
+    let mut frac = vec![0.0; w * h];
+    for j in 0..h {
+        for i in 0..w {
+            let c = phi.at(region.i0 + i, region.j0 + j);
+            let (c00, c10) = (corner[j * cw + i], corner[j * cw + i + 1]);
+            let (c01, c11) = (corner[(j + 1) * cw + i], corner[(j + 1) * cw + i + 1]);
+            frac[j * w + i] = if c00.max(c10).max(c01).max(c11).max(c) <= 0.0 {
+                1.0
+            } else if c00.min(c10).min(c01).min(c11).min(c) >= 0.0 {
+                0.0
+            } else {
+                0.25 * (triangle_negative_fraction(c, c00, c10)
+                    + triangle_negative_fraction(c, c10, c11)
+                    + triangle_negative_fraction(c, c11, c01)
+                    + triangle_negative_fraction(c, c01, c00))
+            };
+        }
+    }
+    frac
+}
+
+/// Where `phi` crosses zero between samples `a` (negative) and `b`, as a fraction of the
+/// spacing from `a`.
+#[inline]
+fn crossing(a: f32, b: f32) -> f64 {
+    if b <= a {
+        return 0.5;
+    }
+    (a as f64 / (a as f64 - b as f64)).clamp(0.0, 1.0)
+}
+
+/// Largest x of liquid in the bottom cell row (m); 0 when the row is dry.
+pub fn front_x(g: &GridSize, phi: &Field2<f32>) -> f64 {
+    let dx = g.dx as f64;
+    match (0..g.nx).rev().find(|&i| phi.at(i, 0) < 0.0) {
+        None => 0.0,
+        Some(i) if i + 1 == g.nx => g.nx as f64 * dx,
+        Some(i) => (i as f64 + 0.5 + crossing(phi.at(i, 0), phi.at(i + 1, 0))) * dx,
+    }
+}
+
+/// Height (m) of the first surface met going up column `i` from the floor; 0 when dry.
+pub fn surface_height(g: &GridSize, phi: &Field2<f32>, i: usize) -> f64 {
+    let dx = g.dx as f64;
+    if phi.at(i, 0) >= 0.0 {
+        return 0.0;
+    }
+    let mut j = 0;
+    while j + 1 < g.ny && phi.at(i, j + 1) < 0.0 {
+        j += 1;
+    }
+    if j + 1 == g.ny {
+        return g.ny as f64 * dx;
+    }
+    (j as f64 + 0.5 + crossing(phi.at(i, j), phi.at(i, j + 1))) * dx
+}
+
+/// Cell-centred speed (m/s) from the face average.
+#[inline]
+pub fn centre_speed(vel: &MacVel, i: usize, j: usize) -> f32 {
+    let uc = 0.5 * (vel.u.at(i, j) + vel.u.at(i + 1, j));
+    let vc = 0.5 * (vel.v.at(i, j) + vel.v.at(i, j + 1));
+    (uc * uc + vc * vc).sqrt()
+}
+
+/// Grid quantities over liquid cells: (mean speed, max speed, max |div u|, mean pressure,
+/// liquid cell count).
+pub fn liquid_stats(
+    g: &GridSize,
+    kinds: &Field2<CellKind>,
+    vel: &MacVel,
+    pressure: &Field2<f32>,
+    region: Region,
+) -> (f64, f64, f64, f64, usize) {
+    let (mut sum_s, mut max_s, mut max_d, mut sum_p, mut n) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0usize);
+    let inv_dx = 1.0 / g.dx as f64;
+    for j in region.j0..region.j1 {
+        for i in region.i0..region.i1 {
+            if kinds.at(i, j) != CellKind::Liquid {
+                continue;
+            }
+            let s = centre_speed(vel, i, j) as f64;
+            let div = (vel.u.at(i + 1, j) as f64 - vel.u.at(i, j) as f64 + vel.v.at(i, j + 1) as f64
+                - vel.v.at(i, j) as f64)
+                * inv_dx;
+            sum_s += s;
+            max_s = max_s.max(s);
+            max_d = max_d.max(div.abs());
+            sum_p += pressure.at(i, j) as f64;
+            n += 1;
+        }
+    }
+    let nn = n.max(1) as f64;
+    (sum_s / nn, max_s, max_d, sum_p / nn, n)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn planar_interfaces_give_exact_areas() {
+        let g = GridSize { nx: 20, ny: 20, dx: 0.1 };
+        let mut phi = Field2::new(g.nx, g.ny, 0.0);
+        // a 30° line: liquid below y = 0.7 + 0.3·x·tan(30°)... as a signed distance
+        let (nxv, nyv) = (-(30f32.to_radians().sin()), 30f32.to_radians().cos());
+        for j in 0..g.ny {
+            for i in 0..g.nx {
+                let (x, y) = ((i as f32 + 0.5) * g.dx, (j as f32 + 0.5) * g.dx);
+                phi.set(i, j, nxv * x + nyv * (y - 0.7));
+            }
+        }
+        // interior cells (away from the border corners) integrate exactly
+        let region = Region { i0: 1, i1: 19, j0: 1, j1: 19 };
+        let f = liquid_fractions(&g, &phi, region);
+        let area: f64 = f.iter().sum::<f64>() * 0.01;
+        // exact area below the line over x in [0.1, 1.9], y in [0.1, 1.9]
+        let t = 30f64.to_radians().tan();
+        let exact: f64 = {
+            let n = 200000;
+            (0..n)
+                .map(|k| {
+                    let x = 0.1 + 1.8 * (k as f64 + 0.5) / n as f64;
+                    ((0.7 + x * t).clamp(0.1, 1.9) - 0.1) * 1.8 / n as f64
+                })
+                .sum()
+        };
+        assert!((area - exact).abs() < 1e-4, "{area} vs {exact}");
+    }
+
+    #[test]
+    fn probes_find_the_surface() {
+        let g = GridSize { nx: 10, ny: 10, dx: 0.1 };
+        let mut phi = Field2::new(g.nx, g.ny, 0.0);
+        for j in 0..g.ny {
+            for i in 0..g.nx {
+                let (x, y) = ((i as f32 + 0.5) * g.dx, (j as f32 + 0.5) * g.dx);
+                phi.set(i, j, (y - 0.43).max(x - 0.62));
+            }
+        }
+        assert!((surface_height(&g, &phi, 0) - 0.43).abs() < 1e-6);
+        assert_eq!(surface_height(&g, &phi, 9), 0.0);
+        assert!((front_x(&g, &phi) - 0.62).abs() < 1e-6);
+    }
+}

@@ -1,0 +1,478 @@
+//! The CPU reference backend: every stage over host arrays, threaded with rayon, SIMD in
+//! the solver's vector kernels. It is both the fallback and the oracle the GPU is checked
+//! against.
+//!
+//! Work is restricted to the *active region*: the bounding box of the particles grown by
+//! a band wide enough for the velocity extrapolation, so cost follows the water, not the box.
+
+pub mod advect;
+pub mod bins;
+pub mod extrapolate;
+pub mod interp;
+pub mod level_set;
+pub mod measure;
+pub mod particles;
+pub mod pressure;
+pub mod transfer;
+pub mod vecops;
+
+use crate::backend::{Backend, MeasureParams, Measures};
+use crate::grid::{CellKind, Field2, GridSize, MacVel, Region};
+use crate::state::{Particles, State};
+use bins::Bins;
+use level_set::LevelSetParams;
+use pressure::{Poisson, PressureParams, SolveStats};
+use transfer::{G2p, FIXED, UNKNOWN};
+
+/// Face window `(i0, i1, j0, j1)` of the u faces of a cell region.
+fn u_window(g: &GridSize, r: Region) -> (usize, usize, usize, usize) {
+    (r.i0, (r.i1 + 1).min(g.nx + 1), r.j0, r.j1)
+}
+
+/// Face window of the v faces of a cell region.
+fn v_window(g: &GridSize, r: Region) -> (usize, usize, usize, usize) {
+    (r.i0, r.i1, r.j0, (r.j1 + 1).min(g.ny + 1))
+}
+
+/// The reference backend.
+pub struct CpuBackend {
+    st: State,
+    scratch_particles: Particles,
+    bins: Bins,
+    level_set: LevelSetParams,
+    /// Cells every stage works on this step.
+    active: Region,
+    /// Last step's active region (reset before the new one is filled).
+    prev_active: Region,
+    /// Bounding region of the liquid cells.
+    liquid_region: Region,
+    /// Validity of each face: `VALID`, `UNKNOWN`, or `FIXED` (solid).
+    valid_u: Vec<u8>,
+    valid_v: Vec<u8>,
+    /// Which faces are solid (`FIXED`) and which are not (`UNKNOWN`): the mask to reset to.
+    base_u: Vec<u8>,
+    base_v: Vec<u8>,
+    /// Destination buffers for out-of-place stages.
+    vel_scratch: MacVel,
+    valid_scratch_u: Vec<u8>,
+    valid_scratch_v: Vec<u8>,
+    /// FLIP's grid snapshot.
+    old_vel: Option<MacVel>,
+    /// Signed distance to scene solids (m), only when the scene has any.
+    solid_phi: Option<Field2<f32>>,
+    poisson: Poisson,
+    threads: usize,
+}
+
+impl CpuBackend {
+    /// A backend for `state`, reporting `threads` in its name.
+    pub fn new(state: &State, threads: usize) -> Self {
+        let g = state.grid;
+        let mut b = CpuBackend {
+            st: State::empty(g),
+            scratch_particles: Particles::default(),
+            bins: Bins::default(),
+            level_set: LevelSetParams::default(),
+            active: Region::full(&g),
+            prev_active: Region::full(&g),
+            liquid_region: Region::default(),
+            valid_u: vec![],
+            valid_v: vec![],
+            base_u: vec![],
+            base_v: vec![],
+            vel_scratch: MacVel::zeros(&g),
+            valid_scratch_u: vec![],
+            valid_scratch_v: vec![],
+            old_vel: None,
+            solid_phi: None,
+            poisson: Poisson::default(),
+            threads,
+        };
+        b.upload(state);
+        b
+    }
+
+    /// The level-set parameters in use.
+    pub fn level_set_params(&self) -> LevelSetParams {
+        self.level_set
+    }
+
+    /// The cells the last step worked on.
+    pub fn active_region(&self) -> Region {
+        self.active
+    }
+
+    /// Read access to the live state (no copy).
+    pub fn state(&self) -> &State {
+        &self.st
+    }
+
+    fn far(&self) -> f32 {
+        (self.st.grid.nx + self.st.grid.ny) as f32 * self.st.grid.dx
+    }
+
+    /// Builds the static masks and the solid distance field from `st.solid`.
+    fn prepare_static(&mut self) {
+        let g = self.st.grid;
+        let solid = |i: usize, j: usize| self.st.solid.at(i, j);
+        let mut bu = vec![UNKNOWN; (g.nx + 1) * g.ny];
+        for j in 0..g.ny {
+            for i in 0..=g.nx {
+                if i == 0 || i == g.nx || solid(i - 1, j) || solid(i, j) {
+                    bu[g.uidx(i, j)] = FIXED;
+                }
+            }
+        }
+        let mut bv = vec![UNKNOWN; g.nx * (g.ny + 1)];
+        for j in 0..=g.ny {
+            for i in 0..g.nx {
+                if j == 0 || j == g.ny || solid(i, j - 1) || solid(i, j) {
+                    bv[g.vidx(i, j)] = FIXED;
+                }
+            }
+        }
+        self.solid_phi = if self.st.has_solid_cells() {
+            let mut sp = Field2::new(g.nx, g.ny, 0.0f32);
+            for k in 0..g.cells() {
+                sp.data[k] = if self.st.solid.data[k] { -0.5 * g.dx } else { 0.5 * g.dx };
+            }
+            level_set::fast_sweep(&g, Region::full(&g), self.far(), &mut sp);
+            Some(sp)
+        } else {
+            None
+        };
+        self.valid_u = bu.clone();
+        self.valid_v = bv.clone();
+        self.valid_scratch_u = bu.clone();
+        self.valid_scratch_v = bv.clone();
+        self.base_u = bu;
+        self.base_v = bv;
+    }
+
+    /// Resets the masks of the active window to the static solid/unknown pattern.
+    fn reset_masks(&mut self) {
+        let g = self.st.grid;
+        let reset = |valid: &mut [u8], base: &[u8], w: usize, (ia, ib, ja, jb): (usize, usize, usize, usize)| {
+            for j in ja..jb {
+                valid[j * w + ia..j * w + ib].copy_from_slice(&base[j * w + ia..j * w + ib]);
+            }
+        };
+        reset(&mut self.valid_u, &self.base_u, g.nx + 1, u_window(&g, self.active));
+        reset(&mut self.valid_v, &self.base_v, g.nx, v_window(&g, self.active));
+    }
+
+    /// Base kind of a cell when no liquid is there.
+    fn empty_kind(&self, i: usize, j: usize) -> CellKind {
+        if self.st.solid.at(i, j) {
+            CellKind::Solid
+        } else {
+            CellKind::Air
+        }
+    }
+}
+
+impl Backend for CpuBackend {
+    fn name(&self) -> String {
+        format!("cpu ({} thread{})", self.threads, if self.threads == 1 { "" } else { "s" })
+    }
+
+    fn upload(&mut self, state: &State) {
+        self.st = state.clone();
+        self.vel_scratch = MacVel::zeros(&state.grid);
+        self.prepare_static();
+        self.active = Region::full(&state.grid);
+        self.prev_active = self.active;
+        self.old_vel = None;
+        self.bins = Bins::default();
+    }
+
+    fn download(&self) -> State {
+        self.st.clone()
+    }
+
+    fn build_level_set(&mut self, band: usize) {
+        let g = self.st.grid;
+        bins::sort_by_cell(&g, &mut self.st.particles, &mut self.scratch_particles, &mut self.bins);
+        let new_active = if self.st.particles.is_empty() {
+            Region::default()
+        } else {
+            self.bins.region.dilate(band, &g)
+        };
+        // forget what the previous region held
+        let far = self.far();
+        for j in self.prev_active.j0..self.prev_active.j1 {
+            for i in self.prev_active.i0..self.prev_active.i1 {
+                self.st.phi.set(i, j, far);
+                let kind = self.empty_kind(i, j);
+                self.st.kinds.set(i, j, kind);
+                self.st.pressure.set(i, j, 0.0);
+            }
+        }
+        self.active = new_active;
+        self.prev_active = new_active;
+        level_set::phi_from_particles(&g, &self.st.particles, &self.bins, &self.level_set, new_active, &mut self.st.phi);
+        level_set::fast_sweep(&g, new_active, far, &mut self.st.phi);
+    }
+
+    fn classify_cells(&mut self) {
+        let a = self.active;
+        let mut lr = Region { i0: usize::MAX, i1: 0, j0: usize::MAX, j1: 0 };
+        for j in a.j0..a.j1 {
+            for i in a.i0..a.i1 {
+                let kind = if self.st.solid.at(i, j) {
+                    CellKind::Solid
+                } else if self.st.phi.at(i, j) < 0.0 {
+                    lr = Region { i0: lr.i0.min(i), i1: lr.i1.max(i + 1), j0: lr.j0.min(j), j1: lr.j1.max(j + 1) };
+                    CellKind::Liquid
+                } else {
+                    CellKind::Air
+                };
+                self.st.kinds.set(i, j, kind);
+            }
+        }
+        self.liquid_region = if lr.i1 == 0 { Region::default() } else { lr };
+    }
+
+    fn advect_velocity(&mut self, dt: f32) {
+        let g = self.st.grid;
+        let (wu, wv) = (u_window(&g, self.active), v_window(&g, self.active));
+        // faces outside the window keep their values in the destination too
+        self.vel_scratch.u.data.copy_from_slice(&self.st.vel.u.data);
+        self.vel_scratch.v.data.copy_from_slice(&self.st.vel.v.data);
+        advect::advect_velocity(&self.st.vel, &mut self.vel_scratch, &self.base_u, &self.base_v, g.dx, dt, wu, wv);
+        std::mem::swap(&mut self.st.vel, &mut self.vel_scratch);
+    }
+
+    fn particles_to_grid(&mut self, affine: bool) {
+        let g = self.st.grid;
+        self.reset_masks();
+        transfer::particles_to_grid(
+            &g,
+            &self.st.particles,
+            &self.bins,
+            affine,
+            self.active,
+            &mut self.st.vel,
+            &mut self.valid_u,
+            &mut self.valid_v,
+        );
+    }
+
+    fn save_old_velocity(&mut self) {
+        match &mut self.old_vel {
+            Some(o) => {
+                o.u.data.copy_from_slice(&self.st.vel.u.data);
+                o.v.data.copy_from_slice(&self.st.vel.v.data);
+            }
+            None => self.old_vel = Some(self.st.vel.clone()),
+        }
+    }
+
+    fn apply_forces(&mut self, accel: [f32; 2], dt: f32) {
+        let g = self.st.grid;
+        let add = |f: &mut Field2<f32>, mask: &[u8], (ia, ib, ja, jb): (usize, usize, usize, usize), dv: f32| {
+            for j in ja..jb {
+                for i in ia..ib {
+                    let k = j * f.w + i;
+                    if mask[k] != FIXED {
+                        f.data[k] += dv;
+                    }
+                }
+            }
+        };
+        add(&mut self.st.vel.u, &self.base_u, u_window(&g, self.active), accel[0] * dt);
+        add(&mut self.st.vel.v, &self.base_v, v_window(&g, self.active), accel[1] * dt);
+    }
+
+    fn solve_pressure(&mut self, dt: f32, rho: f32, params: &PressureParams) -> SolveStats {
+        let g = self.st.grid;
+        let lr = self.liquid_region;
+        self.poisson = Poisson::assemble(&g, &self.st.kinds, &self.st.phi, &self.st.vel, dt, rho, lr);
+        let sys = &self.poisson;
+        // warm start from the last pressure
+        let mut p = vec![0.0f64; sys.diag.len()];
+        for j in lr.j0..lr.j1 {
+            for i in lr.i0..lr.i1 {
+                p[sys.at(i, j)] = self.st.pressure.at(i, j) as f64;
+            }
+        }
+        let stats = pressure::solve_miccg(sys, &mut p, params);
+        for j in lr.j0..lr.j1 {
+            for i in lr.i0..lr.i1 {
+                let v = if self.st.kinds.at(i, j) == CellKind::Liquid { p[sys.at(i, j)] as f32 } else { 0.0 };
+                self.st.pressure.set(i, j, v);
+            }
+        }
+        stats
+    }
+
+    fn project(&mut self, dt: f32, rho: f32) {
+        let g = self.st.grid;
+        self.reset_masks();
+        let sys = &self.poisson;
+        let lr = self.liquid_region;
+        let mut p = vec![0.0f64; sys.diag.len()];
+        for j in lr.j0..lr.j1 {
+            for i in lr.i0..lr.i1 {
+                p[sys.at(i, j)] = self.st.pressure.at(i, j) as f64;
+            }
+        }
+        pressure::project(
+            &g,
+            &self.st.kinds,
+            &self.st.phi,
+            sys,
+            &p,
+            dt,
+            rho,
+            &mut self.st.vel,
+            &mut self.valid_u,
+            &mut self.valid_v,
+        );
+    }
+
+    fn extrapolate_velocity(&mut self, layers: usize) {
+        let g = self.st.grid;
+        extrapolate::extrapolate(
+            &mut self.st.vel.u,
+            &mut self.valid_u,
+            u_window(&g, self.active),
+            layers,
+            &mut self.vel_scratch.u,
+            &mut self.valid_scratch_u,
+        );
+        extrapolate::extrapolate(
+            &mut self.st.vel.v,
+            &mut self.valid_v,
+            v_window(&g, self.active),
+            layers,
+            &mut self.vel_scratch.v,
+            &mut self.valid_scratch_v,
+        );
+        // faces the layers did not reach carry no stale velocity
+        let zero_unknown = |f: &mut Field2<f32>, valid: &[u8], (ia, ib, ja, jb): (usize, usize, usize, usize)| {
+            for j in ja..jb {
+                for i in ia..ib {
+                    if valid[j * f.w + i] == UNKNOWN {
+                        f.data[j * f.w + i] = 0.0;
+                    }
+                }
+            }
+        };
+        zero_unknown(&mut self.st.vel.u, &self.valid_u, u_window(&g, self.active));
+        zero_unknown(&mut self.st.vel.v, &self.valid_v, v_window(&g, self.active));
+    }
+
+    fn grid_to_particles(&mut self, mode: G2p) {
+        let g = self.st.grid;
+        transfer::grid_to_particles(&g, &self.st.vel, self.old_vel.as_ref(), mode, &mut self.st.particles);
+    }
+
+    fn advect_particles(&mut self, dt: f32) {
+        let g = self.st.grid;
+        particles::advect_particles(&g, &self.st.vel, self.solid_phi.as_ref(), dt, &mut self.st.particles);
+    }
+
+    fn particle_count(&self) -> usize {
+        self.st.particles.len()
+    }
+
+    fn max_speed(&self) -> f32 {
+        let g = self.st.grid;
+        let p = &self.st.particles;
+        let mut m = 0.0f32;
+        if p.has_velocity() {
+            for k in 0..p.len() {
+                m = m.max(p.vx[k].abs().max(p.vy[k].abs()));
+            }
+        }
+        let fmax = |f: &Field2<f32>, (ia, ib, ja, jb): (usize, usize, usize, usize)| {
+            let mut m = 0.0f32;
+            for j in ja..jb {
+                for i in ia..ib {
+                    m = m.max(f.data[j * f.w + i].abs());
+                }
+            }
+            m
+        };
+        m.max(fmax(&self.st.vel.u, u_window(&g, self.active)))
+            .max(fmax(&self.st.vel.v, v_window(&g, self.active)))
+    }
+
+    fn measure(&mut self, mp: &MeasureParams) -> Measures {
+        let g = self.st.grid;
+        let st = &self.st;
+        let a = self.active;
+        let dx = g.dx as f64;
+        let frac = measure::liquid_fractions(&g, &st.phi, a);
+        let aw = a.i1 - a.i0;
+        let fr = |i: usize, j: usize| -> f64 {
+            if a.contains(i, j) {
+                frac[(j - a.j0) * aw + (i - a.i0)]
+            } else {
+                0.0
+            }
+        };
+        // potential measured from the box corner lowest along gravity
+        let (w, h) = (g.width() as f64, g.height() as f64);
+        let gv = mp.gravity;
+        let x_low = [if gv[0] > 0.0 { w } else { 0.0 }, if gv[1] > 0.0 { h } else { 0.0 }];
+        let pot = |x: f64, y: f64| -(gv[0] * (x - x_low[0]) + gv[1] * (y - x_low[1]));
+        let (mut vol, mut pe) = (0.0f64, 0.0f64);
+        for j in a.j0..a.j1 {
+            for i in a.i0..a.i1 {
+                let f = fr(i, j);
+                if f > 0.0 {
+                    vol += f;
+                    pe += f * pot((i as f64 + 0.5) * dx, (j as f64 + 0.5) * dx);
+                }
+            }
+        }
+        let cell_area = dx * dx;
+        // kinetic energy on faces, weighted by the liquid fraction beside each face
+        let mut ke = 0.0f64;
+        let (wu, wv) = (u_window(&g, a), v_window(&g, a));
+        for j in wu.2..wu.3 {
+            for i in wu.0..wu.1 {
+                let f = 0.5 * (if i > 0 { fr(i - 1, j) } else { 0.0 } + if i < g.nx { fr(i, j) } else { 0.0 });
+                let u = st.vel.u.at(i, j) as f64;
+                ke += f * u * u;
+            }
+        }
+        for j in wv.2..wv.3 {
+            for i in wv.0..wv.1 {
+                let f = 0.5 * (if j > 0 { fr(i, j - 1) } else { 0.0 } + if j < g.ny { fr(i, j) } else { 0.0 });
+                let v = st.vel.v.at(i, j) as f64;
+                ke += f * v * v;
+            }
+        }
+        let p = &st.particles;
+        let inv_dx = 1.0 / g.dx;
+        let mut pe_p = 0.0f64;
+        for k in 0..p.len() {
+            let (u, v) = if p.has_velocity() {
+                (p.vx[k], p.vy[k])
+            } else {
+                transfer::grid_velocity(&st.vel, inv_dx, p.x[k], p.y[k])
+            };
+            pe_p += 0.5 * (u as f64 * u as f64 + v as f64 * v as f64) + pot(p.x[k] as f64, p.y[k] as f64);
+        }
+        let (mean_s, max_s, max_div, mean_p, n_liq) =
+            measure::liquid_stats(&g, &st.kinds, &st.vel, &st.pressure, self.liquid_region);
+        Measures {
+            volume: vol * cell_area,
+            kinetic_energy: 0.5 * mp.rho * ke * cell_area,
+            potential_energy: mp.rho * pe * cell_area,
+            particle_energy: mp.particle_mass * pe_p,
+            mean_pressure: mean_p,
+            mean_speed: mean_s,
+            max_speed: max_s,
+            max_divergence: max_div,
+            front_x: measure::front_x(&g, &st.phi),
+            surface_left: measure::surface_height(&g, &st.phi, 0),
+            surface_right: measure::surface_height(&g, &st.phi, g.nx - 1),
+            max_particles_per_cell: self.bins.max_count(),
+            liquid_cells: n_liq,
+        }
+    }
+}

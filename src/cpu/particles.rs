@@ -1,0 +1,104 @@
+//! Particle motion: RK3 through the grid velocity, then push-out from the walls and solids.
+//!
+//! A particle that ends outside the fluid domain is moved to the nearest point inside it, a
+//! small per-particle distance (1–5 % of a cell, hashed from its position) from the wall,
+//! so particles pushed into a corner do not collapse onto one point (the seed's clamp kept
+//! them a whole cell inside the walls and stacked them). Particles inside scene solids are
+//! moved along the solid's distance gradient to just outside it (Bridson 2nd ed., §7.3).
+
+use super::advect::trace_forward;
+use super::interp::sample_bilinear_grad;
+use crate::grid::{Field2, GridSize, MacVel, CENTRE};
+use crate::state::Particles;
+use rayon::prelude::*;
+
+/// A reproducible number in `[0, 1)` from a particle's position bits.
+#[inline]
+fn hash01(x: f32, y: f32) -> f32 {
+    let mut h = x.to_bits().wrapping_mul(0x9E37_79B1) ^ y.to_bits().wrapping_mul(0x85EB_CA77);
+    h ^= h >> 15;
+    h = h.wrapping_mul(0xC2B2_AE3D);
+    h ^= h >> 13;
+    (h >> 8) as f32 / (1u32 << 24) as f32
+}
+
+/// Moves a position inside the box walls, keeping a small distance from them.
+#[inline]
+pub fn push_inside_box(g: &GridSize, x: f32, y: f32) -> (f32, f32) {
+    let (w, h) = (g.width(), g.height());
+    let m = g.dx * (0.01 + 0.04 * hash01(x, y));
+    (
+        if x < m { m } else if x > w - m { w - m } else { x },
+        if y < m { m } else if y > h - m { h - m } else { y },
+    )
+}
+
+/// Moves a position out of the solid whose signed distance (m, negative inside) is
+/// `solid_phi` at cell centres: up to three projection steps along the gradient.
+#[inline]
+pub fn push_out_of_solid(g: &GridSize, solid_phi: &Field2<f32>, x: f32, y: f32) -> (f32, f32) {
+    let inv_dx = 1.0 / g.dx;
+    let (mut x, mut y) = (x, y);
+    for _ in 0..3 {
+        let (d, n) = sample_bilinear_grad(solid_phi, CENTRE, inv_dx, x, y);
+        let margin = g.dx * (0.01 + 0.04 * hash01(x, y));
+        if d >= margin {
+            break;
+        }
+        let len = (n[0] * n[0] + n[1] * n[1]).sqrt();
+        if len < 1e-6 {
+            break;
+        }
+        let step = margin - d;
+        x += step * n[0] / len;
+        y += step * n[1] / len;
+        (x, y) = push_inside_box(g, x, y);
+    }
+    (x, y)
+}
+
+/// Advances every particle by RK3 through `vel` over `dt` and pushes it back into the fluid.
+pub fn advect_particles(
+    g: &GridSize,
+    vel: &MacVel,
+    solid_phi: Option<&Field2<f32>>,
+    dt: f32,
+    p: &mut Particles,
+) {
+    let inv_dx = 1.0 / g.dx;
+    p.x.par_iter_mut()
+        .zip(p.y.par_iter_mut())
+        .for_each(|(x, y)| {
+            let (nx, ny) = trace_forward(vel, inv_dx, dt, *x, *y);
+            let (mut nx, mut ny) = push_inside_box(g, nx, ny);
+            if let Some(s) = solid_phi {
+                (nx, ny) = push_out_of_solid(g, s, nx, ny);
+            }
+            *x = nx;
+            *y = ny;
+        });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn particles_leaving_the_box_land_just_inside_and_apart() {
+        let g = GridSize { nx: 8, ny: 8, dx: 0.1 };
+        let mut vel = MacVel::zeros(&g);
+        vel.u.fill(-10.0);
+        vel.v.fill(-10.0);
+        let mut p = Particles {
+            x: vec![0.05, 0.06, 0.07],
+            y: vec![0.05, 0.05, 0.05],
+            ..Default::default()
+        };
+        advect_particles(&g, &vel, None, 1.0, &mut p);
+        for k in 0..3 {
+            assert!(p.x[k] > 0.0 && p.x[k] <= 0.005 + 1e-7, "x = {}", p.x[k]);
+            assert!(p.y[k] > 0.0 && p.y[k] <= 0.005 + 1e-7);
+        }
+        assert!(p.x[0] != p.x[1] || p.y[0] != p.y[1]);
+    }
+}

@@ -1,0 +1,492 @@
+//! Pressure projection: the ghost-fluid Poisson matrix and its MICCG(0) solve.
+//!
+//! * Matrix: Bridson 2nd ed., §5.3–5.4 (ch. 5, "Making fluids incompressible"), assembled
+//!   from one loop over faces so it is symmetric by construction. A face between two liquid
+//!   cells couples them; a face to air adds `1/θ` to the liquid cell's diagonal, with
+//!   `θ = φ_l / (φ_l − φ_a)` the fraction of the way to the surface (ghost fluid, Gibou et
+//!   al. 2002; Enright et al. 2003), clamped below at [`THETA_MIN`]; a solid face adds
+//!   nothing (Neumann, `u_solid = 0`).
+//! * Units: `A p = b` with `A` dimensionless (1, −1, 1/θ) and `b = −ρ·dx/dt·(Σ outward
+//!   face velocities)`, so `p` is in pascals.
+//! * Solver: conjugate gradients preconditioned with modified incomplete Cholesky MIC(0)
+//!   (Bridson 2nd ed., §5.4 and Figure 5.7; tuning τ = 0.97, safety σ = 0.25). The
+//!   factorisation and the triangular solves are sequential recurrences and stay serial.
+//!
+//! The system lives on a padded copy of the liquid's bounding region (a ring of zero
+//! coefficients), so stencil offsets never leave the arrays and non-liquid entries stay 0.
+
+use super::vecops::{axpy, dot, max_abs, xpby};
+use crate::grid::{CellKind, Field2, GridSize, MacVel, Region};
+
+/// Smallest surface fraction θ used in the ghost-fluid coefficient (as Batty and Jet).
+pub const THETA_MIN: f64 = 0.01;
+
+/// Solver settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PressureParams {
+    /// Stop when `max|r| ≤ tolerance · max|b|`.
+    pub tolerance: f64,
+    /// Iteration cap; hitting it is reported, never silent.
+    pub max_iterations: usize,
+    /// MIC(0) tuning constant τ.
+    pub tau: f64,
+    /// MIC(0) safety constant σ.
+    pub sigma: f64,
+}
+
+impl Default for PressureParams {
+    fn default() -> Self {
+        PressureParams {
+            tolerance: 1e-6,
+            max_iterations: 2000,
+            tau: 0.97,
+            sigma: 0.25,
+        }
+    }
+}
+
+/// What a solve did.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SolveStats {
+    /// CG iterations.
+    pub iterations: usize,
+    /// Final `max|r| / max|b|` (0 for an empty or already-divergence-free system).
+    pub residual: f64,
+    /// Whether the tolerance was reached.
+    pub converged: bool,
+    /// Liquid cells (unknowns).
+    pub unknowns: usize,
+}
+
+/// The assembled system on the padded region.
+#[derive(Clone, Debug, Default)]
+pub struct Poisson {
+    /// The cell region (global indices) the system covers.
+    pub region: Region,
+    /// Padded width (`region width + 2`).
+    pub w: usize,
+    /// Padded height.
+    pub h: usize,
+    /// Diagonal; 0 for non-liquid entries.
+    pub diag: Vec<f64>,
+    /// Coupling of entry `k` with `k + 1` (+x neighbour).
+    pub ax: Vec<f64>,
+    /// Coupling of entry `k` with `k + w` (+y neighbour).
+    pub ay: Vec<f64>,
+    /// Right-hand side (Pa).
+    pub rhs: Vec<f64>,
+    /// Number of liquid cells.
+    pub unknowns: usize,
+}
+
+/// Whether the u face `(i, j)` is solid (box wall or touching a solid cell).
+#[inline]
+pub fn u_face_solid(g: &GridSize, kinds: &Field2<CellKind>, i: usize, j: usize) -> bool {
+    i == 0 || i == g.nx || kinds.at(i - 1, j) == CellKind::Solid || kinds.at(i, j) == CellKind::Solid
+}
+
+/// Whether the v face `(i, j)` is solid.
+#[inline]
+pub fn v_face_solid(g: &GridSize, kinds: &Field2<CellKind>, i: usize, j: usize) -> bool {
+    j == 0 || j == g.ny || kinds.at(i, j - 1) == CellKind::Solid || kinds.at(i, j) == CellKind::Solid
+}
+
+/// Ghost-fluid surface fraction between a liquid cell and an air cell.
+#[inline]
+pub fn theta(phi_liquid: f32, phi_air: f32) -> f64 {
+    let (l, a) = (phi_liquid as f64, phi_air as f64);
+    let d = l - a;
+    if d >= 0.0 {
+        return 1.0;
+    }
+    (l / d).clamp(THETA_MIN, 1.0)
+}
+
+impl Poisson {
+    /// Padded index of global cell `(i, j)`.
+    #[inline]
+    pub fn at(&self, i: usize, j: usize) -> usize {
+        (j - self.region.j0 + 1) * self.w + (i - self.region.i0 + 1)
+    }
+
+    /// Assembles `A` and `b` over `region` (which must hold every liquid cell).
+    pub fn assemble(
+        g: &GridSize,
+        kinds: &Field2<CellKind>,
+        phi: &Field2<f32>,
+        vel: &MacVel,
+        dt: f32,
+        rho: f32,
+        region: Region,
+    ) -> Poisson {
+        let w = region.i1 - region.i0 + 2;
+        let h = region.j1 - region.j0 + 2;
+        let n = w * h;
+        let mut s = Poisson {
+            region,
+            w,
+            h,
+            diag: vec![0.0; n],
+            ax: vec![0.0; n],
+            ay: vec![0.0; n],
+            rhs: vec![0.0; n],
+            unknowns: 0,
+        };
+        let liquid = |i: usize, j: usize| kinds.at(i, j) == CellKind::Liquid;
+        let scale = -(rho as f64) * g.dx as f64 / dt as f64;
+        // u faces between cells (i-1, j) and (i, j)
+        for j in region.j0..region.j1 {
+            for i in region.i0..=region.i1.min(g.nx) {
+                if u_face_solid(g, kinds, i, j) {
+                    continue;
+                }
+                let (a, b) = (i - 1, i);
+                let (la, lb) = (liquid(a, j), liquid(b, j));
+                let flux = vel.u.at(i, j) as f64;
+                if la {
+                    let k = s.at(a, j);
+                    s.rhs[k] += scale * flux;
+                }
+                if lb {
+                    let k = s.at(b, j);
+                    s.rhs[k] -= scale * flux;
+                }
+                s.couple(la, lb, s.at_opt(a, j, la), s.at_opt(b, j, lb), 1, phi.at(a, j), phi.at(b, j));
+            }
+        }
+        // v faces between cells (i, j-1) and (i, j)
+        for j in region.j0..=region.j1.min(g.ny) {
+            for i in region.i0..region.i1 {
+                if v_face_solid(g, kinds, i, j) {
+                    continue;
+                }
+                let (a, b) = (j - 1, j);
+                let (la, lb) = (liquid(i, a), liquid(i, b));
+                let flux = vel.v.at(i, j) as f64;
+                if la {
+                    let k = s.at(i, a);
+                    s.rhs[k] += scale * flux;
+                }
+                if lb {
+                    let k = s.at(i, b);
+                    s.rhs[k] -= scale * flux;
+                }
+                s.couple(la, lb, s.at_opt(i, a, la), s.at_opt(i, b, lb), w, phi.at(i, a), phi.at(i, b));
+            }
+        }
+        s.unknowns = s.diag.iter().filter(|&&d| d > 0.0).count();
+        s
+    }
+
+    #[inline]
+    fn at_opt(&self, i: usize, j: usize, inside: bool) -> usize {
+        if inside {
+            self.at(i, j)
+        } else {
+            usize::MAX
+        }
+    }
+
+    /// Adds one non-solid face between entries `ka` (lower) and `kb` (upper, `ka + stride`).
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    fn couple(&mut self, la: bool, lb: bool, ka: usize, kb: usize, stride: usize, pa: f32, pb: f32) {
+        match (la, lb) {
+            (true, true) => {
+                self.diag[ka] += 1.0;
+                self.diag[kb] += 1.0;
+                if stride == 1 {
+                    self.ax[ka] = -1.0;
+                } else {
+                    self.ay[ka] = -1.0;
+                }
+            }
+            (true, false) => self.diag[ka] += 1.0 / theta(pa, pb),
+            (false, true) => self.diag[kb] += 1.0 / theta(pb, pa),
+            (false, false) => {}
+        }
+    }
+
+    /// `out = A s`.
+    pub fn apply(&self, s: &[f64], out: &mut [f64]) {
+        let w = self.w;
+        let n = s.len();
+        out[..w + 1].iter_mut().for_each(|x| *x = 0.0);
+        out[n - w - 1..].iter_mut().for_each(|x| *x = 0.0);
+        // interior entries only: the padding ring is always zero
+        for k in w + 1..n - w - 1 {
+            out[k] = self.diag[k] * s[k]
+                + self.ax[k] * s[k + 1]
+                + self.ax[k - 1] * s[k - 1]
+                + self.ay[k] * s[k + w]
+                + self.ay[k - w] * s[k - w];
+        }
+    }
+
+    /// The MIC(0) preconditioner: `1/sqrt(e)` per entry (Bridson Figure 5.7).
+    pub fn mic0(&self, tau: f64, sigma: f64) -> Vec<f64> {
+        let w = self.w;
+        let mut pc = vec![0.0; self.diag.len()];
+        for k in w + 1..self.diag.len() - w - 1 {
+            let d = self.diag[k];
+            if d == 0.0 {
+                continue;
+            }
+            let (axl, ayl, pl) = (self.ax[k - 1], self.ay[k - 1], pc[k - 1]);
+            let (ayd, axd, pd) = (self.ay[k - w], self.ax[k - w], pc[k - w]);
+            let mut e = d - (axl * pl).powi(2) - (ayd * pd).powi(2)
+                - tau * (axl * ayl * pl * pl + ayd * axd * pd * pd);
+            if e < sigma * d {
+                e = d;
+            }
+            pc[k] = 1.0 / e.sqrt();
+        }
+        pc
+    }
+
+    /// `z = M⁻¹ r` with the MIC(0) factors: forward then backward substitution.
+    pub fn apply_mic(&self, pc: &[f64], r: &[f64], q: &mut [f64], z: &mut [f64]) {
+        let w = self.w;
+        let n = r.len();
+        for k in w + 1..n - w - 1 {
+            if pc[k] == 0.0 {
+                q[k] = 0.0;
+                continue;
+            }
+            let t = r[k] - self.ax[k - 1] * pc[k - 1] * q[k - 1] - self.ay[k - w] * pc[k - w] * q[k - w];
+            q[k] = t * pc[k];
+        }
+        for k in (w + 1..n - w - 1).rev() {
+            if pc[k] == 0.0 {
+                z[k] = 0.0;
+                continue;
+            }
+            let t = q[k] - self.ax[k] * pc[k] * z[k + 1] - self.ay[k] * pc[k] * z[k + w];
+            z[k] = t * pc[k];
+        }
+    }
+}
+
+/// Solves `A p = b` by MICCG(0), starting from `p` (warm start).
+pub fn solve_miccg(sys: &Poisson, p: &mut [f64], params: &PressureParams) -> SolveStats {
+    let n = sys.diag.len();
+    let mut stats = SolveStats {
+        unknowns: sys.unknowns,
+        ..Default::default()
+    };
+    // non-liquid entries of the guess must be 0
+    for k in 0..n {
+        if sys.diag[k] == 0.0 {
+            p[k] = 0.0;
+        }
+    }
+    let bnorm = max_abs(&sys.rhs);
+    if sys.unknowns == 0 || bnorm == 0.0 {
+        p.iter_mut().for_each(|x| *x = 0.0);
+        stats.converged = true;
+        return stats;
+    }
+    let mut r = vec![0.0; n];
+    sys.apply(p, &mut r);
+    for k in 0..n {
+        r[k] = sys.rhs[k] - r[k];
+    }
+    let target = params.tolerance * bnorm;
+    let mut rnorm = max_abs(&r);
+    if rnorm <= target {
+        stats.residual = rnorm / bnorm;
+        stats.converged = true;
+        return stats;
+    }
+    let pc = sys.mic0(params.tau, params.sigma);
+    let mut q = vec![0.0; n];
+    let mut z = vec![0.0; n];
+    sys.apply_mic(&pc, &r, &mut q, &mut z);
+    let mut s = z.clone();
+    let mut t = vec![0.0; n];
+    let mut sigma = dot(&r, &z);
+    for it in 1..=params.max_iterations {
+        sys.apply(&s, &mut t);
+        let st = dot(&s, &t);
+        if st <= 0.0 {
+            stats.iterations = it;
+            break;
+        }
+        let alpha = sigma / st;
+        axpy(alpha, &s, p);
+        axpy(-alpha, &t, &mut r);
+        rnorm = max_abs(&r);
+        stats.iterations = it;
+        if rnorm <= target {
+            stats.converged = true;
+            break;
+        }
+        sys.apply_mic(&pc, &r, &mut q, &mut z);
+        let sigma_new = dot(&r, &z);
+        let beta = sigma_new / sigma;
+        xpby(&z, beta, &mut s);
+        sigma = sigma_new;
+    }
+    stats.residual = rnorm / bnorm;
+    stats
+}
+
+/// `u ← u − dt/ρ ∇p` on every non-solid face touching liquid, with the ghost-fluid
+/// pressure `p_air = p_l (1 − 1/θ)` across the surface. Marks updated faces in the masks.
+#[allow(clippy::too_many_arguments)]
+pub fn project(
+    g: &GridSize,
+    kinds: &Field2<CellKind>,
+    phi: &Field2<f32>,
+    sys: &Poisson,
+    p: &[f64],
+    dt: f32,
+    rho: f32,
+    vel: &mut MacVel,
+    valid_u: &mut [u8],
+    valid_v: &mut [u8],
+) {
+    use super::transfer::VALID;
+    let region = sys.region;
+    let c = dt as f64 / (rho as f64 * g.dx as f64);
+    let liquid = |i: usize, j: usize| kinds.at(i, j) == CellKind::Liquid;
+    let pair = |la: bool, lb: bool, pa: f64, pb: f64, fa: f32, fb: f32| -> f64 {
+        match (la, lb) {
+            (true, true) => pb - pa,
+            (true, false) => -pa / theta(fa, fb),
+            (false, true) => pb / theta(fb, fa),
+            (false, false) => 0.0,
+        }
+    };
+    for j in region.j0..region.j1 {
+        for i in region.i0..=region.i1.min(g.nx) {
+            if u_face_solid(g, kinds, i, j) {
+                continue;
+            }
+            let (la, lb) = (liquid(i - 1, j), liquid(i, j));
+            if !(la || lb) {
+                continue;
+            }
+            let pa = if la { p[sys.at(i - 1, j)] } else { 0.0 };
+            let pb = if lb { p[sys.at(i, j)] } else { 0.0 };
+            let gp = pair(la, lb, pa, pb, phi.at(i - 1, j), phi.at(i, j));
+            let k = g.uidx(i, j);
+            vel.u.data[k] = (vel.u.data[k] as f64 - c * gp) as f32;
+            valid_u[k] = VALID;
+        }
+    }
+    for j in region.j0..=region.j1.min(g.ny) {
+        for i in region.i0..region.i1 {
+            if v_face_solid(g, kinds, i, j) {
+                continue;
+            }
+            let (la, lb) = (liquid(i, j - 1), liquid(i, j));
+            if !(la || lb) {
+                continue;
+            }
+            let pa = if la { p[sys.at(i, j - 1)] } else { 0.0 };
+            let pb = if lb { p[sys.at(i, j)] } else { 0.0 };
+            let gp = pair(la, lb, pa, pb, phi.at(i, j - 1), phi.at(i, j));
+            let k = g.vidx(i, j);
+            vel.v.data[k] = (vel.v.data[k] as f64 - c * gp) as f32;
+            valid_v[k] = VALID;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn column(nx: usize, ny: usize, depth_cells: usize, dx: f32) -> (GridSize, Field2<CellKind>, Field2<f32>) {
+        let g = GridSize { nx, ny, dx };
+        let mut kinds = Field2::new(nx, ny, CellKind::Air);
+        let mut phi = Field2::new(nx, ny, 0.0);
+        let surf = depth_cells as f32 * dx;
+        for j in 0..ny {
+            for i in 0..nx {
+                let y = (j as f32 + 0.5) * dx;
+                phi.set(i, j, y - surf);
+                if y < surf {
+                    kinds.set(i, j, CellKind::Liquid);
+                }
+            }
+        }
+        (g, kinds, phi)
+    }
+
+    #[test]
+    fn three_cell_column_gets_hydrostatic_pressure() {
+        let (g, kinds, phi) = column(1, 5, 3, 0.1);
+        let (dt, rho, grav) = (0.01f32, 1000.0f32, 9.81f32);
+        let mut vel = MacVel::zeros(&g);
+        for j in 1..g.ny {
+            vel.v.set(0, j, -grav * dt);
+        }
+        let region = Region { i0: 0, i1: 1, j0: 0, j1: 3 };
+        let sys = Poisson::assemble(&g, &kinds, &phi, &vel, dt, rho, region);
+        let mut p = vec![0.0; sys.diag.len()];
+        let st = solve_miccg(&sys, &mut p, &PressureParams::default());
+        assert!(st.converged && st.residual <= 1e-6);
+        for j in 0..3 {
+            let exact = rho as f64 * grav as f64 * (0.3 - (j as f64 + 0.5) * 0.1);
+            let got = p[sys.at(0, j)];
+            assert!((got - exact).abs() <= 1e-4 * exact, "cell {j}: {got} vs {exact}");
+        }
+        let mut vu = vec![0u8; vel.u.data.len()];
+        let mut vv = vec![0u8; vel.v.data.len()];
+        project(&g, &kinds, &phi, &sys, &p, dt, rho, &mut vel, &mut vu, &mut vv);
+        for j in 1..=3 {
+            assert!(vel.v.at(0, j).abs() < 1e-6, "v at face {j} = {}", vel.v.at(0, j));
+        }
+    }
+
+    fn lcg(seed: &mut u64) -> f64 {
+        *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((*seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+    }
+
+    #[test]
+    fn matrix_is_symmetric_and_manufactured_problem_solves() {
+        // a wavy free surface with a solid block inside
+        let (nx, ny) = (40, 32);
+        let g = GridSize { nx, ny, dx: 0.05 };
+        let mut kinds = Field2::new(nx, ny, CellKind::Air);
+        let mut phi = Field2::new(nx, ny, 0.0);
+        for j in 0..ny {
+            for i in 0..nx {
+                let x = (i as f32 + 0.5) * g.dx;
+                let y = (j as f32 + 0.5) * g.dx;
+                let f = y - (1.0 + 0.2 * (3.0 * x).sin());
+                phi.set(i, j, f);
+                let solid = (15..20).contains(&i) && (4..8).contains(&j);
+                kinds.set(i, j, if solid { CellKind::Solid } else if f < 0.0 { CellKind::Liquid } else { CellKind::Air });
+            }
+        }
+        let vel = MacVel::zeros(&g);
+        let region = Region::full(&g);
+        let mut sys = Poisson::assemble(&g, &kinds, &phi, &vel, 0.01, 1000.0, region);
+        let n = sys.diag.len();
+        let mut seed = 7u64;
+        let mut rv = |sys: &Poisson| -> Vec<f64> {
+            (0..n).map(|k| if sys.diag[k] > 0.0 { lcg(&mut seed) } else { 0.0 }).collect()
+        };
+        let (x, y) = (rv(&sys), rv(&sys));
+        let (mut ax, mut ay) = (vec![0.0; n], vec![0.0; n]);
+        sys.apply(&x, &mut ax);
+        sys.apply(&y, &mut ay);
+        let (xay, yax) = (dot(&x, &ay), dot(&y, &ax));
+        assert!((xay - yax).abs() <= 1e-12 * xay.abs().max(1.0), "not symmetric: {xay} vs {yax}");
+        // manufactured solution
+        let exact = rv(&sys);
+        let mut b = vec![0.0; n];
+        sys.apply(&exact, &mut b);
+        sys.rhs = b;
+        let mut p = vec![0.0; n];
+        let st = solve_miccg(&sys, &mut p, &PressureParams::default());
+        assert!(st.converged, "{st:?}");
+        assert!(st.iterations < 200, "{st:?}");
+        let err = exact.iter().zip(&p).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        assert!(err < 1e-3, "max error {err}");
+    }
+}

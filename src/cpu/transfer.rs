@@ -1,0 +1,291 @@
+//! Particle ↔ grid transfers: PIC, the PIC/FLIP blend, and APIC.
+//!
+//! * PIC / FLIP: Zhu & Bridson 2005; Bridson 2nd ed., §7.6. Particle→grid is the
+//!   bilinear-weighted average of particle velocities on each face; FLIP adds the grid's
+//!   *change* back to the particle (`u_p ← (1−r)·u_pic + r·(u_p + Δu)`, the seed's §4.2).
+//! * APIC: Jiang et al. 2015, "The affine particle-in-cell method": particles carry the
+//!   velocity gradient `C`, particle→grid transfers `u_p + C·(x_f − x_p)`, grid→particle sets
+//!   `C = Σ u_f ∇w_f` (multilinear weights, their §5.3).
+//!
+//! Particle→grid is a *gather*: each face reads the particles of the cells its kernel
+//! touches, from the cell-sorted arrays, in a fixed order — deterministic for any thread
+//! count, and the same scheme the GPU uses.
+
+use super::bins::Bins;
+use super::interp::{bilinear_stencil, sample_bilinear};
+use crate::grid::{Field2, GridSize, MacVel, Region, Stagger, U_FACE, V_FACE};
+use crate::state::Particles;
+use rayon::prelude::*;
+
+/// A face whose velocity is known this step (source for extrapolation).
+pub const VALID: u8 = 1;
+/// A face with no information yet (target for extrapolation).
+pub const UNKNOWN: u8 = 0;
+/// A solid face: velocity fixed at 0, never a source.
+pub const FIXED: u8 = 2;
+
+/// Which face component a gather works on.
+#[derive(Clone, Copy)]
+enum Comp {
+    U,
+    V,
+}
+
+/// Gathers particle velocities onto the faces of one component inside `region`
+/// (cell region; faces on its border included). `affine` selects APIC.
+#[allow(clippy::too_many_arguments)]
+fn gather_component(
+    g: &GridSize,
+    p: &Particles,
+    bins: &Bins,
+    comp: Comp,
+    affine: bool,
+    region: Region,
+    field: &mut Field2<f32>,
+    valid: &mut [u8],
+) {
+    let dx = g.dx;
+    let inv_dx = 1.0 / dx;
+    let w = field.w;
+    let (ia, ib, ja, jb) = match comp {
+        Comp::U => (region.i0, (region.i1 + 1).min(g.nx + 1), region.j0, region.j1),
+        Comp::V => (region.i0, region.i1, region.j0, (region.j1 + 1).min(g.ny + 1)),
+    };
+    let (s, vel, cx, cy): (Stagger, &[f32], &[f32], &[f32]) = match comp {
+        Comp::U => (U_FACE, &p.vx, &p.c[0], &p.c[1]),
+        Comp::V => (V_FACE, &p.vy, &p.c[2], &p.c[3]),
+    };
+    field.data[ja * w..jb * w]
+        .par_chunks_mut(w)
+        .zip(valid[ja * w..jb * w].par_chunks_mut(w))
+        .enumerate()
+        .for_each(|(jr, (row, vrow))| {
+            let j = ja + jr;
+            let fy = (j as f32 + s.oy) * dx;
+            for i in ia..ib {
+                let fx = (i as f32 + s.ox) * dx;
+                // cells whose particles can reach this face with a 1-cell tent kernel
+                let (ci0, ci1, cj0, cj1) = match comp {
+                    Comp::U => (i as isize - 1, i as isize, j as isize - 1, j as isize + 1),
+                    Comp::V => (i as isize - 1, i as isize + 1, j as isize - 1, j as isize),
+                };
+                let (mut sw, mut su) = (0.0f32, 0.0f32);
+                for cj in cj0..=cj1 {
+                    for k in bins.row_range(ci0, ci1, cj) {
+                        let ddx = fx - p.x[k];
+                        let ddy = fy - p.y[k];
+                        let wx = 1.0 - (ddx * inv_dx).abs();
+                        let wy = 1.0 - (ddy * inv_dx).abs();
+                        if wx > 0.0 && wy > 0.0 {
+                            let wgt = wx * wy;
+                            let mut val = vel[k];
+                            if affine {
+                                val += cx[k] * ddx + cy[k] * ddy;
+                            }
+                            sw += wgt;
+                            su += wgt * val;
+                        }
+                    }
+                }
+                if vrow[i] == FIXED {
+                    row[i] = 0.0;
+                } else if sw > 1e-6 {
+                    row[i] = su / sw;
+                    vrow[i] = VALID;
+                } else {
+                    row[i] = 0.0;
+                    vrow[i] = UNKNOWN;
+                }
+            }
+        });
+}
+
+/// Particle → grid on every face of `region` (PIC/FLIP average, or APIC with `affine`).
+/// Faces marked [`FIXED`] in the masks stay 0. Faces reached by no particle become
+/// [`UNKNOWN`].
+#[allow(clippy::too_many_arguments)]
+pub fn particles_to_grid(
+    g: &GridSize,
+    p: &Particles,
+    bins: &Bins,
+    affine: bool,
+    region: Region,
+    vel: &mut MacVel,
+    valid_u: &mut [u8],
+    valid_v: &mut [u8],
+) {
+    gather_component(g, p, bins, Comp::U, affine, region, &mut vel.u, valid_u);
+    gather_component(g, p, bins, Comp::V, affine, region, &mut vel.v, valid_v);
+}
+
+/// How grid velocities return to the particles.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum G2p {
+    /// PIC/FLIP blend with FLIP fraction `r` (0 = PIC).
+    Blend(f32),
+    /// APIC: velocity and affine matrix from the grid.
+    Apic,
+}
+
+/// Grid → particle. `old` is the grid right after particle→grid (FLIP's reference).
+pub fn grid_to_particles(g: &GridSize, new: &MacVel, old: Option<&MacVel>, mode: G2p, p: &mut Particles) {
+    let inv_dx = 1.0 / g.dx;
+    let Particles { x, y, vx, vy, c } = p;
+    let [c0, c1, c2, c3] = c;
+    match mode {
+        G2p::Blend(r) => {
+            let old = if r > 0.0 { old } else { None };
+            x.par_iter()
+                .zip(y.par_iter())
+                .zip(vx.par_iter_mut().zip(vy.par_iter_mut()))
+                .for_each(|((&px, &py), (pu, pv))| {
+                    let su = bilinear_stencil(new.u.w, new.u.h, U_FACE, inv_dx, px, py);
+                    let sv = bilinear_stencil(new.v.w, new.v.h, V_FACE, inv_dx, px, py);
+                    let dot = |f: &Field2<f32>, s: &super::interp::Stencil4| {
+                        s.w[0] * f.data[s.idx[0]]
+                            + s.w[1] * f.data[s.idx[1]]
+                            + s.w[2] * f.data[s.idx[2]]
+                            + s.w[3] * f.data[s.idx[3]]
+                    };
+                    let (un, vn) = (dot(&new.u, &su), dot(&new.v, &sv));
+                    match old {
+                        Some(o) => {
+                            let (uo, vo) = (dot(&o.u, &su), dot(&o.v, &sv));
+                            *pu = (1.0 - r) * un + r * (*pu + un - uo);
+                            *pv = (1.0 - r) * vn + r * (*pv + vn - vo);
+                        }
+                        None => {
+                            *pu = un;
+                            *pv = vn;
+                        }
+                    }
+                });
+        }
+        G2p::Apic => {
+            let xs: &[f32] = x;
+            let ys: &[f32] = y;
+            (vx.par_iter_mut(), vy.par_iter_mut(), c0.par_iter_mut(), c1.par_iter_mut())
+                .into_par_iter()
+                .zip((c2.par_iter_mut(), c3.par_iter_mut()).into_par_iter())
+                .enumerate()
+                .for_each(|(k, ((pu, pv, cux, cuy), (cvx, cvy)))| {
+                    let (u, gu) =
+                        super::interp::sample_bilinear_grad(&new.u, U_FACE, inv_dx, xs[k], ys[k]);
+                    let (v, gv) =
+                        super::interp::sample_bilinear_grad(&new.v, V_FACE, inv_dx, xs[k], ys[k]);
+                    *pu = u;
+                    *pv = v;
+                    *cux = gu[0];
+                    *cuy = gu[1];
+                    *cvx = gv[0];
+                    *cvy = gv[1];
+                });
+        }
+    }
+}
+
+/// Velocity of the grid field at `(x, y)` (m/s), bilinear.
+#[inline]
+pub fn grid_velocity(vel: &MacVel, inv_dx: f32, x: f32, y: f32) -> (f32, f32) {
+    (
+        sample_bilinear(&vel.u, U_FACE, inv_dx, x, y),
+        sample_bilinear(&vel.v, V_FACE, inv_dx, x, y),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cpu::bins::sort_by_cell;
+
+    fn grid() -> GridSize {
+        GridSize {
+            nx: 16,
+            ny: 16,
+            dx: 0.1,
+        }
+    }
+
+    /// 4 jittered particles per cell in the middle 8×8 cells.
+    fn particles(g: &GridSize, f: impl Fn(f32, f32) -> (f32, f32), apic: bool) -> Particles {
+        let mut p = Particles::default();
+        let mut seed = 12345u32;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(1664525).wrapping_add(1013904223);
+            (seed >> 8) as f32 / (1u32 << 24) as f32
+        };
+        for j in 4..12 {
+            for i in 4..12 {
+                for (sx, sy) in [(0.25, 0.25), (0.75, 0.25), (0.25, 0.75), (0.75, 0.75)] {
+                    let x = (i as f32 + sx + 0.2 * (rnd() - 0.5)) * g.dx;
+                    let y = (j as f32 + sy + 0.2 * (rnd() - 0.5)) * g.dx;
+                    let (u, v) = f(x, y);
+                    p.x.push(x);
+                    p.y.push(y);
+                    p.vx.push(u);
+                    p.vy.push(v);
+                }
+            }
+        }
+        if apic {
+            let n = p.len();
+            p.c = [vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+        }
+        p
+    }
+
+    fn round_trip(g: &GridSize, p: &mut Particles, mode: G2p) {
+        let mut bins = Bins::default();
+        sort_by_cell(g, p, &mut Particles::default(), &mut bins);
+        let mut vel = MacVel::zeros(g);
+        let mut vu = vec![0u8; vel.u.data.len()];
+        let mut vv = vec![0u8; vel.v.data.len()];
+        let affine = mode == G2p::Apic;
+        particles_to_grid(g, p, &bins, affine, Region::full(g), &mut vel, &mut vu, &mut vv);
+        grid_to_particles(g, &vel, Some(&vel.clone()), mode, p);
+    }
+
+    #[test]
+    fn uniform_field_round_trip_is_exact_for_pic_and_apic() {
+        let g = grid();
+        for mode in [G2p::Blend(0.0), G2p::Apic] {
+            let mut p = particles(&g, |_, _| (0.7, -0.3), mode == G2p::Apic);
+            round_trip(&g, &mut p, mode);
+            for k in 0..p.len() {
+                assert!((p.vx[k] - 0.7).abs() < 1e-5 && (p.vy[k] + 0.3).abs() < 1e-5);
+            }
+        }
+    }
+
+    fn angular_momentum(p: &Particles, c: (f32, f32)) -> f64 {
+        (0..p.len())
+            .map(|k| ((p.x[k] - c.0) * p.vy[k] - (p.y[k] - c.1) * p.vx[k]) as f64)
+            .sum()
+    }
+
+    #[test]
+    fn apic_keeps_angular_momentum_of_a_rigid_rotation() {
+        let g = grid();
+        let c = (0.8, 0.8);
+        let rot = |x: f32, y: f32| (-(y - c.1), x - c.0);
+        let mut apic = particles(&g, rot, true);
+        // initial affine matrix of the rotation
+        for k in 0..apic.len() {
+            apic.c[1][k] = -1.0;
+            apic.c[2][k] = 1.0;
+        }
+        let mut pic = particles(&g, rot, false);
+        let l0 = angular_momentum(&apic, c);
+        for _ in 0..100 {
+            round_trip(&g, &mut apic, G2p::Apic);
+            round_trip(&g, &mut pic, G2p::Blend(0.0));
+        }
+        let la = angular_momentum(&apic, c);
+        let lp = angular_momentum(&pic, c);
+        let apic_err = ((la - l0) / l0).abs();
+        let pic_loss = (lp - l0) / l0;
+        eprintln!("angular momentum after 100 round trips: APIC {apic_err:.2e}, PIC {pic_loss:+.3}");
+        assert!(apic_err < 1e-4, "APIC error {apic_err}");
+        assert!(pic_loss < -0.05, "PIC should lose angular momentum, lost {pic_loss}");
+    }
+}

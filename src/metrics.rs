@@ -1,0 +1,234 @@
+//! What is written each frame: `metrics.csv` (flushed row by row) and `summary.json`.
+
+use crate::sim::{FrameMetrics, STAGES};
+use serde::Serialize;
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+/// Fixed columns of `metrics.csv`, before the `ms_<stage>` columns.
+pub const COLUMNS: [&str; 26] = [
+    "step",
+    "time",
+    "dt",
+    "substeps",
+    "cfl",
+    "volume",
+    "volume_change_pct",
+    "kinetic_energy",
+    "potential_energy",
+    "grid_energy",
+    "particle_energy",
+    "mean_pressure",
+    "mean_speed",
+    "max_speed",
+    "max_divergence",
+    "pressure_iterations",
+    "pressure_residual",
+    "pressure_converged",
+    "particles",
+    "max_particles_per_cell",
+    "liquid_cells",
+    "front_x",
+    "surface_left",
+    "surface_right",
+    "step_ms",
+    "wall_ms_total",
+];
+
+/// The full header line.
+pub fn header() -> String {
+    let mut cols: Vec<String> = COLUMNS.iter().map(|s| s.to_string()).collect();
+    cols.extend(STAGES.iter().map(|s| format!("ms_{s}")));
+    cols.join(",")
+}
+
+/// One CSV row. Timing columns come last so everything before them is reproducible.
+pub fn row(f: &FrameMetrics, wall_ms_total: f64) -> String {
+    let m = &f.m;
+    let mut s = format!(
+        "{},{:.6},{},{},{:.4},{:.9e},{:.6},{:.9e},{:.9e},{:.9e},{:.9e},{:.6e},{:.6e},{:.6e},{:.6e},{},{:.3e},{},{},{},{},{:.6},{:.6},{:.6},{:.4},{:.3}",
+        f.step,
+        f.time,
+        f.dt,
+        f.substeps,
+        f.cfl,
+        m.volume,
+        f.volume_change_pct,
+        m.kinetic_energy,
+        m.potential_energy,
+        m.kinetic_energy + m.potential_energy,
+        m.particle_energy,
+        m.mean_pressure,
+        m.mean_speed,
+        m.max_speed,
+        m.max_divergence,
+        f.pressure_iterations,
+        f.pressure_residual,
+        f.pressure_converged as u8,
+        f.particles,
+        m.max_particles_per_cell,
+        m.liquid_cells,
+        m.front_x,
+        m.surface_left,
+        m.surface_right,
+        f.step_ms,
+        wall_ms_total,
+    );
+    for t in f.stages.0 {
+        s.push_str(&format!(",{t:.4}"));
+    }
+    s
+}
+
+/// `metrics.csv`, flushed after every row so an interrupted run keeps what it did.
+pub struct CsvWriter {
+    out: BufWriter<File>,
+    path: PathBuf,
+}
+
+impl CsvWriter {
+    /// Creates the file and writes the header.
+    pub fn create(path: &Path) -> std::io::Result<CsvWriter> {
+        let mut out = BufWriter::new(File::create(path)?);
+        writeln!(out, "{}", header())?;
+        out.flush()?;
+        Ok(CsvWriter { out, path: path.to_path_buf() })
+    }
+    /// Appends and flushes one row.
+    pub fn write(&mut self, f: &FrameMetrics, wall_ms_total: f64) -> std::io::Result<()> {
+        writeln!(self.out, "{}", row(f, wall_ms_total))?;
+        self.out.flush()
+    }
+    /// The file's path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+/// Median of a sample (0 when empty).
+pub fn median(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(|a, b| a.total_cmp(b));
+    let n = s.len();
+    if n % 2 == 1 {
+        s[n / 2]
+    } else {
+        0.5 * (s[n / 2 - 1] + s[n / 2])
+    }
+}
+
+/// Running statistics that go into `summary.json`.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Summary {
+    /// Scene name.
+    pub scene: String,
+    /// The fully resolved scene (TOML text, every default filled in).
+    pub scene_toml: String,
+    /// Method.
+    pub method: String,
+    /// FLIP fraction (flip only).
+    pub flip_ratio: f64,
+    /// Backend name.
+    pub backend: String,
+    /// Worker threads.
+    pub threads: usize,
+    /// Grid cells along x and y, and dx (m).
+    pub grid: [usize; 2],
+    /// Cell size (m).
+    pub dx: f64,
+    /// Frame length (s).
+    pub dt: f64,
+    /// CFL setting.
+    pub cfl: f64,
+    /// Substep cap.
+    pub max_substeps: u32,
+    /// Pressure tolerance.
+    pub pressure_tolerance: f64,
+    /// Jitter seed.
+    pub seed: u64,
+    /// Frames simulated.
+    pub steps: u64,
+    /// Simulated time at the end (s).
+    pub end_time: f64,
+    /// Wall time of the run (s).
+    pub wall_time_s: f64,
+    /// Median ms per frame.
+    pub median_ms_per_step: f64,
+    /// Median ms per frame for each stage.
+    pub median_ms_per_stage: std::collections::BTreeMap<String, f64>,
+    /// Mean substeps per frame.
+    pub mean_substeps: f64,
+    /// Volume at frame 0, at the end, min and max (m²).
+    pub volume_start: f64,
+    /// Volume at the end (m²).
+    pub volume_end: f64,
+    /// Smallest volume seen (m²).
+    pub volume_min: f64,
+    /// Largest volume seen (m²).
+    pub volume_max: f64,
+    /// Volume change at the end (%).
+    pub volume_change_pct: f64,
+    /// Grid energy (kinetic + potential) at frame 0 (J/m).
+    pub energy_start: f64,
+    /// Grid energy at the end (J/m).
+    pub energy_end: f64,
+    /// Largest grid energy seen relative to the start.
+    pub energy_max_ratio: f64,
+    /// Frames whose pressure solve hit the iteration cap.
+    pub unconverged_frames: u64,
+    /// Whether the run was stopped by Ctrl-C.
+    pub interrupted: bool,
+    /// Output files written.
+    pub files: Vec<String>,
+}
+
+impl Summary {
+    /// Folds one frame into the running statistics.
+    pub fn add(&mut self, f: &FrameMetrics) {
+        let v = f.m.volume;
+        let e = f.m.kinetic_energy + f.m.potential_energy;
+        if f.step == 0 {
+            self.volume_start = v;
+            self.volume_min = v;
+            self.volume_max = v;
+            self.energy_start = e;
+            self.energy_max_ratio = 1.0;
+        }
+        self.steps = f.step;
+        self.end_time = f.time;
+        self.volume_end = v;
+        self.volume_min = self.volume_min.min(v);
+        self.volume_max = self.volume_max.max(v);
+        self.volume_change_pct = f.volume_change_pct;
+        self.energy_end = e;
+        if self.energy_start > 0.0 {
+            self.energy_max_ratio = self.energy_max_ratio.max(e / self.energy_start);
+        }
+        if !f.pressure_converged {
+            self.unconverged_frames += 1;
+        }
+    }
+
+    /// Sets the timing medians from the per-frame records (frame 0 excluded).
+    pub fn set_timings(&mut self, frames: &[FrameMetrics]) {
+        let steps: Vec<&FrameMetrics> = frames.iter().filter(|f| f.step > 0).collect();
+        self.median_ms_per_step = median(&steps.iter().map(|f| f.step_ms).collect::<Vec<_>>());
+        self.median_ms_per_stage = STAGES
+            .iter()
+            .enumerate()
+            .map(|(k, s)| (s.to_string(), median(&steps.iter().map(|f| f.stages.0[k]).collect::<Vec<_>>())))
+            .collect();
+        let n = steps.len().max(1) as f64;
+        self.mean_substeps = steps.iter().map(|f| f.substeps as f64).sum::<f64>() / n;
+    }
+
+    /// Writes `summary.json`.
+    pub fn write(&self, path: &Path) -> std::io::Result<()> {
+        let text = serde_json::to_string_pretty(self).map_err(std::io::Error::other)?;
+        std::fs::write(path, text + "\n")
+    }
+}

@@ -1,0 +1,457 @@
+//! The simulation loop, written once: the seed's main loop (§2.6) as named stages over a
+//! [`Backend`], with CFL substepping and per-stage timings.
+//!
+//! ```text
+//! step(dt):
+//!   build_level_set        particles -> phi (Zhu–Bridson) -> fast sweeping
+//!   classify_cells         phi < 0 -> liquid, else air; solids from the scene
+//!   SL:   advect_velocity  RK3 backtrace + clamped Catmull-Rom, out of place
+//!   PIC*: particles_to_grid  (+ extrapolate, + FLIP's u_old snapshot; APIC affine)
+//!   apply_forces           gravity(t) + the scene's oscillating term
+//!   solve_pressure         ghost-fluid Poisson, MICCG(0)
+//!   project                u -= dt/rho grad p
+//!   extrapolate_velocity   into the air band, >= CFL + 2 layers
+//!   PIC*: grid_to_particles  PIC / FLIP blend / APIC
+//!   advect_particles       RK3 through the grid, pushed out of solids
+//! measure (once per frame)
+//! ```
+
+use crate::backend::{Backend, MeasureParams, Measures};
+use crate::cpu::pressure::{PressureParams, SolveStats};
+use crate::cpu::transfer::G2p;
+use crate::cpu::CpuBackend;
+use crate::grid::{CellKind, Field2, GridSize};
+use crate::scene::{MethodName as Method, Scene};
+use crate::state::{Particles, State};
+use std::time::Instant;
+
+/// Stage names, in pipeline order; metrics carry one `ms_<stage>` column each.
+pub const STAGES: [&str; 11] = [
+    "build_level_set",
+    "classify_cells",
+    "advect_velocity",
+    "particles_to_grid",
+    "apply_forces",
+    "solve_pressure",
+    "project",
+    "extrapolate_velocity",
+    "grid_to_particles",
+    "advect_particles",
+    "measure",
+];
+
+/// Index of each stage in [`STAGES`].
+#[derive(Clone, Copy, Debug)]
+#[allow(missing_docs)]
+pub enum Stage {
+    BuildLevelSet = 0,
+    ClassifyCells,
+    AdvectVelocity,
+    ParticlesToGrid,
+    ApplyForces,
+    SolvePressure,
+    Project,
+    ExtrapolateVelocity,
+    GridToParticles,
+    AdvectParticles,
+    Measure,
+}
+
+/// Milliseconds spent per stage (a `Counters` struct instead of timing macros).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StageTimes(pub [f64; STAGES.len()]);
+
+impl StageTimes {
+    /// Total (ms).
+    pub fn total(&self) -> f64 {
+        self.0.iter().sum()
+    }
+}
+
+/// Settings of a run that are not part of the scene (or override it).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SimConfig {
+    /// Advection method.
+    pub method: Method,
+    /// FLIP fraction of the PIC/FLIP blend (only for `flip`).
+    pub flip_ratio: f32,
+    /// Frame length (s).
+    pub frame_dt: f64,
+    /// Cells the fastest particle or face may travel per substep.
+    pub cfl: f64,
+    /// Cap on substeps per frame (1 = the seed's one step per frame).
+    pub max_substeps: u32,
+    /// Pressure solver settings.
+    pub pressure: PressureParams,
+    /// Worker threads (results are identical for any count).
+    pub threads: usize,
+    /// Seed of the particle jitter.
+    pub seed: u64,
+}
+
+impl SimConfig {
+    /// The scene's own settings.
+    pub fn from_scene(scene: &Scene) -> Self {
+        SimConfig {
+            method: scene.method.name,
+            flip_ratio: scene.method.flip_ratio as f32,
+            frame_dt: scene.time.dt,
+            cfl: scene.time.cfl,
+            max_substeps: scene.time.max_substeps,
+            pressure: PressureParams::default(),
+            threads: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+            seed: scene.particles.seed,
+        }
+    }
+}
+
+/// One row of `metrics.csv`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FrameMetrics {
+    /// Frame number (0 = the initial state).
+    pub step: u64,
+    /// Simulated time (s).
+    pub time: f64,
+    /// Frame length (s).
+    pub dt: f64,
+    /// Substeps taken this frame.
+    pub substeps: u32,
+    /// Largest CFL number of a substep (cells per substep).
+    pub cfl: f64,
+    /// The reductions of this frame.
+    pub m: Measures,
+    /// Change of volume since frame 0 (%).
+    pub volume_change_pct: f64,
+    /// Largest pressure iteration count of the frame's substeps.
+    pub pressure_iterations: usize,
+    /// Largest relative residual of the frame's substeps.
+    pub pressure_residual: f64,
+    /// Whether every solve of the frame reached the tolerance.
+    pub pressure_converged: bool,
+    /// Particle count.
+    pub particles: usize,
+    /// Wall time of the frame (ms).
+    pub step_ms: f64,
+    /// Per-stage wall time of the frame (ms).
+    pub stages: StageTimes,
+}
+
+/// A running simulation.
+pub struct Simulation {
+    scene: Scene,
+    cfg: SimConfig,
+    backend: Box<dyn Backend>,
+    pool: rayon::ThreadPool,
+    grid: GridSize,
+    time: f64,
+    frame: u64,
+    volume0: f64,
+    measure_params: MeasureParams,
+}
+
+/// Why a simulation could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// The thread pool could not be built.
+    #[error("cannot start {threads} worker threads: {msg}")]
+    Threads {
+        /// Requested threads.
+        threads: usize,
+        /// The error.
+        msg: String,
+    },
+}
+
+/// splitmix64: a small, well-mixed hash used as the seeded jitter generator.
+fn splitmix(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Uniform in `[-0.5, 0.5)` from a key.
+fn jitter(seed: u64, key: u64) -> f32 {
+    (splitmix(seed ^ splitmix(key)) >> 40) as f32 / (1u64 << 24) as f32 - 0.5
+}
+
+/// The initial state of a scene: solids, and `per_cell` stratified, jittered particles in
+/// every liquid cell. The jitter is mirror-symmetric about the box's vertical centre line,
+/// so mirror-symmetric scenes start exactly symmetric.
+pub fn initial_state(scene: &Scene, method: Method, seed: u64) -> State {
+    let nx = scene.domain.cells_x;
+    let ny = scene.cells_y();
+    let dx = scene.dx() as f32;
+    let grid = GridSize { nx, ny, dx };
+    let mut st = State::empty(grid);
+    for (k, &s) in scene.solid_cells().iter().enumerate() {
+        st.solid.data[k] = s;
+        if s {
+            st.kinds.data[k] = CellKind::Solid;
+        }
+    }
+    let liquid = scene.liquid_cells();
+    let s = (scene.particles.per_cell as f64).sqrt().round() as usize;
+    let amp = scene.particles.jitter as f32;
+    let mut p = Particles::default();
+    for j in 0..ny {
+        for i in 0..nx {
+            if !liquid[j * nx + i] {
+                continue;
+            }
+            for b in 0..s {
+                for a in 0..s {
+                    // mirror: cell i ↔ nx-1-i, sub-column a ↔ s-1-a, x jitter negated
+                    let mirrored = 2 * i + 1 > nx;
+                    let (ci, ca, sign) = if mirrored { (nx - 1 - i, s - 1 - a, -1.0) } else { (i, a, 1.0) };
+                    let key = ((((j as u64) << 20 | ci as u64) << 8 | b as u64) << 8) | ca as u64;
+                    let jx = sign * amp * jitter(seed, key * 2);
+                    let jy = amp * jitter(seed, key * 2 + 1);
+                    p.x.push((i as f32 + (a as f32 + 0.5 + jx) / s as f32) * dx);
+                    p.y.push((j as f32 + (b as f32 + 0.5 + jy) / s as f32) * dx);
+                }
+            }
+        }
+    }
+    let n = p.len();
+    if method != Method::Sl {
+        p.vx = vec![0.0; n];
+        p.vy = vec![0.0; n];
+    }
+    if method == Method::Apic {
+        p.c = [vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+    }
+    st.particles = p;
+    st
+}
+
+impl Simulation {
+    /// Builds the initial state of `scene` on the CPU backend and measures frame 0.
+    pub fn new(scene: &Scene, cfg: SimConfig) -> Result<Simulation, SimError> {
+        let st = initial_state(scene, cfg.method, cfg.seed);
+        Self::from_state(scene, cfg, st)
+    }
+
+    /// Starts from a given state (tests, cross-checks).
+    pub fn from_state(scene: &Scene, cfg: SimConfig, st: State) -> Result<Simulation, SimError> {
+        let threads = cfg.threads.max(1);
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|e| SimError::Threads { threads, msg: e.to_string() })?;
+        let grid = st.grid;
+        let liquid_cells = scene.liquid_cells().iter().filter(|&&l| l).count();
+        let n = st.particles.len().max(1);
+        let rho = scene.physics.density;
+        let measure_params = MeasureParams {
+            rho,
+            gravity: scene.physics.gravity,
+            particle_mass: rho * liquid_cells as f64 * (grid.dx as f64).powi(2) / n as f64,
+        };
+        let backend: Box<dyn Backend> = pool.install(|| Box::new(CpuBackend::new(&st, threads)) as Box<dyn Backend>);
+        let mut sim = Simulation {
+            scene: scene.clone(),
+            cfg,
+            backend,
+            pool,
+            grid,
+            time: st.time,
+            frame: 0,
+            volume0: 0.0,
+            measure_params,
+        };
+        let band = sim.band_for(sim.cfg.cfl);
+        sim.pool.install(|| {
+            sim.backend.build_level_set(band);
+            sim.backend.classify_cells();
+        });
+        Ok(sim)
+    }
+
+    /// Extrapolation layers for a substep CFL number: enough for the fastest particle's
+    /// stencil to stay in known velocities (CFL + 2), at least 3.
+    pub fn layers_for(cfl: f64) -> usize {
+        (cfl.ceil() as usize + 2).clamp(3, 64)
+    }
+
+    fn band_for(&self, cfl: f64) -> usize {
+        Self::layers_for(cfl) + 2
+    }
+
+    /// The run's settings.
+    pub fn config(&self) -> &SimConfig {
+        &self.cfg
+    }
+    /// The scene.
+    pub fn scene(&self) -> &Scene {
+        &self.scene
+    }
+    /// Grid dimensions.
+    pub fn grid(&self) -> GridSize {
+        self.grid
+    }
+    /// Simulated time (s).
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+    /// Frames done.
+    pub fn frame(&self) -> u64 {
+        self.frame
+    }
+    /// Backend name.
+    pub fn backend_name(&self) -> String {
+        self.backend.name()
+    }
+    /// A host copy of the state.
+    pub fn state(&self) -> State {
+        self.backend.download()
+    }
+
+    /// Measures the current state as frame `self.frame` (used for frame 0).
+    pub fn measure_now(&mut self) -> FrameMetrics {
+        let mp = self.measure_params;
+        let t0 = Instant::now();
+        let m = self.pool.install(|| self.backend.measure(&mp));
+        if self.frame == 0 {
+            self.volume0 = m.volume;
+        }
+        let mut stages = StageTimes::default();
+        stages.0[Stage::Measure as usize] = t0.elapsed().as_secs_f64() * 1e3;
+        FrameMetrics {
+            step: self.frame,
+            time: self.time,
+            dt: self.cfg.frame_dt,
+            substeps: 0,
+            cfl: 0.0,
+            m,
+            volume_change_pct: self.volume_change_pct(m.volume),
+            pressure_iterations: 0,
+            pressure_residual: 0.0,
+            pressure_converged: true,
+            particles: self.backend.particle_count(),
+            step_ms: 0.0,
+            stages,
+        }
+    }
+
+    fn volume_change_pct(&self, v: f64) -> f64 {
+        if self.volume0 > 0.0 {
+            100.0 * (v - self.volume0) / self.volume0
+        } else {
+            0.0
+        }
+    }
+
+    /// Substeps for the next frame and their CFL number: `ceil(dt·v/(cfl·dx))`, capped.
+    /// `v` is the fastest particle/face plus what the acceleration adds over the frame.
+    fn plan_substeps(&self) -> (u32, f64) {
+        let dt = self.cfg.frame_dt;
+        let a = self.scene.acceleration_at(self.time);
+        let amag = (a[0] * a[0] + a[1] * a[1]).sqrt();
+        let v = self.backend.max_speed() as f64 + amag * dt;
+        let cells = dt * v / self.grid.dx as f64;
+        let n = ((cells / self.cfg.cfl).ceil() as u64).clamp(1, self.cfg.max_substeps.max(1) as u64) as u32;
+        (n, cells / n as f64)
+    }
+
+    /// Advances one frame (`frame_dt`), substepping by CFL, and measures it.
+    pub fn step_frame(&mut self) -> FrameMetrics {
+        let t_frame = Instant::now();
+        let (n, cfl) = self.plan_substeps();
+        let sub_dt = self.cfg.frame_dt / n as f64;
+        let layers = Self::layers_for(cfl);
+        let band = layers + 2;
+        let mut times = StageTimes::default();
+        let mut worst = SolveStats { converged: true, ..Default::default() };
+        for _ in 0..n {
+            let st = self.substep(sub_dt, layers, band, &mut times);
+            worst.iterations = worst.iterations.max(st.iterations);
+            worst.residual = worst.residual.max(st.residual);
+            worst.converged &= st.converged;
+        }
+        self.frame += 1;
+        let mp = self.measure_params;
+        let t0 = Instant::now();
+        let m = self.pool.install(|| self.backend.measure(&mp));
+        times.0[Stage::Measure as usize] += t0.elapsed().as_secs_f64() * 1e3;
+        if !worst.converged {
+            eprintln!(
+                "warning: frame {}: pressure solve stopped at its iteration cap ({} iterations, relative residual {:.2e} > {:.0e})",
+                self.frame, worst.iterations, worst.residual, self.cfg.pressure.tolerance
+            );
+        }
+        FrameMetrics {
+            step: self.frame,
+            time: self.time,
+            dt: self.cfg.frame_dt,
+            substeps: n,
+            cfl,
+            m,
+            volume_change_pct: self.volume_change_pct(m.volume),
+            pressure_iterations: worst.iterations,
+            pressure_residual: worst.residual,
+            pressure_converged: worst.converged,
+            particles: self.backend.particle_count(),
+            step_ms: t_frame.elapsed().as_secs_f64() * 1e3,
+            stages: times,
+        }
+    }
+
+    /// One substep of `dt` (s): the stage sequence of the module docs.
+    fn substep(&mut self, dt: f64, layers: usize, band: usize, times: &mut StageTimes) -> SolveStats {
+        let cfg = self.cfg.clone();
+        let a = self.scene.acceleration_at(self.time + 0.5 * dt);
+        let accel = [a[0] as f32, a[1] as f32];
+        let rho = self.scene.physics.density as f32;
+        let dtf = dt as f32;
+        let be = &mut self.backend;
+        let mut timed = |stage: Stage, f: &mut dyn FnMut(&mut Box<dyn Backend>)| {
+            let t0 = Instant::now();
+            f(be);
+            times.0[stage as usize] += t0.elapsed().as_secs_f64() * 1e3;
+        };
+        let mut stats = SolveStats::default();
+        self.pool.install(|| {
+            timed(Stage::BuildLevelSet, &mut |b| b.build_level_set(band));
+            timed(Stage::ClassifyCells, &mut |b| b.classify_cells());
+            match cfg.method {
+                Method::Sl => timed(Stage::AdvectVelocity, &mut |b| b.advect_velocity(dtf)),
+                m => timed(Stage::ParticlesToGrid, &mut |b| {
+                    b.particles_to_grid(m == Method::Apic);
+                    b.extrapolate_velocity(layers);
+                    if m == Method::Flip {
+                        b.save_old_velocity();
+                    }
+                }),
+            }
+            timed(Stage::ApplyForces, &mut |b| b.apply_forces(accel, dtf));
+            timed(Stage::SolvePressure, &mut |b| stats = b.solve_pressure(dtf, rho, &cfg.pressure));
+            timed(Stage::Project, &mut |b| b.project(dtf, rho));
+            timed(Stage::ExtrapolateVelocity, &mut |b| b.extrapolate_velocity(layers));
+            let mode = match cfg.method {
+                Method::Sl => None,
+                Method::Pic => Some(G2p::Blend(0.0)),
+                Method::Flip => Some(G2p::Blend(cfg.flip_ratio)),
+                Method::Apic => Some(G2p::Apic),
+            };
+            if let Some(mode) = mode {
+                timed(Stage::GridToParticles, &mut |b| b.grid_to_particles(mode));
+            }
+            timed(Stage::AdvectParticles, &mut |b| b.advect_particles(dtf));
+        });
+        self.time += dt;
+        stats
+    }
+
+    /// A cell-centred speed field (m/s) of the current state, for drawing.
+    pub fn speed_field(state: &State) -> Field2<f32> {
+        let g = state.grid;
+        let mut f = Field2::new(g.nx, g.ny, 0.0);
+        for j in 0..g.ny {
+            for i in 0..g.nx {
+                f.set(i, j, crate::cpu::measure::centre_speed(&state.vel, i, j));
+            }
+        }
+        f
+    }
+}
