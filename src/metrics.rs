@@ -93,7 +93,10 @@ impl CsvWriter {
         let mut out = BufWriter::new(File::create(path)?);
         writeln!(out, "{}", header())?;
         out.flush()?;
-        Ok(CsvWriter { out, path: path.to_path_buf() })
+        Ok(CsvWriter {
+            out,
+            path: path.to_path_buf(),
+        })
     }
     /// Appends and flushes one row.
     pub fn write(&mut self, f: &FrameMetrics, wall_ms_total: f64) -> std::io::Result<()> {
@@ -220,7 +223,12 @@ impl Summary {
         self.median_ms_per_stage = STAGES
             .iter()
             .enumerate()
-            .map(|(k, s)| (s.to_string(), median(&steps.iter().map(|f| f.stages.0[k]).collect::<Vec<_>>())))
+            .map(|(k, s)| {
+                (
+                    s.to_string(),
+                    median(&steps.iter().map(|f| f.stages.0[k]).collect::<Vec<_>>()),
+                )
+            })
             .collect();
         let n = steps.len().max(1) as f64;
         self.mean_substeps = steps.iter().map(|f| f.substeps as f64).sum::<f64>() / n;

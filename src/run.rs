@@ -1,1 +1,284 @@
-pub fn _x(){}
+//! A headless run: steps a [`Simulation`] and writes everything a user looks at afterwards —
+//! `metrics.csv` (flushed per frame), `summary.json`, PNG frames, an animated GIF and,
+//! optionally, the raw fields as `.npy`.
+
+use crate::metrics::{CsvWriter, Summary};
+use crate::render::{self, FrameView, GifWriter, RenderOptions};
+use crate::sim::{FrameMetrics, Simulation};
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+/// What to write and how long to run.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    /// Output directory (created if missing).
+    pub out_dir: PathBuf,
+    /// Frames to simulate after frame 0.
+    pub frames: u64,
+    /// Write a PNG (and GIF frame) every `frames_every` frames; 0 disables images.
+    pub frames_every: u64,
+    /// Write `phi`, `u`, `v`, `p` and particles as `.npy` for every image frame.
+    pub save_fields: bool,
+    /// Draw particles in the PNG frames.
+    pub draw_particles: bool,
+    /// Show a progress bar / progress lines on stderr.
+    pub progress: bool,
+}
+
+/// Why a run could not write its output.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// A file or directory could not be written.
+    #[error("cannot write {path}: {msg}")]
+    Output {
+        /// The path.
+        path: PathBuf,
+        /// The error.
+        msg: String,
+    },
+}
+
+fn out_err(path: &Path, e: impl std::fmt::Display) -> RunError {
+    RunError::Output {
+        path: path.to_path_buf(),
+        msg: e.to_string(),
+    }
+}
+
+/// Creates `dir` and checks that a file can be written in it.
+pub fn prepare_out_dir(dir: &Path) -> Result<(), RunError> {
+    std::fs::create_dir_all(dir).map_err(|e| out_err(dir, e))?;
+    let probe = dir.join(".wavetank-write-test");
+    std::fs::write(&probe, b"ok").map_err(|e| out_err(dir, e))?;
+    let _ = std::fs::remove_file(probe);
+    Ok(())
+}
+
+/// What a finished (or interrupted) run produced.
+#[derive(Clone, Debug)]
+pub struct RunReport {
+    /// The summary also written to `summary.json`.
+    pub summary: Summary,
+    /// Every frame's metrics (frame 0 first).
+    pub frames: Vec<FrameMetrics>,
+}
+
+/// Frame images and fields.
+struct FrameOutput {
+    frames_dir: PathBuf,
+    fields_dir: Option<PathBuf>,
+    gif: Option<GifWriter>,
+    gif_path: PathBuf,
+    written: usize,
+    colour_max: f32,
+}
+
+impl FrameOutput {
+    fn write(
+        &mut self,
+        sim: &Simulation,
+        label: &str,
+        draw_particles: bool,
+    ) -> Result<(), RunError> {
+        let st = sim.state();
+        let g = st.grid;
+        let speed = Simulation::speed_field(&st);
+        let particles =
+            draw_particles.then_some((st.particles.x.as_slice(), st.particles.y.as_slice()));
+        let view = FrameView {
+            nx: g.nx,
+            ny: g.ny,
+            dx: g.dx,
+            phi: &st.phi.data,
+            speed: &speed.data,
+            solid: &st.solid.data,
+            particles,
+            max_speed_for_colour: self.colour_max,
+            label: Some(label),
+        };
+        let img = render::try_render_frame(&view, &RenderOptions::default())
+            .map_err(|e| out_err(&self.frames_dir, e))?;
+        let path = self
+            .frames_dir
+            .join(format!("frame_{:05}.png", sim.frame()));
+        render::save_png(&img, &path).map_err(|e| out_err(&path, e))?;
+        if let Some(gif) = &mut self.gif {
+            gif.add_frame(&img)
+                .map_err(|e| out_err(&self.gif_path, e))?;
+        }
+        if let Some(dir) = &self.fields_dir {
+            let f = sim.frame();
+            let npy =
+                |name: &str, data: &[f32], rows: usize, cols: usize| -> Result<(), RunError> {
+                    let p = dir.join(format!("{name}_{f:05}.npy"));
+                    render::write_npy_f32_2d(&p, data, rows, cols).map_err(|e| out_err(&p, e))
+                };
+            npy("phi", &st.phi.data, g.ny, g.nx)?;
+            npy("u", &st.vel.u.data, g.ny, g.nx + 1)?;
+            npy("v", &st.vel.v.data, g.ny + 1, g.nx)?;
+            npy("p", &st.pressure.data, g.ny, g.nx)?;
+            let pa = &st.particles;
+            let cols = if pa.has_velocity() { 4 } else { 2 };
+            let mut rows = Vec::with_capacity(pa.len() * cols);
+            for k in 0..pa.len() {
+                rows.push(pa.x[k]);
+                rows.push(pa.y[k]);
+                if cols == 4 {
+                    rows.push(pa.vx[k]);
+                    rows.push(pa.vy[k]);
+                }
+            }
+            npy("particles", &rows, pa.len(), cols)?;
+        }
+        self.written += 1;
+        Ok(())
+    }
+}
+
+/// Runs `opts.frames` frames of `sim`, writing into `opts.out_dir`. Stops early (and still
+/// writes everything, with `interrupted = true`) when `interrupt` becomes true.
+pub fn run(
+    sim: &mut Simulation,
+    opts: &RunOptions,
+    interrupt: &AtomicBool,
+) -> Result<RunReport, RunError> {
+    let start = Instant::now();
+    prepare_out_dir(&opts.out_dir)?;
+    let csv_path = opts.out_dir.join("metrics.csv");
+    let mut csv = CsvWriter::create(&csv_path).map_err(|e| out_err(&csv_path, e))?;
+    let mut files = vec!["metrics.csv".to_string(), "summary.json".to_string()];
+    let mut images = if opts.frames_every > 0 {
+        let frames_dir = opts.out_dir.join("frames");
+        std::fs::create_dir_all(&frames_dir).map_err(|e| out_err(&frames_dir, e))?;
+        let fields_dir = if opts.save_fields {
+            let d = opts.out_dir.join("fields");
+            std::fs::create_dir_all(&d).map_err(|e| out_err(&d, e))?;
+            files.push("fields/".into());
+            Some(d)
+        } else {
+            None
+        };
+        let gif_path = opts.out_dir.join("run.gif");
+        let delay = (sim.config().frame_dt * opts.frames_every as f64 * 1000.0)
+            .round()
+            .max(20.0) as u32;
+        let gif = GifWriter::create(&gif_path, delay, 512).map_err(|e| out_err(&gif_path, e))?;
+        files.push("frames/".into());
+        files.push("run.gif".into());
+        // colour scale: the speed a fall through the box would reach
+        let a = sim.scene().physics.gravity;
+        let h = sim.grid().height() as f64;
+        let colour_max = (2.0 * (a[0].hypot(a[1])) * h).sqrt().max(0.5) as f32;
+        Some(FrameOutput {
+            frames_dir,
+            fields_dir,
+            gif: Some(gif),
+            gif_path,
+            written: 0,
+            colour_max,
+        })
+    } else {
+        None
+    };
+    let label = |sim: &Simulation| format!("t = {:.2} s  {}", sim.time(), sim.config().method);
+    let cfg = sim.config().clone();
+    let mut summary = Summary {
+        scene: sim.scene().name.clone(),
+        scene_toml: sim.scene().to_toml_string(),
+        method: cfg.method.to_string(),
+        flip_ratio: cfg.flip_ratio as f64,
+        backend: sim.backend_name(),
+        threads: cfg.threads,
+        grid: [sim.grid().nx, sim.grid().ny],
+        dx: sim.grid().dx as f64,
+        dt: cfg.frame_dt,
+        cfl: cfg.cfl,
+        max_substeps: cfg.max_substeps,
+        pressure_tolerance: cfg.pressure.tolerance,
+        seed: cfg.seed,
+        ..Default::default()
+    };
+    let mut frames = Vec::with_capacity(opts.frames as usize + 1);
+    let f0 = sim.measure_now();
+    csv.write(&f0, 0.0).map_err(|e| out_err(&csv_path, e))?;
+    summary.add(&f0);
+    frames.push(f0);
+    if let Some(img) = &mut images {
+        img.write(sim, &label(sim), opts.draw_particles)?;
+    }
+    let bar = progress_bar(opts);
+    let mut interrupted = false;
+    for k in 1..=opts.frames {
+        if interrupt.load(Ordering::SeqCst) {
+            interrupted = true;
+            break;
+        }
+        let f = sim.step_frame();
+        csv.write(&f, start.elapsed().as_secs_f64() * 1e3)
+            .map_err(|e| out_err(&csv_path, e))?;
+        summary.add(&f);
+        if let Some(img) = &mut images {
+            if k % opts.frames_every == 0 || k == opts.frames {
+                img.write(sim, &label(sim), opts.draw_particles)?;
+            }
+        }
+        report_progress(&bar, opts, k, &f);
+        frames.push(f);
+    }
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    if let Some(mut img) = images.take() {
+        if let Some(gif) = img.gif.take() {
+            gif.finish().map_err(|e| out_err(&img.gif_path, e))?;
+        }
+    }
+    summary.interrupted = interrupted;
+    summary.wall_time_s = start.elapsed().as_secs_f64();
+    summary.set_timings(&frames);
+    summary.files = files;
+    let sum_path = opts.out_dir.join("summary.json");
+    summary
+        .write(&sum_path)
+        .map_err(|e| out_err(&sum_path, e))?;
+    Ok(RunReport { summary, frames })
+}
+
+fn progress_bar(opts: &RunOptions) -> Option<indicatif::ProgressBar> {
+    if !opts.progress || !std::io::stderr().is_terminal() {
+        return None;
+    }
+    let b = indicatif::ProgressBar::new(opts.frames);
+    b.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames  {msg}  eta {eta}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    Some(b)
+}
+
+fn report_progress(
+    bar: &Option<indicatif::ProgressBar>,
+    opts: &RunOptions,
+    k: u64,
+    f: &FrameMetrics,
+) {
+    let msg = format!(
+        "t = {:.2} s  volume {:+.2} %  {:.1} ms/frame  {} substeps",
+        f.time, f.volume_change_pct, f.step_ms, f.substeps
+    );
+    match bar {
+        Some(b) => {
+            b.set_position(k);
+            b.set_message(msg);
+        }
+        None if opts.progress => {
+            let every = (opts.frames / 10).max(1);
+            if k % every == 0 || k == opts.frames {
+                eprintln!("frame {k}/{}: {msg}", opts.frames);
+            }
+        }
+        None => {}
+    }
+}

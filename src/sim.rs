@@ -68,6 +68,10 @@ impl StageTimes {
     }
 }
 
+/// Default gain of the particle-density correction (fraction of a cell's excess particle
+/// density removed per substep); see [`PressureParams::density_correction`].
+pub const DEFAULT_DENSITY_CORRECTION: f64 = 0.1;
+
 /// Settings of a run that are not part of the scene (or override it).
 #[derive(Clone, Debug, PartialEq)]
 pub struct SimConfig {
@@ -98,8 +102,14 @@ impl SimConfig {
             frame_dt: scene.time.dt,
             cfl: scene.time.cfl,
             max_substeps: scene.time.max_substeps,
-            pressure: PressureParams::default(),
-            threads: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+            pressure: PressureParams {
+                density_correction: DEFAULT_DENSITY_CORRECTION,
+                particles_per_cell: scene.particles.per_cell as f64,
+                ..PressureParams::default()
+            },
+            threads: std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1),
             seed: scene.particles.seed,
         }
     }
@@ -147,6 +157,8 @@ pub struct Simulation {
     frame: u64,
     volume0: f64,
     measure_params: MeasureParams,
+    /// Whether phi and the cell kinds match the particles (no substep since the last build).
+    level_set_fresh: bool,
 }
 
 /// Why a simulation could not start.
@@ -203,7 +215,11 @@ pub fn initial_state(scene: &Scene, method: Method, seed: u64) -> State {
                 for a in 0..s {
                     // mirror: cell i ↔ nx-1-i, sub-column a ↔ s-1-a, x jitter negated
                     let mirrored = 2 * i + 1 > nx;
-                    let (ci, ca, sign) = if mirrored { (nx - 1 - i, s - 1 - a, -1.0) } else { (i, a, 1.0) };
+                    let (ci, ca, sign) = if mirrored {
+                        (nx - 1 - i, s - 1 - a, -1.0)
+                    } else {
+                        (i, a, 1.0)
+                    };
                     let key = ((((j as u64) << 20 | ci as u64) << 8 | b as u64) << 8) | ca as u64;
                     let jx = sign * amp * jitter(seed, key * 2);
                     let jy = amp * jitter(seed, key * 2 + 1);
@@ -238,7 +254,10 @@ impl Simulation {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
-            .map_err(|e| SimError::Threads { threads, msg: e.to_string() })?;
+            .map_err(|e| SimError::Threads {
+                threads,
+                msg: e.to_string(),
+            })?;
         let grid = st.grid;
         let liquid_cells = scene.liquid_cells().iter().filter(|&&l| l).count();
         let n = st.particles.len().max(1);
@@ -248,7 +267,8 @@ impl Simulation {
             gravity: scene.physics.gravity,
             particle_mass: rho * liquid_cells as f64 * (grid.dx as f64).powi(2) / n as f64,
         };
-        let backend: Box<dyn Backend> = pool.install(|| Box::new(CpuBackend::new(&st, threads)) as Box<dyn Backend>);
+        let backend: Box<dyn Backend> =
+            pool.install(|| Box::new(CpuBackend::new(&st, threads)) as Box<dyn Backend>);
         let mut sim = Simulation {
             scene: scene.clone(),
             cfg,
@@ -259,6 +279,7 @@ impl Simulation {
             frame: 0,
             volume0: 0.0,
             measure_params,
+            level_set_fresh: true,
         };
         let band = sim.band_for(sim.cfg.cfl);
         sim.pool.install(|| {
@@ -350,7 +371,8 @@ impl Simulation {
         let amag = (a[0] * a[0] + a[1] * a[1]).sqrt();
         let v = self.backend.max_speed() as f64 + amag * dt;
         let cells = dt * v / self.grid.dx as f64;
-        let n = ((cells / self.cfg.cfl).ceil() as u64).clamp(1, self.cfg.max_substeps.max(1) as u64) as u32;
+        let n = ((cells / self.cfg.cfl).ceil() as u64).clamp(1, self.cfg.max_substeps.max(1) as u64)
+            as u32;
         (n, cells / n as f64)
     }
 
@@ -362,7 +384,10 @@ impl Simulation {
         let layers = Self::layers_for(cfl);
         let band = layers + 2;
         let mut times = StageTimes::default();
-        let mut worst = SolveStats { converged: true, ..Default::default() };
+        let mut worst = SolveStats {
+            converged: true,
+            ..Default::default()
+        };
         for _ in 0..n {
             let st = self.substep(sub_dt, layers, band, &mut times);
             worst.iterations = worst.iterations.max(st.iterations);
@@ -370,6 +395,15 @@ impl Simulation {
             worst.converged &= st.converged;
         }
         self.frame += 1;
+        // bring phi and the kinds up to the particles' new positions, so the frame's
+        // volume and energies describe one instant (the next substep reuses them)
+        let t0 = Instant::now();
+        self.pool.install(|| {
+            self.backend.build_level_set(band);
+            self.backend.classify_cells();
+        });
+        self.level_set_fresh = true;
+        times.0[Stage::BuildLevelSet as usize] += t0.elapsed().as_secs_f64() * 1e3;
         let mp = self.measure_params;
         let t0 = Instant::now();
         let m = self.pool.install(|| self.backend.measure(&mp));
@@ -398,8 +432,15 @@ impl Simulation {
     }
 
     /// One substep of `dt` (s): the stage sequence of the module docs.
-    fn substep(&mut self, dt: f64, layers: usize, band: usize, times: &mut StageTimes) -> SolveStats {
+    fn substep(
+        &mut self,
+        dt: f64,
+        layers: usize,
+        band: usize,
+        times: &mut StageTimes,
+    ) -> SolveStats {
         let cfg = self.cfg.clone();
+        let fresh = std::mem::replace(&mut self.level_set_fresh, false);
         let a = self.scene.acceleration_at(self.time + 0.5 * dt);
         let accel = [a[0] as f32, a[1] as f32];
         let rho = self.scene.physics.density as f32;
@@ -412,8 +453,10 @@ impl Simulation {
         };
         let mut stats = SolveStats::default();
         self.pool.install(|| {
-            timed(Stage::BuildLevelSet, &mut |b| b.build_level_set(band));
-            timed(Stage::ClassifyCells, &mut |b| b.classify_cells());
+            if !fresh {
+                timed(Stage::BuildLevelSet, &mut |b| b.build_level_set(band));
+                timed(Stage::ClassifyCells, &mut |b| b.classify_cells());
+            }
             match cfg.method {
                 Method::Sl => timed(Stage::AdvectVelocity, &mut |b| b.advect_velocity(dtf)),
                 m => timed(Stage::ParticlesToGrid, &mut |b| {
@@ -425,9 +468,13 @@ impl Simulation {
                 }),
             }
             timed(Stage::ApplyForces, &mut |b| b.apply_forces(accel, dtf));
-            timed(Stage::SolvePressure, &mut |b| stats = b.solve_pressure(dtf, rho, &cfg.pressure));
+            timed(Stage::SolvePressure, &mut |b| {
+                stats = b.solve_pressure(dtf, rho, &cfg.pressure)
+            });
             timed(Stage::Project, &mut |b| b.project(dtf, rho));
-            timed(Stage::ExtrapolateVelocity, &mut |b| b.extrapolate_velocity(layers));
+            timed(Stage::ExtrapolateVelocity, &mut |b| {
+                b.extrapolate_velocity(layers)
+            });
             let mode = match cfg.method {
                 Method::Sl => None,
                 Method::Pic => Some(G2p::Blend(0.0)),

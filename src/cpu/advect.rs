@@ -91,7 +91,11 @@ mod tests {
 
     #[test]
     fn rk3_under_uniform_flow_moves_exactly_u_dt() {
-        let g = GridSize { nx: 16, ny: 16, dx: 0.1 };
+        let g = GridSize {
+            nx: 16,
+            ny: 16,
+            dx: 0.1,
+        };
         let vel = uniform(&g, 0.3, -0.2);
         let (x, y) = trace_forward(&vel, 10.0, 0.5, 0.8, 0.9);
         assert!((x - (0.8 + 0.15)).abs() < 1e-6 && (y - (0.9 - 0.1)).abs() < 1e-6);
@@ -103,7 +107,11 @@ mod tests {
     /// the thread count: the out-of-place update makes every face independent.
     #[test]
     fn sl_advection_is_independent_of_order_and_threads() {
-        let g = GridSize { nx: 24, ny: 20, dx: 0.05 };
+        let g = GridSize {
+            nx: 24,
+            ny: 20,
+            dx: 0.05,
+        };
         let mut src = MacVel::zeros(&g);
         for j in 0..g.ny {
             for i in 0..=g.nx {
@@ -120,7 +128,10 @@ mod tests {
         let wu = (0, g.nx + 1, 0, g.ny);
         let wv = (0, g.nx, 0, g.ny + 1);
         let run = |threads: usize| {
-            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
             let mut dst = MacVel::zeros(&g);
             pool.install(|| advect_velocity(&src, &mut dst, &mu, &mv, g.dx, 0.04, wu, wv));
             dst

@@ -53,7 +53,10 @@ pub fn bilinear_stencil(w: usize, h: usize, s: Stagger, inv_dx: f32, x: f32, y: 
 pub fn sample_bilinear(f: &Field2<f32>, s: Stagger, inv_dx: f32, x: f32, y: f32) -> f32 {
     let st = bilinear_stencil(f.w, f.h, s, inv_dx, x, y);
     let d = &f.data;
-    st.w[0] * d[st.idx[0]] + st.w[1] * d[st.idx[1]] + st.w[2] * d[st.idx[2]] + st.w[3] * d[st.idx[3]]
+    st.w[0] * d[st.idx[0]]
+        + st.w[1] * d[st.idx[1]]
+        + st.w[2] * d[st.idx[2]]
+        + st.w[3] * d[st.idx[3]]
 }
 
 /// Bilinear sample and its spatial gradient (per metre) at `(x, y)`: the APIC affine

@@ -28,14 +28,19 @@ pub struct LevelSetParams {
 impl Default for LevelSetParams {
     fn default() -> Self {
         LevelSetParams {
-            kernel_radius: 1.0,
-            particle_radius: 0.3,
+            kernel_radius: 1.5,
+            particle_radius: 0.5,
         }
     }
 }
 
 /// Zhu–Bridson estimate at every cell centre of `region`; cells with no particle within
 /// `R` get `R − r` (a lower bound on their distance). Cells outside `region` are not written.
+///
+/// Particles within `R` of a box wall also count with their mirror image across it, so the
+/// weighted mean `x̄` of a cell beside a wall is not pulled away from the wall. Without the
+/// ghosts, wall and corner cells full of particles read as air (p = 0), become pressure
+/// sinks, and particles pile up there (the seed's corner collapse, its §3.2).
 pub fn phi_from_particles(
     g: &GridSize,
     p: &Particles,
@@ -50,6 +55,7 @@ pub fn phi_from_particles(
     let r = params.particle_radius * dx;
     let reach = params.kernel_radius.ceil() as isize;
     let nx = g.nx;
+    let (width, height) = (g.width(), g.height());
     let (i0, i1) = (region.i0, region.i1);
     phi.data[region.j0 * nx..region.j1 * nx]
         .par_chunks_mut(nx)
@@ -57,20 +63,41 @@ pub fn phi_from_particles(
         .for_each(|(jr, row)| {
             let j = (region.j0 + jr) as isize;
             let cy = (j as f32 + 0.5) * dx;
+            // mirror planes of the box walls within the kernel (ghost particles)
+            let my: &[Option<f32>] = if cy < rk {
+                &[None, Some(0.0)]
+            } else if cy > height - rk {
+                &[None, Some(height)]
+            } else {
+                &[None]
+            };
             for (i, out) in row.iter_mut().enumerate().take(i1).skip(i0) {
                 let cx = (i as f32 + 0.5) * dx;
+                let mx: &[Option<f32>] = if cx < rk {
+                    &[None, Some(0.0)]
+                } else if cx > width - rk {
+                    &[None, Some(width)]
+                } else {
+                    &[None]
+                };
                 let (mut sw, mut sx, mut sy) = (0.0f32, 0.0f32, 0.0f32);
                 for jj in (j - reach)..=(j + reach) {
                     let range = bins.row_range(i as isize - reach, i as isize + reach, jj);
                     for k in range {
-                        let (ddx, ddy) = (p.x[k] - cx, p.y[k] - cy);
-                        let s2 = (ddx * ddx + ddy * ddy) * inv_r2;
-                        if s2 < 1.0 {
-                            let t = 1.0 - s2;
-                            let w = t * t * t;
-                            sw += w;
-                            sx += w * p.x[k];
-                            sy += w * p.y[k];
+                        for ox in mx {
+                            for oy in my {
+                                let px = ox.map_or(p.x[k], |w| 2.0 * w - p.x[k]);
+                                let py = oy.map_or(p.y[k], |h| 2.0 * h - p.y[k]);
+                                let (ddx, ddy) = (px - cx, py - cy);
+                                let s2 = (ddx * ddx + ddy * ddy) * inv_r2;
+                                if s2 < 1.0 {
+                                    let t = 1.0 - s2;
+                                    let w = t * t * t;
+                                    sw += w;
+                                    sx += w * px;
+                                    sy += w * py;
+                                }
+                            }
                         }
                     }
                 }

@@ -109,16 +109,18 @@ pub fn centre_speed(vel: &MacVel, i: usize, j: usize) -> f32 {
     (uc * uc + vc * vc).sqrt()
 }
 
-/// Grid quantities over liquid cells: (mean speed, max speed, max |div u|, mean pressure,
-/// liquid cell count).
+/// Grid quantities over liquid cells: (mean speed, max speed, max |∇·u − target|, mean
+/// pressure, liquid cell count). `target` is the divergence the projection aimed for.
 pub fn liquid_stats(
     g: &GridSize,
     kinds: &Field2<CellKind>,
     vel: &MacVel,
     pressure: &Field2<f32>,
+    target: &Field2<f32>,
     region: Region,
 ) -> (f64, f64, f64, f64, usize) {
-    let (mut sum_s, mut max_s, mut max_d, mut sum_p, mut n) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0usize);
+    let (mut sum_s, mut max_s, mut max_d, mut sum_p, mut n) =
+        (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0usize);
     let inv_dx = 1.0 / g.dx as f64;
     for j in region.j0..region.j1 {
         for i in region.i0..region.i1 {
@@ -126,9 +128,11 @@ pub fn liquid_stats(
                 continue;
             }
             let s = centre_speed(vel, i, j) as f64;
-            let div = (vel.u.at(i + 1, j) as f64 - vel.u.at(i, j) as f64 + vel.v.at(i, j + 1) as f64
+            let div = (vel.u.at(i + 1, j) as f64 - vel.u.at(i, j) as f64
+                + vel.v.at(i, j + 1) as f64
                 - vel.v.at(i, j) as f64)
-                * inv_dx;
+                * inv_dx
+                - target.at(i, j) as f64;
             sum_s += s;
             max_s = max_s.max(s);
             max_d = max_d.max(div.abs());
@@ -146,7 +150,11 @@ mod tests {
 
     #[test]
     fn planar_interfaces_give_exact_areas() {
-        let g = GridSize { nx: 20, ny: 20, dx: 0.1 };
+        let g = GridSize {
+            nx: 20,
+            ny: 20,
+            dx: 0.1,
+        };
         let mut phi = Field2::new(g.nx, g.ny, 0.0);
         // a 30° line: liquid below y = 0.7 + 0.3·x·tan(30°)... as a signed distance
         let (nxv, nyv) = (-(30f32.to_radians().sin()), 30f32.to_radians().cos());
@@ -157,7 +165,12 @@ mod tests {
             }
         }
         // interior cells (away from the border corners) integrate exactly
-        let region = Region { i0: 1, i1: 19, j0: 1, j1: 19 };
+        let region = Region {
+            i0: 1,
+            i1: 19,
+            j0: 1,
+            j1: 19,
+        };
         let f = liquid_fractions(&g, &phi, region);
         let area: f64 = f.iter().sum::<f64>() * 0.01;
         // exact area below the line over x in [0.1, 1.9], y in [0.1, 1.9]
@@ -176,7 +189,11 @@ mod tests {
 
     #[test]
     fn probes_find_the_surface() {
-        let g = GridSize { nx: 10, ny: 10, dx: 0.1 };
+        let g = GridSize {
+            nx: 10,
+            ny: 10,
+            dx: 0.1,
+        };
         let mut phi = Field2::new(g.nx, g.ny, 0.0);
         for j in 0..g.ny {
             for i in 0..g.nx {

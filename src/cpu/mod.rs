@@ -24,6 +24,11 @@ use level_set::LevelSetParams;
 use pressure::{Poisson, PressureParams, SolveStats};
 use transfer::{G2p, FIXED, UNKNOWN};
 
+/// Excess particle density (relative) tolerated before the density correction acts: only
+/// neighbourhoods more than 50 % over the nominal count are spread out, so the counting
+/// noise of a calm flow does not inflate it.
+pub const DENSITY_DEADBAND: f64 = 0.5;
+
 /// Face window `(i0, i1, j0, j1)` of the u faces of a cell region.
 fn u_window(g: &GridSize, r: Region) -> (usize, usize, usize, usize) {
     (r.i0, (r.i1 + 1).min(g.nx + 1), r.j0, r.j1)
@@ -61,6 +66,10 @@ pub struct CpuBackend {
     /// Signed distance to scene solids (m), only when the scene has any.
     solid_phi: Option<Field2<f32>>,
     poisson: Poisson,
+    /// Divergence the projection aims for per cell (1/s): 0, or the density correction.
+    div_target: Field2<f32>,
+    /// max |∇·u − target| over the liquid right after the last projection (1/s).
+    projected_divergence: f64,
     threads: usize,
 }
 
@@ -86,6 +95,8 @@ impl CpuBackend {
             old_vel: None,
             solid_phi: None,
             poisson: Poisson::default(),
+            div_target: Field2::new(0, 0, 0.0),
+            projected_divergence: 0.0,
             threads,
         };
         b.upload(state);
@@ -134,7 +145,11 @@ impl CpuBackend {
         self.solid_phi = if self.st.has_solid_cells() {
             let mut sp = Field2::new(g.nx, g.ny, 0.0f32);
             for k in 0..g.cells() {
-                sp.data[k] = if self.st.solid.data[k] { -0.5 * g.dx } else { 0.5 * g.dx };
+                sp.data[k] = if self.st.solid.data[k] {
+                    -0.5 * g.dx
+                } else {
+                    0.5 * g.dx
+                };
             }
             level_set::fast_sweep(&g, Region::full(&g), self.far(), &mut sp);
             Some(sp)
@@ -152,13 +167,49 @@ impl CpuBackend {
     /// Resets the masks of the active window to the static solid/unknown pattern.
     fn reset_masks(&mut self) {
         let g = self.st.grid;
-        let reset = |valid: &mut [u8], base: &[u8], w: usize, (ia, ib, ja, jb): (usize, usize, usize, usize)| {
+        let reset = |valid: &mut [u8],
+                     base: &[u8],
+                     w: usize,
+                     (ia, ib, ja, jb): (usize, usize, usize, usize)| {
             for j in ja..jb {
                 valid[j * w + ia..j * w + ib].copy_from_slice(&base[j * w + ia..j * w + ib]);
             }
         };
-        reset(&mut self.valid_u, &self.base_u, g.nx + 1, u_window(&g, self.active));
-        reset(&mut self.valid_v, &self.base_v, g.nx, v_window(&g, self.active));
+        reset(
+            &mut self.valid_u,
+            &self.base_u,
+            g.nx + 1,
+            u_window(&g, self.active),
+        );
+        reset(
+            &mut self.valid_v,
+            &self.base_v,
+            g.nx,
+            v_window(&g, self.active),
+        );
+    }
+
+    /// Relative particle-density excess `n̄/n₀ − 1` of an interior liquid cell, with `n̄` the
+    /// mean count over its 3×3 neighbourhood; `None` unless all nine cells are liquid (the
+    /// surface layer is sparse by nature and is left alone).
+    fn density_excess(&self, i: usize, j: usize, n0: f64) -> Option<f64> {
+        let g = self.st.grid;
+        if i == 0 || j == 0 || i + 1 >= g.nx || j + 1 >= g.ny {
+            return None;
+        }
+        let mut n = 0usize;
+        for jj in j - 1..=j + 1 {
+            for ii in i - 1..=i + 1 {
+                if self.st.kinds.at(ii, jj) != CellKind::Liquid {
+                    return None;
+                }
+            }
+            n += self
+                .bins
+                .row_range(i as isize - 1, i as isize + 1, jj as isize)
+                .len();
+        }
+        Some(n as f64 / (9.0 * n0) - 1.0)
     }
 
     /// Base kind of a cell when no liquid is there.
@@ -173,12 +224,17 @@ impl CpuBackend {
 
 impl Backend for CpuBackend {
     fn name(&self) -> String {
-        format!("cpu ({} thread{})", self.threads, if self.threads == 1 { "" } else { "s" })
+        format!(
+            "cpu ({} thread{})",
+            self.threads,
+            if self.threads == 1 { "" } else { "s" }
+        )
     }
 
     fn upload(&mut self, state: &State) {
         self.st = state.clone();
         self.vel_scratch = MacVel::zeros(&state.grid);
+        self.div_target = Field2::new(state.grid.nx, state.grid.ny, 0.0);
         self.prepare_static();
         self.active = Region::full(&state.grid);
         self.prev_active = self.active;
@@ -192,7 +248,12 @@ impl Backend for CpuBackend {
 
     fn build_level_set(&mut self, band: usize) {
         let g = self.st.grid;
-        bins::sort_by_cell(&g, &mut self.st.particles, &mut self.scratch_particles, &mut self.bins);
+        bins::sort_by_cell(
+            &g,
+            &mut self.st.particles,
+            &mut self.scratch_particles,
+            &mut self.bins,
+        );
         let new_active = if self.st.particles.is_empty() {
             Region::default()
         } else {
@@ -210,19 +271,36 @@ impl Backend for CpuBackend {
         }
         self.active = new_active;
         self.prev_active = new_active;
-        level_set::phi_from_particles(&g, &self.st.particles, &self.bins, &self.level_set, new_active, &mut self.st.phi);
+        level_set::phi_from_particles(
+            &g,
+            &self.st.particles,
+            &self.bins,
+            &self.level_set,
+            new_active,
+            &mut self.st.phi,
+        );
         level_set::fast_sweep(&g, new_active, far, &mut self.st.phi);
     }
 
     fn classify_cells(&mut self) {
         let a = self.active;
-        let mut lr = Region { i0: usize::MAX, i1: 0, j0: usize::MAX, j1: 0 };
+        let mut lr = Region {
+            i0: usize::MAX,
+            i1: 0,
+            j0: usize::MAX,
+            j1: 0,
+        };
         for j in a.j0..a.j1 {
             for i in a.i0..a.i1 {
                 let kind = if self.st.solid.at(i, j) {
                     CellKind::Solid
                 } else if self.st.phi.at(i, j) < 0.0 {
-                    lr = Region { i0: lr.i0.min(i), i1: lr.i1.max(i + 1), j0: lr.j0.min(j), j1: lr.j1.max(j + 1) };
+                    lr = Region {
+                        i0: lr.i0.min(i),
+                        i1: lr.i1.max(i + 1),
+                        j0: lr.j0.min(j),
+                        j1: lr.j1.max(j + 1),
+                    };
                     CellKind::Liquid
                 } else {
                     CellKind::Air
@@ -239,7 +317,16 @@ impl Backend for CpuBackend {
         // faces outside the window keep their values in the destination too
         self.vel_scratch.u.data.copy_from_slice(&self.st.vel.u.data);
         self.vel_scratch.v.data.copy_from_slice(&self.st.vel.v.data);
-        advect::advect_velocity(&self.st.vel, &mut self.vel_scratch, &self.base_u, &self.base_v, g.dx, dt, wu, wv);
+        advect::advect_velocity(
+            &self.st.vel,
+            &mut self.vel_scratch,
+            &self.base_u,
+            &self.base_v,
+            g.dx,
+            dt,
+            wu,
+            wv,
+        );
         std::mem::swap(&mut self.st.vel, &mut self.vel_scratch);
     }
 
@@ -270,7 +357,10 @@ impl Backend for CpuBackend {
 
     fn apply_forces(&mut self, accel: [f32; 2], dt: f32) {
         let g = self.st.grid;
-        let add = |f: &mut Field2<f32>, mask: &[u8], (ia, ib, ja, jb): (usize, usize, usize, usize), dv: f32| {
+        let add = |f: &mut Field2<f32>,
+                   mask: &[u8],
+                   (ia, ib, ja, jb): (usize, usize, usize, usize),
+                   dv: f32| {
             for j in ja..jb {
                 for i in ia..ib {
                     let k = j * f.w + i;
@@ -280,14 +370,43 @@ impl Backend for CpuBackend {
                 }
             }
         };
-        add(&mut self.st.vel.u, &self.base_u, u_window(&g, self.active), accel[0] * dt);
-        add(&mut self.st.vel.v, &self.base_v, v_window(&g, self.active), accel[1] * dt);
+        add(
+            &mut self.st.vel.u,
+            &self.base_u,
+            u_window(&g, self.active),
+            accel[0] * dt,
+        );
+        add(
+            &mut self.st.vel.v,
+            &self.base_v,
+            v_window(&g, self.active),
+            accel[1] * dt,
+        );
     }
 
     fn solve_pressure(&mut self, dt: f32, rho: f32, params: &PressureParams) -> SolveStats {
         let g = self.st.grid;
         let lr = self.liquid_region;
-        self.poisson = Poisson::assemble(&g, &self.st.kinds, &self.st.phi, &self.st.vel, dt, rho, lr);
+        self.poisson =
+            Poisson::assemble(&g, &self.st.kinds, &self.st.phi, &self.st.vel, dt, rho, lr);
+        for j in lr.j0..lr.j1 {
+            for i in lr.i0..lr.i1 {
+                let t = if params.density_correction > 0.0 {
+                    self.density_excess(i, j, params.particles_per_cell)
+                        .map_or(0.0, |e| {
+                            (params.density_correction * (e - DENSITY_DEADBAND).max(0.0)
+                                / dt as f64) as f32
+                        })
+                } else {
+                    0.0
+                };
+                self.div_target.set(i, j, t);
+            }
+        }
+        if params.density_correction > 0.0 {
+            self.poisson
+                .add_divergence_target(&g, dt, rho, &self.div_target);
+        }
         let sys = &self.poisson;
         // warm start from the last pressure
         let mut p = vec![0.0f64; sys.diag.len()];
@@ -299,7 +418,11 @@ impl Backend for CpuBackend {
         let stats = pressure::solve_miccg(sys, &mut p, params);
         for j in lr.j0..lr.j1 {
             for i in lr.i0..lr.i1 {
-                let v = if self.st.kinds.at(i, j) == CellKind::Liquid { p[sys.at(i, j)] as f32 } else { 0.0 };
+                let v = if self.st.kinds.at(i, j) == CellKind::Liquid {
+                    p[sys.at(i, j)] as f32
+                } else {
+                    0.0
+                };
                 self.st.pressure.set(i, j, v);
             }
         }
@@ -329,6 +452,16 @@ impl Backend for CpuBackend {
             &mut self.valid_u,
             &mut self.valid_v,
         );
+        let st = &self.st;
+        self.projected_divergence = measure::liquid_stats(
+            &g,
+            &st.kinds,
+            &st.vel,
+            &st.pressure,
+            &self.div_target,
+            self.liquid_region,
+        )
+        .2;
     }
 
     fn extrapolate_velocity(&mut self, layers: usize) {
@@ -350,27 +483,40 @@ impl Backend for CpuBackend {
             &mut self.valid_scratch_v,
         );
         // faces the layers did not reach carry no stale velocity
-        let zero_unknown = |f: &mut Field2<f32>, valid: &[u8], (ia, ib, ja, jb): (usize, usize, usize, usize)| {
-            for j in ja..jb {
-                for i in ia..ib {
-                    if valid[j * f.w + i] == UNKNOWN {
-                        f.data[j * f.w + i] = 0.0;
+        let zero_unknown =
+            |f: &mut Field2<f32>, valid: &[u8], (ia, ib, ja, jb): (usize, usize, usize, usize)| {
+                for j in ja..jb {
+                    for i in ia..ib {
+                        if valid[j * f.w + i] == UNKNOWN {
+                            f.data[j * f.w + i] = 0.0;
+                        }
                     }
                 }
-            }
-        };
+            };
         zero_unknown(&mut self.st.vel.u, &self.valid_u, u_window(&g, self.active));
         zero_unknown(&mut self.st.vel.v, &self.valid_v, v_window(&g, self.active));
     }
 
     fn grid_to_particles(&mut self, mode: G2p) {
         let g = self.st.grid;
-        transfer::grid_to_particles(&g, &self.st.vel, self.old_vel.as_ref(), mode, &mut self.st.particles);
+        transfer::grid_to_particles(
+            &g,
+            &self.st.vel,
+            self.old_vel.as_ref(),
+            mode,
+            &mut self.st.particles,
+        );
     }
 
     fn advect_particles(&mut self, dt: f32) {
         let g = self.st.grid;
-        particles::advect_particles(&g, &self.st.vel, self.solid_phi.as_ref(), dt, &mut self.st.particles);
+        particles::advect_particles(
+            &g,
+            &self.st.vel,
+            self.solid_phi.as_ref(),
+            dt,
+            &mut self.st.particles,
+        );
     }
 
     fn particle_count(&self) -> usize {
@@ -416,7 +562,10 @@ impl Backend for CpuBackend {
         // potential measured from the box corner lowest along gravity
         let (w, h) = (g.width() as f64, g.height() as f64);
         let gv = mp.gravity;
-        let x_low = [if gv[0] > 0.0 { w } else { 0.0 }, if gv[1] > 0.0 { h } else { 0.0 }];
+        let x_low = [
+            if gv[0] > 0.0 { w } else { 0.0 },
+            if gv[1] > 0.0 { h } else { 0.0 },
+        ];
         let pot = |x: f64, y: f64| -(gv[0] * (x - x_low[0]) + gv[1] * (y - x_low[1]));
         let (mut vol, mut pe) = (0.0f64, 0.0f64);
         for j in a.j0..a.j1 {
@@ -434,14 +583,18 @@ impl Backend for CpuBackend {
         let (wu, wv) = (u_window(&g, a), v_window(&g, a));
         for j in wu.2..wu.3 {
             for i in wu.0..wu.1 {
-                let f = 0.5 * (if i > 0 { fr(i - 1, j) } else { 0.0 } + if i < g.nx { fr(i, j) } else { 0.0 });
+                let f = 0.5
+                    * (if i > 0 { fr(i - 1, j) } else { 0.0 }
+                        + if i < g.nx { fr(i, j) } else { 0.0 });
                 let u = st.vel.u.at(i, j) as f64;
                 ke += f * u * u;
             }
         }
         for j in wv.2..wv.3 {
             for i in wv.0..wv.1 {
-                let f = 0.5 * (if j > 0 { fr(i, j - 1) } else { 0.0 } + if j < g.ny { fr(i, j) } else { 0.0 });
+                let f = 0.5
+                    * (if j > 0 { fr(i, j - 1) } else { 0.0 }
+                        + if j < g.ny { fr(i, j) } else { 0.0 });
                 let v = st.vel.v.at(i, j) as f64;
                 ke += f * v * v;
             }
@@ -455,10 +608,17 @@ impl Backend for CpuBackend {
             } else {
                 transfer::grid_velocity(&st.vel, inv_dx, p.x[k], p.y[k])
             };
-            pe_p += 0.5 * (u as f64 * u as f64 + v as f64 * v as f64) + pot(p.x[k] as f64, p.y[k] as f64);
+            pe_p += 0.5 * (u as f64 * u as f64 + v as f64 * v as f64)
+                + pot(p.x[k] as f64, p.y[k] as f64);
         }
-        let (mean_s, max_s, max_div, mean_p, n_liq) =
-            measure::liquid_stats(&g, &st.kinds, &st.vel, &st.pressure, self.liquid_region);
+        let (mean_s, max_s, _, mean_p, n_liq) = measure::liquid_stats(
+            &g,
+            &st.kinds,
+            &st.vel,
+            &st.pressure,
+            &self.div_target,
+            self.liquid_region,
+        );
         Measures {
             volume: vol * cell_area,
             kinetic_energy: 0.5 * mp.rho * ke * cell_area,
@@ -467,7 +627,7 @@ impl Backend for CpuBackend {
             mean_pressure: mean_p,
             mean_speed: mean_s,
             max_speed: max_s,
-            max_divergence: max_div,
+            max_divergence: self.projected_divergence,
             front_x: measure::front_x(&g, &st.phi),
             surface_left: measure::surface_height(&g, &st.phi, 0),
             surface_right: measure::surface_height(&g, &st.phi, g.nx - 1),

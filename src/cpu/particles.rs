@@ -28,8 +28,20 @@ pub fn push_inside_box(g: &GridSize, x: f32, y: f32) -> (f32, f32) {
     let (w, h) = (g.width(), g.height());
     let m = g.dx * (0.01 + 0.04 * hash01(x, y));
     (
-        if x < m { m } else if x > w - m { w - m } else { x },
-        if y < m { m } else if y > h - m { h - m } else { y },
+        if x < m {
+            m
+        } else if x > w - m {
+            w - m
+        } else {
+            x
+        },
+        if y < m {
+            m
+        } else if y > h - m {
+            h - m
+        } else {
+            y
+        },
     )
 }
 
@@ -85,7 +97,11 @@ mod tests {
 
     #[test]
     fn particles_leaving_the_box_land_just_inside_and_apart() {
-        let g = GridSize { nx: 8, ny: 8, dx: 0.1 };
+        let g = GridSize {
+            nx: 8,
+            ny: 8,
+            dx: 0.1,
+        };
         let mut vel = MacVel::zeros(&g);
         vel.u.fill(-10.0);
         vel.v.fill(-10.0);

@@ -32,6 +32,14 @@ pub struct PressureParams {
     pub tau: f64,
     /// MIC(0) safety constant σ.
     pub sigma: f64,
+    /// Particle-density correction gain κ (0 = off): an interior liquid cell whose 3×3
+    /// neighbourhood holds `n̄` particles per cell gets the divergence target
+    /// `κ·(n̄/n₀ − 1)/Δt`, so crowded regions expand and sparse ones close up again (a local
+    /// form of Kim et al. 2007's volume control, in the spirit of Kugelstadt et al. 2019's
+    /// implicit density projection). Surface cells are left alone.
+    pub density_correction: f64,
+    /// Nominal particles per cell `n₀` for the density correction.
+    pub particles_per_cell: f64,
 }
 
 impl Default for PressureParams {
@@ -41,6 +49,8 @@ impl Default for PressureParams {
             max_iterations: 2000,
             tau: 0.97,
             sigma: 0.25,
+            density_correction: 0.0,
+            particles_per_cell: 4.0,
         }
     }
 }
@@ -82,13 +92,19 @@ pub struct Poisson {
 /// Whether the u face `(i, j)` is solid (box wall or touching a solid cell).
 #[inline]
 pub fn u_face_solid(g: &GridSize, kinds: &Field2<CellKind>, i: usize, j: usize) -> bool {
-    i == 0 || i == g.nx || kinds.at(i - 1, j) == CellKind::Solid || kinds.at(i, j) == CellKind::Solid
+    i == 0
+        || i == g.nx
+        || kinds.at(i - 1, j) == CellKind::Solid
+        || kinds.at(i, j) == CellKind::Solid
 }
 
 /// Whether the v face `(i, j)` is solid.
 #[inline]
 pub fn v_face_solid(g: &GridSize, kinds: &Field2<CellKind>, i: usize, j: usize) -> bool {
-    j == 0 || j == g.ny || kinds.at(i, j - 1) == CellKind::Solid || kinds.at(i, j) == CellKind::Solid
+    j == 0
+        || j == g.ny
+        || kinds.at(i, j - 1) == CellKind::Solid
+        || kinds.at(i, j) == CellKind::Solid
 }
 
 /// Ghost-fluid surface fraction between a liquid cell and an air cell.
@@ -151,7 +167,15 @@ impl Poisson {
                     let k = s.at(b, j);
                     s.rhs[k] -= scale * flux;
                 }
-                s.couple(la, lb, s.at_opt(a, j, la), s.at_opt(b, j, lb), 1, phi.at(a, j), phi.at(b, j));
+                s.couple(
+                    la,
+                    lb,
+                    s.at_opt(a, j, la),
+                    s.at_opt(b, j, lb),
+                    1,
+                    phi.at(a, j),
+                    phi.at(b, j),
+                );
             }
         }
         // v faces between cells (i, j-1) and (i, j)
@@ -171,11 +195,34 @@ impl Poisson {
                     let k = s.at(i, b);
                     s.rhs[k] -= scale * flux;
                 }
-                s.couple(la, lb, s.at_opt(i, a, la), s.at_opt(i, b, lb), w, phi.at(i, a), phi.at(i, b));
+                s.couple(
+                    la,
+                    lb,
+                    s.at_opt(i, a, la),
+                    s.at_opt(i, b, lb),
+                    w,
+                    phi.at(i, a),
+                    phi.at(i, b),
+                );
             }
         }
         s.unknowns = s.diag.iter().filter(|&&d| d > 0.0).count();
         s
+    }
+
+    /// Asks the projection for `∇·u = target(i, j)` (1/s) instead of 0 in each liquid cell:
+    /// `b += ρ·dx²·target/Δt`.
+    pub fn add_divergence_target(&mut self, g: &GridSize, dt: f32, rho: f32, target: &Field2<f32>) {
+        let c = rho as f64 * (g.dx as f64).powi(2) / dt as f64;
+        let r = self.region;
+        for j in r.j0..r.j1 {
+            for i in r.i0..r.i1 {
+                let k = self.at(i, j);
+                if self.diag[k] > 0.0 {
+                    self.rhs[k] += c * target.at(i, j) as f64;
+                }
+            }
+        }
     }
 
     #[inline]
@@ -190,7 +237,16 @@ impl Poisson {
     /// Adds one non-solid face between entries `ka` (lower) and `kb` (upper, `ka + stride`).
     #[allow(clippy::too_many_arguments)]
     #[inline]
-    fn couple(&mut self, la: bool, lb: bool, ka: usize, kb: usize, stride: usize, pa: f32, pb: f32) {
+    fn couple(
+        &mut self,
+        la: bool,
+        lb: bool,
+        ka: usize,
+        kb: usize,
+        stride: usize,
+        pa: f32,
+        pb: f32,
+    ) {
         match (la, lb) {
             (true, true) => {
                 self.diag[ka] += 1.0;
@@ -234,7 +290,9 @@ impl Poisson {
             }
             let (axl, ayl, pl) = (self.ax[k - 1], self.ay[k - 1], pc[k - 1]);
             let (ayd, axd, pd) = (self.ay[k - w], self.ax[k - w], pc[k - w]);
-            let mut e = d - (axl * pl).powi(2) - (ayd * pd).powi(2)
+            let mut e = d
+                - (axl * pl).powi(2)
+                - (ayd * pd).powi(2)
                 - tau * (axl * ayl * pl * pl + ayd * axd * pd * pd);
             if e < sigma * d {
                 e = d;
@@ -253,7 +311,9 @@ impl Poisson {
                 q[k] = 0.0;
                 continue;
             }
-            let t = r[k] - self.ax[k - 1] * pc[k - 1] * q[k - 1] - self.ay[k - w] * pc[k - w] * q[k - w];
+            let t = r[k]
+                - self.ax[k - 1] * pc[k - 1] * q[k - 1]
+                - self.ay[k - w] * pc[k - w] * q[k - w];
             q[k] = t * pc[k];
         }
         for k in (w + 1..n - w - 1).rev() {
@@ -398,7 +458,12 @@ pub fn project(
 mod tests {
     use super::*;
 
-    fn column(nx: usize, ny: usize, depth_cells: usize, dx: f32) -> (GridSize, Field2<CellKind>, Field2<f32>) {
+    fn column(
+        nx: usize,
+        ny: usize,
+        depth_cells: usize,
+        dx: f32,
+    ) -> (GridSize, Field2<CellKind>, Field2<f32>) {
         let g = GridSize { nx, ny, dx };
         let mut kinds = Field2::new(nx, ny, CellKind::Air);
         let mut phi = Field2::new(nx, ny, 0.0);
@@ -423,7 +488,12 @@ mod tests {
         for j in 1..g.ny {
             vel.v.set(0, j, -grav * dt);
         }
-        let region = Region { i0: 0, i1: 1, j0: 0, j1: 3 };
+        let region = Region {
+            i0: 0,
+            i1: 1,
+            j0: 0,
+            j1: 3,
+        };
         let sys = Poisson::assemble(&g, &kinds, &phi, &vel, dt, rho, region);
         let mut p = vec![0.0; sys.diag.len()];
         let st = solve_miccg(&sys, &mut p, &PressureParams::default());
@@ -431,18 +501,29 @@ mod tests {
         for j in 0..3 {
             let exact = rho as f64 * grav as f64 * (0.3 - (j as f64 + 0.5) * 0.1);
             let got = p[sys.at(0, j)];
-            assert!((got - exact).abs() <= 1e-4 * exact, "cell {j}: {got} vs {exact}");
+            assert!(
+                (got - exact).abs() <= 1e-4 * exact,
+                "cell {j}: {got} vs {exact}"
+            );
         }
         let mut vu = vec![0u8; vel.u.data.len()];
         let mut vv = vec![0u8; vel.v.data.len()];
-        project(&g, &kinds, &phi, &sys, &p, dt, rho, &mut vel, &mut vu, &mut vv);
+        project(
+            &g, &kinds, &phi, &sys, &p, dt, rho, &mut vel, &mut vu, &mut vv,
+        );
         for j in 1..=3 {
-            assert!(vel.v.at(0, j).abs() < 1e-6, "v at face {j} = {}", vel.v.at(0, j));
+            assert!(
+                vel.v.at(0, j).abs() < 1e-6,
+                "v at face {j} = {}",
+                vel.v.at(0, j)
+            );
         }
     }
 
     fn lcg(seed: &mut u64) -> f64 {
-        *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((*seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
     }
 
@@ -460,7 +541,17 @@ mod tests {
                 let f = y - (1.0 + 0.2 * (3.0 * x).sin());
                 phi.set(i, j, f);
                 let solid = (15..20).contains(&i) && (4..8).contains(&j);
-                kinds.set(i, j, if solid { CellKind::Solid } else if f < 0.0 { CellKind::Liquid } else { CellKind::Air });
+                kinds.set(
+                    i,
+                    j,
+                    if solid {
+                        CellKind::Solid
+                    } else if f < 0.0 {
+                        CellKind::Liquid
+                    } else {
+                        CellKind::Air
+                    },
+                );
             }
         }
         let vel = MacVel::zeros(&g);
@@ -469,14 +560,25 @@ mod tests {
         let n = sys.diag.len();
         let mut seed = 7u64;
         let mut rv = |sys: &Poisson| -> Vec<f64> {
-            (0..n).map(|k| if sys.diag[k] > 0.0 { lcg(&mut seed) } else { 0.0 }).collect()
+            (0..n)
+                .map(|k| {
+                    if sys.diag[k] > 0.0 {
+                        lcg(&mut seed)
+                    } else {
+                        0.0
+                    }
+                })
+                .collect()
         };
         let (x, y) = (rv(&sys), rv(&sys));
         let (mut ax, mut ay) = (vec![0.0; n], vec![0.0; n]);
         sys.apply(&x, &mut ax);
         sys.apply(&y, &mut ay);
         let (xay, yax) = (dot(&x, &ay), dot(&y, &ax));
-        assert!((xay - yax).abs() <= 1e-12 * xay.abs().max(1.0), "not symmetric: {xay} vs {yax}");
+        assert!(
+            (xay - yax).abs() <= 1e-12 * xay.abs().max(1.0),
+            "not symmetric: {xay} vs {yax}"
+        );
         // manufactured solution
         let exact = rv(&sys);
         let mut b = vec![0.0; n];
@@ -486,7 +588,48 @@ mod tests {
         let st = solve_miccg(&sys, &mut p, &PressureParams::default());
         assert!(st.converged, "{st:?}");
         assert!(st.iterations < 200, "{st:?}");
-        let err = exact.iter().zip(&p).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let err = exact
+            .iter()
+            .zip(&p)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
         assert!(err < 1e-3, "max error {err}");
+    }
+}
+
+#[cfg(test)]
+mod target_tests {
+    use super::*;
+
+    #[test]
+    fn divergence_target_is_met_with_outward_flow() {
+        let (nx, ny) = (9, 9);
+        let g = GridSize { nx, ny, dx: 0.1 };
+        let kinds = Field2::new(nx, ny, CellKind::Liquid);
+        let phi = Field2::new(nx, ny, -1.0f32);
+        let mut vel = MacVel::zeros(&g);
+        let region = Region::full(&g);
+        let mut target = Field2::new(nx, ny, 0.0f32);
+        target.set(4, 4, 2.0);
+        target.set(2, 6, -2.0);
+        let mut sys = Poisson::assemble(&g, &kinds, &phi, &vel, 0.01, 1000.0, region);
+        sys.add_divergence_target(&g, 0.01, 1000.0, &target);
+        let mut p = vec![0.0; sys.diag.len()];
+        let st = solve_miccg(&sys, &mut p, &PressureParams::default());
+        assert!(st.converged);
+        let mut vu = vec![0u8; vel.u.data.len()];
+        let mut vv = vec![0u8; vel.v.data.len()];
+        project(
+            &g, &kinds, &phi, &sys, &p, 0.01, 1000.0, &mut vel, &mut vu, &mut vv,
+        );
+        let div = |i: usize, j: usize| {
+            (vel.u.at(i + 1, j) - vel.u.at(i, j) + vel.v.at(i, j + 1) - vel.v.at(i, j)) / g.dx
+        };
+        assert!((div(4, 4) - 2.0).abs() < 1e-3, "div {}", div(4, 4));
+        assert!((div(2, 6) + 2.0).abs() < 1e-3, "div {}", div(2, 6));
+        assert!(
+            vel.u.at(5, 4) > 0.0 && vel.u.at(4, 4) < 0.0,
+            "flow leaves the expanding cell"
+        );
     }
 }

@@ -48,8 +48,18 @@ fn gather_component(
     let inv_dx = 1.0 / dx;
     let w = field.w;
     let (ia, ib, ja, jb) = match comp {
-        Comp::U => (region.i0, (region.i1 + 1).min(g.nx + 1), region.j0, region.j1),
-        Comp::V => (region.i0, region.i1, region.j0, (region.j1 + 1).min(g.ny + 1)),
+        Comp::U => (
+            region.i0,
+            (region.i1 + 1).min(g.nx + 1),
+            region.j0,
+            region.j1,
+        ),
+        Comp::V => (
+            region.i0,
+            region.i1,
+            region.j0,
+            (region.j1 + 1).min(g.ny + 1),
+        ),
     };
     let (s, vel, cx, cy): (Stagger, &[f32], &[f32], &[f32]) = match comp {
         Comp::U => (U_FACE, &p.vx, &p.c[0], &p.c[1]),
@@ -128,7 +138,13 @@ pub enum G2p {
 }
 
 /// Grid → particle. `old` is the grid right after particle→grid (FLIP's reference).
-pub fn grid_to_particles(g: &GridSize, new: &MacVel, old: Option<&MacVel>, mode: G2p, p: &mut Particles) {
+pub fn grid_to_particles(
+    g: &GridSize,
+    new: &MacVel,
+    old: Option<&MacVel>,
+    mode: G2p,
+    p: &mut Particles,
+) {
     let inv_dx = 1.0 / g.dx;
     let Particles { x, y, vx, vy, c } = p;
     let [c0, c1, c2, c3] = c;
@@ -164,7 +180,12 @@ pub fn grid_to_particles(g: &GridSize, new: &MacVel, old: Option<&MacVel>, mode:
         G2p::Apic => {
             let xs: &[f32] = x;
             let ys: &[f32] = y;
-            (vx.par_iter_mut(), vy.par_iter_mut(), c0.par_iter_mut(), c1.par_iter_mut())
+            (
+                vx.par_iter_mut(),
+                vy.par_iter_mut(),
+                c0.par_iter_mut(),
+                c1.par_iter_mut(),
+            )
                 .into_par_iter()
                 .zip((c2.par_iter_mut(), c3.par_iter_mut()).into_par_iter())
                 .enumerate()
@@ -241,7 +262,16 @@ mod tests {
         let mut vu = vec![0u8; vel.u.data.len()];
         let mut vv = vec![0u8; vel.v.data.len()];
         let affine = mode == G2p::Apic;
-        particles_to_grid(g, p, &bins, affine, Region::full(g), &mut vel, &mut vu, &mut vv);
+        particles_to_grid(
+            g,
+            p,
+            &bins,
+            affine,
+            Region::full(g),
+            &mut vel,
+            &mut vu,
+            &mut vv,
+        );
         grid_to_particles(g, &vel, Some(&vel.clone()), mode, p);
     }
 
@@ -284,8 +314,13 @@ mod tests {
         let lp = angular_momentum(&pic, c);
         let apic_err = ((la - l0) / l0).abs();
         let pic_loss = (lp - l0) / l0;
-        eprintln!("angular momentum after 100 round trips: APIC {apic_err:.2e}, PIC {pic_loss:+.3}");
+        eprintln!(
+            "angular momentum after 100 round trips: APIC {apic_err:.2e}, PIC {pic_loss:+.3}"
+        );
         assert!(apic_err < 1e-4, "APIC error {apic_err}");
-        assert!(pic_loss < -0.05, "PIC should lose angular momentum, lost {pic_loss}");
+        assert!(
+            pic_loss < -0.05,
+            "PIC should lose angular momentum, lost {pic_loss}"
+        );
     }
 }

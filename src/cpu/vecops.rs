@@ -33,7 +33,10 @@ fn dot_chunk(a: &[f64], b: &[f64]) -> f64 {
 /// `a · b`, deterministic for any thread count.
 pub fn dot(a: &[f64], b: &[f64]) -> f64 {
     if a.len() < PAR_MIN {
-        a.chunks(CHUNK).zip(b.chunks(CHUNK)).map(|(x, y)| dot_chunk(x, y)).sum()
+        a.chunks(CHUNK)
+            .zip(b.chunks(CHUNK))
+            .map(|(x, y)| dot_chunk(x, y))
+            .sum()
     } else {
         let parts: Vec<f64> = a
             .par_chunks(CHUNK)

@@ -1,0 +1,256 @@
+//! `wavetank run`: simulate a scene headless and write its outputs.
+
+use super::CmdError;
+use clap::{Args, ValueEnum};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use wavetank::run::{run, RunOptions};
+use wavetank::{Method, Scene, SimConfig, Simulation};
+
+/// Where the simulation runs.
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq)]
+pub enum BackendChoice {
+    /// The best available backend (today: the CPU reference).
+    Auto,
+    /// The CPU reference backend (rayon threads + SIMD).
+    Cpu,
+}
+
+/// Arguments of `wavetank run`.
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    /// A built-in scene name (see `wavetank scenes`) or a path to a scene .toml file.
+    #[arg(default_value = "dam-break")]
+    pub scene: String,
+    /// Advection method [default: the scene's, usually flip]: sl | pic | flip | apic.
+    #[arg(long, value_name = "METHOD")]
+    pub method: Option<String>,
+    /// FLIP fraction of the PIC/FLIP blend, 0..=1 [default: the scene's, 0.95].
+    #[arg(long, value_name = "R")]
+    pub flip_ratio: Option<f64>,
+    /// Backend.
+    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
+    pub backend: BackendChoice,
+    /// Grid cells along x (the physical box is kept; dx = width / N).
+    #[arg(long, value_name = "N")]
+    pub grid: Option<usize>,
+    /// Frame length in seconds [default: the scene's].
+    #[arg(long, value_name = "S")]
+    pub dt: Option<f64>,
+    /// Cells the fastest particle or face may travel per substep [default: the scene's, 1].
+    #[arg(long, value_name = "C")]
+    pub cfl: Option<f64>,
+    /// Cap on substeps per frame (1 = one step per frame, as the seed paper).
+    #[arg(long, value_name = "N")]
+    pub max_substeps: Option<u32>,
+    /// Number of frames to simulate.
+    #[arg(long, value_name = "N", conflicts_with = "duration")]
+    pub steps: Option<u64>,
+    /// Simulated seconds [default: the scene's duration].
+    #[arg(long, value_name = "S")]
+    pub duration: Option<f64>,
+    /// Output directory.
+    #[arg(long, value_name = "DIR", default_value = "out")]
+    pub out: PathBuf,
+    /// Write a PNG frame (and GIF frame) every K frames.
+    #[arg(long, value_name = "K", default_value_t = 3)]
+    pub frames_every: u64,
+    /// Write no PNG frames and no GIF.
+    #[arg(long)]
+    pub no_frames: bool,
+    /// Also write phi, u, v, p and the particles as .npy for every image frame.
+    #[arg(long)]
+    pub save_fields: bool,
+    /// Draw the particles in the frames.
+    #[arg(long)]
+    pub particles: bool,
+    /// Seed of the particle jitter [default: the scene's].
+    #[arg(long, value_name = "N")]
+    pub seed: Option<u64>,
+    /// Worker threads [default: all cores]; results are identical for any count.
+    #[arg(long, value_name = "N")]
+    pub threads: Option<usize>,
+    /// Relative residual the pressure solve must reach.
+    #[arg(long, value_name = "TOL", default_value_t = 1e-6)]
+    pub tolerance: f64,
+    /// Particle-density correction gain (0 disables): crowded liquid cells get a divergence
+    /// target that spreads their particles out again, so clumping cannot eat volume.
+    #[arg(long, value_name = "K", default_value_t = wavetank::sim::DEFAULT_DENSITY_CORRECTION)]
+    pub density_correction: f64,
+    /// Write 0 in the timing columns of metrics.csv, so two runs can be compared byte for byte.
+    #[arg(long)]
+    pub no_timings: bool,
+    /// No progress output.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+fn positive(name: &str, v: f64, unit: &str) -> Result<f64, CmdError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(CmdError::Input(format!(
+            "--{name} must be a positive, finite number{unit} (got {v})"
+        )))
+    }
+}
+
+/// Builds the scene and configuration the arguments ask for.
+pub fn resolve(a: &RunArgs) -> Result<(Scene, SimConfig, u64), CmdError> {
+    let mut scene = Scene::load(&a.scene).map_err(|e| CmdError::Input(e.to_string()))?;
+    if let Some(n) = a.grid {
+        if n == 0 {
+            return Err(CmdError::Input(
+                "--grid must be at least 1 cell (got 0)".into(),
+            ));
+        }
+        scene = scene
+            .with_cells_x(n)
+            .map_err(|e| CmdError::Input(e.to_string()))?;
+    }
+    if let Some(m) = &a.method {
+        scene.method.name = m
+            .parse::<Method>()
+            .map_err(|e| CmdError::Input(format!("--method: {e}")))?;
+    }
+    if let Some(r) = a.flip_ratio {
+        if !(0.0..=1.0).contains(&r) {
+            return Err(CmdError::Input(format!(
+                "--flip-ratio must be between 0 and 1 (got {r})"
+            )));
+        }
+        scene.method.flip_ratio = r;
+    }
+    if let Some(dt) = a.dt {
+        scene.time.dt = positive("dt", dt, " of seconds")?;
+    }
+    if let Some(c) = a.cfl {
+        scene.time.cfl = positive("cfl", c, " of cells per substep")?;
+    }
+    if let Some(n) = a.max_substeps {
+        if n == 0 {
+            return Err(CmdError::Input(
+                "--max-substeps must be at least 1 (got 0)".into(),
+            ));
+        }
+        scene.time.max_substeps = n;
+    }
+    if let Some(d) = a.duration {
+        scene.time.duration = positive("duration", d, " of seconds")?;
+    }
+    if a.threads == Some(0) {
+        return Err(CmdError::Input(
+            "--threads must be at least 1 (got 0)".into(),
+        ));
+    }
+    positive("tolerance", a.tolerance, "")?;
+    let origin = format!("{} (with command-line overrides)", a.scene);
+    scene
+        .validate(&origin)
+        .map_err(|e| CmdError::Input(e.to_string()))?;
+    let mut cfg = SimConfig::from_scene(&scene);
+    if let Some(t) = a.threads {
+        cfg.threads = t;
+    }
+    if let Some(s) = a.seed {
+        cfg.seed = s;
+    }
+    cfg.pressure.tolerance = a.tolerance;
+    if !(a.density_correction.is_finite() && (0.0..=1.0).contains(&a.density_correction)) {
+        return Err(CmdError::Input(format!(
+            "--density-correction must be between 0 (off) and 1 (got {})",
+            a.density_correction
+        )));
+    }
+    cfg.pressure.density_correction = a.density_correction;
+    let frames = match a.steps {
+        Some(n) => n,
+        None => (scene.time.duration / scene.time.dt).round().max(1.0) as u64,
+    };
+    Ok((scene, cfg, frames))
+}
+
+/// `wavetank run ...`
+pub fn execute(a: RunArgs) -> Result<ExitCode, CmdError> {
+    let (scene, cfg, frames) = resolve(&a)?;
+    let _ = a.backend; // auto and cpu both select the CPU reference backend today
+    let opts = RunOptions {
+        out_dir: a.out.clone(),
+        frames,
+        frames_every: if a.no_frames {
+            0
+        } else {
+            a.frames_every.max(1)
+        },
+        save_fields: a.save_fields && !a.no_frames,
+        draw_particles: a.particles,
+        progress: !a.quiet,
+    };
+    wavetank::run::prepare_out_dir(&opts.out_dir).map_err(|e| CmdError::Input(e.to_string()))?;
+    let interrupt = Arc::new(AtomicBool::new(false));
+    {
+        let flag = interrupt.clone();
+        let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
+    }
+    let mut sim = Simulation::new(&scene, cfg).map_err(|e| CmdError::Failed(e.to_string()))?;
+    if !a.quiet {
+        eprintln!(
+            "wavetank: {} ({}x{}, dx = {} m), {}, {} frames of {} s, {}",
+            scene.name,
+            sim.grid().nx,
+            sim.grid().ny,
+            sim.grid().dx,
+            sim.config().method,
+            frames,
+            scene.time.dt,
+            sim.backend_name()
+        );
+    }
+    let report = run(&mut sim, &opts, &interrupt).map_err(|e| CmdError::Failed(e.to_string()))?;
+    let s = &report.summary;
+    let out = opts.out_dir.display();
+    println!(
+        "{} frames in {:.1} s ({:.2} ms/frame median, {:.1} substeps/frame); volume {:+.2} %, energy end/start {:.3}",
+        s.steps,
+        s.wall_time_s,
+        s.median_ms_per_step,
+        s.mean_substeps,
+        s.volume_change_pct,
+        if s.energy_start > 0.0 { s.energy_end / s.energy_start } else { 0.0 }
+    );
+    println!("wrote {out}/metrics.csv and {out}/summary.json");
+    if opts.frames_every > 0 {
+        println!("wrote {out}/frames/frame_*.png and {out}/run.gif");
+    }
+    if opts.save_fields {
+        println!("wrote {out}/fields/*.npy");
+    }
+    if s.unconverged_frames > 0 {
+        eprintln!(
+            "warning: {} frames had a pressure solve that hit its iteration cap",
+            s.unconverged_frames
+        );
+    }
+    if s.interrupted {
+        eprintln!(
+            "interrupted after frame {}: everything up to it is written",
+            s.steps
+        );
+        return Ok(ExitCode::from(130));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `wavetank` with no arguments: the default scene into `out/`.
+pub fn execute_default() -> Result<ExitCode, CmdError> {
+    use clap::Parser;
+    #[derive(Parser)]
+    struct Wrap {
+        #[command(flatten)]
+        a: RunArgs,
+    }
+    let w = Wrap::parse_from(["wavetank"]);
+    execute(w.a)
+}

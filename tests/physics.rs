@@ -1,0 +1,178 @@
+//! Physics over whole runs, every method: still water, divergence, volume and energy
+//! bounds at the seed paper's settings, mirror symmetry, the standing-wave period.
+
+mod common;
+use common::*;
+use wavetank::grid::CellKind;
+use wavetank::Method;
+
+/// `still` stays still: after 10 s the fastest liquid cell moves ≤ 5e-3 m/s and the bottom
+/// pressure is within 1 % of ρ·g·h. (64 cells across: the same physical pool, 4× cheaper.)
+#[test]
+fn still_water_stays_still_with_hydrostatic_pressure() {
+    let sc = scene("still", Some(64));
+    let frames = (10.0 / sc.time.dt).round() as u64;
+    for m in METHODS {
+        let (sim, f) = run(&sc, config(&sc, m, 16), frames);
+        let last = f.last().unwrap();
+        assert!(
+            last.m.max_speed <= 5e-3,
+            "{m}: max speed {} m/s after 10 s",
+            last.m.max_speed
+        );
+        let st = sim.state();
+        let g = st.grid;
+        let (rho, grav, h) = (sc.physics.density, 9.81, 1.28);
+        let expect = rho * grav * (h - 0.5 * g.dx as f64);
+        for i in 0..g.nx {
+            let p = st.pressure.at(i, 0) as f64;
+            assert!(
+                (p - expect).abs() <= 0.01 * expect,
+                "{m}: bottom pressure {p} Pa vs {expect} Pa at column {i}"
+            );
+        }
+        assert!(
+            last.volume_change_pct.abs() < 0.5,
+            "{m}: still water changed volume by {} %",
+            last.volume_change_pct
+        );
+    }
+}
+
+/// After projection `max|∇·u|·dx / max|u| ≤ 1e-4` on every frame of a violent scene.
+#[test]
+fn projection_leaves_no_divergence() {
+    let sc = scene("dam-break", Some(80));
+    for m in METHODS {
+        let (_, f) = run(&sc, config(&sc, m, 16), 40);
+        for fr in f.iter().skip(1) {
+            let rel = fr.m.max_divergence * sc.dx() / fr.m.max_speed.max(1e-6);
+            assert!(
+                rel <= 1e-4,
+                "{m}: frame {} relative divergence {rel:e}",
+                fr.step
+            );
+            assert!(
+                fr.pressure_converged && fr.pressure_residual <= 1e-6,
+                "{m}: frame {} residual {}",
+                fr.step,
+                fr.pressure_residual
+            );
+        }
+    }
+}
+
+/// The seed's experiment: 900 frames of `hat`, `tilted`, `block` at its settings (128²,
+/// dt = 0.033 s, one step per frame, 4 particles per cell). The seed loses or gains
+/// 13–29 % of its water; wavetank must stay within 3 %, and no method may gain energy
+/// beyond 1 % of the start (no work is done on the water).
+#[test]
+fn paper_scenes_hold_volume_and_energy_over_900_frames() {
+    let mut report = vec![];
+    let mut failures = vec![];
+    for name in ["hat", "tilted", "block"] {
+        let sc = scene(name, None);
+        for m in METHODS {
+            let (_, f) = run(&sc, config(&sc, m, 1), 900);
+            let e0 = f[0].m.kinetic_energy + f[0].m.potential_energy;
+            let emax = f
+                .iter()
+                .map(|x| x.m.kinetic_energy + x.m.potential_energy)
+                .fold(0.0, f64::max);
+            let dv = f
+                .iter()
+                .map(|x| x.volume_change_pct.abs())
+                .fold(0.0, f64::max);
+            let end = f.last().unwrap().volume_change_pct;
+            report.push(format!(
+                "{name:7} {m:5} volume end {end:+.2} % max |dV| {dv:.2} %  E_max/E0 {:.4}",
+                emax / e0
+            ));
+            if dv > 3.0 {
+                failures.push(format!("{name} {m}: volume changed by up to {dv:.2} %"));
+            }
+            if emax > 1.01 * e0 {
+                failures.push(format!(
+                    "{name} {m}: energy rose to {:.4} x its start",
+                    emax / e0
+                ));
+            }
+        }
+    }
+    eprintln!("{}", report.join("\n"));
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+/// Mirror-symmetric scenes (`block`, `still`) stay mirror-symmetric for 50 frames: the
+/// liquid cells mirror onto each other, apart from at most 0.5 % of them, and phi agrees
+/// with its mirror image within 0.1 dx in the liquid.
+#[test]
+fn symmetric_scenes_stay_symmetric() {
+    for name in ["block", "still"] {
+        let sc = scene(name, Some(64));
+        for m in METHODS {
+            let (sim, _) = run(&sc, config(&sc, m, 16), 50);
+            let st = sim.state();
+            let g = st.grid;
+            let (mut liquid, mut mismatched) = (0usize, 0usize);
+            let mut worst = 0.0f32;
+            for j in 0..g.ny {
+                for i in 0..g.nx {
+                    let a = st.kinds.at(i, j) == CellKind::Liquid;
+                    let b = st.kinds.at(g.nx - 1 - i, j) == CellKind::Liquid;
+                    liquid += a as usize;
+                    mismatched += (a != b) as usize;
+                    if a && b {
+                        worst = worst.max((st.phi.at(i, j) - st.phi.at(g.nx - 1 - i, j)).abs());
+                    }
+                }
+            }
+            assert!(
+                mismatched as f64 <= 0.005 * liquid as f64,
+                "{name} {m}: {mismatched} of {liquid} liquid cells have no mirror image"
+            );
+            assert!(
+                worst <= 0.1 * g.dx,
+                "{name} {m}: phi differs from its mirror by {} dx",
+                worst / g.dx
+            );
+        }
+    }
+}
+
+/// The lowest standing wave of a 1 m tank, 0.5 m deep, oscillates with the linear-theory
+/// period `T = 2π / sqrt(g k tanh(k h))`, `k = π / L` (Lamb, *Hydrodynamics*, §228): the
+/// left-wall surface height crosses its mean with that period within 5 %.
+#[test]
+fn standing_wave_has_the_analytic_period() {
+    let src = wavetank::Scene::builtin_source("standing-wave")
+        .unwrap()
+        .replace("amplitude = 0.01", "amplitude = 0.04");
+    let sc = wavetank::Scene::from_toml_str(&src, "standing-wave (amplitude 0.04)").unwrap();
+    let k = std::f64::consts::PI / sc.domain.width;
+    let t_exact = 2.0 * std::f64::consts::PI / (9.81 * k * (k * 0.5f64).tanh()).sqrt();
+    for m in [Method::Flip, Method::Apic] {
+        let frames = (3.0 * t_exact / sc.time.dt) as u64;
+        let (_, f) = run(&sc, config(&sc, m, 16), frames);
+        let h: Vec<f64> = f.iter().map(|x| x.m.surface_left).collect();
+        let mean = h.iter().sum::<f64>() / h.len() as f64;
+        // downward crossings of the mean, linearly interpolated in time
+        let mut cross = vec![];
+        for w in 1..h.len() {
+            if h[w - 1] > mean && h[w] <= mean {
+                let t = f[w - 1].time + (h[w - 1] - mean) / (h[w - 1] - h[w]) * sc.time.dt;
+                cross.push(t);
+            }
+        }
+        assert!(
+            cross.len() >= 2,
+            "{m}: no oscillation seen ({} crossings)",
+            cross.len()
+        );
+        let period = (cross[cross.len() - 1] - cross[0]) / (cross.len() - 1) as f64;
+        assert!(
+            (period - t_exact).abs() <= 0.05 * t_exact,
+            "{m}: period {period:.3} s vs analytic {t_exact:.3} s"
+        );
+    }
+}
