@@ -25,6 +25,8 @@ pub struct RunOptions {
     pub draw_particles: bool,
     /// Show a progress bar / progress lines on stderr.
     pub progress: bool,
+    /// Write wall-clock timings into `metrics.csv` (off: zeros, for byte comparisons).
+    pub timings: bool,
 }
 
 /// Why a run could not write its output.
@@ -201,7 +203,10 @@ pub fn run(
         ..Default::default()
     };
     let mut frames = Vec::with_capacity(opts.frames as usize + 1);
-    let f0 = sim.measure_now();
+    let mut f0 = sim.measure_now();
+    if !opts.timings {
+        f0.stages = Default::default();
+    }
     csv.write(&f0, 0.0).map_err(|e| out_err(&csv_path, e))?;
     summary.add(&f0);
     frames.push(f0);
@@ -216,8 +221,15 @@ pub fn run(
             break;
         }
         let f = sim.step_frame();
-        csv.write(&f, start.elapsed().as_secs_f64() * 1e3)
-            .map_err(|e| out_err(&csv_path, e))?;
+        if opts.timings {
+            csv.write(&f, start.elapsed().as_secs_f64() * 1e3)
+        } else {
+            let mut z = f.clone();
+            z.step_ms = 0.0;
+            z.stages = Default::default();
+            csv.write(&z, 0.0)
+        }
+        .map_err(|e| out_err(&csv_path, e))?;
         summary.add(&f);
         if let Some(img) = &mut images {
             if k % opts.frames_every == 0 || k == opts.frames {

@@ -28,7 +28,7 @@ pub struct RunArgs {
     #[arg(long, value_name = "METHOD")]
     pub method: Option<String>,
     /// FLIP fraction of the PIC/FLIP blend, 0..=1 [default: the scene's, 0.95].
-    #[arg(long, value_name = "R")]
+    #[arg(long, value_name = "R", allow_negative_numbers = true)]
     pub flip_ratio: Option<f64>,
     /// Backend.
     #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
@@ -37,10 +37,10 @@ pub struct RunArgs {
     #[arg(long, value_name = "N")]
     pub grid: Option<usize>,
     /// Frame length in seconds [default: the scene's].
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
     pub dt: Option<f64>,
     /// Cells the fastest particle or face may travel per substep [default: the scene's, 1].
-    #[arg(long, value_name = "C")]
+    #[arg(long, value_name = "C", allow_negative_numbers = true)]
     pub cfl: Option<f64>,
     /// Cap on substeps per frame (1 = one step per frame, as the seed paper).
     #[arg(long, value_name = "N")]
@@ -49,7 +49,7 @@ pub struct RunArgs {
     #[arg(long, value_name = "N", conflicts_with = "duration")]
     pub steps: Option<u64>,
     /// Simulated seconds [default: the scene's duration].
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
     pub duration: Option<f64>,
     /// Output directory.
     #[arg(long, value_name = "DIR", default_value = "out")]
@@ -187,6 +187,7 @@ pub fn execute(a: RunArgs) -> Result<ExitCode, CmdError> {
         save_fields: a.save_fields && !a.no_frames,
         draw_particles: a.particles,
         progress: !a.quiet,
+        timings: !a.no_timings,
     };
     wavetank::run::prepare_out_dir(&opts.out_dir).map_err(|e| CmdError::Input(e.to_string()))?;
     let interrupt = Arc::new(AtomicBool::new(false));

@@ -51,6 +51,8 @@ pub struct CpuBackend {
     prev_active: Region,
     /// Bounding region of the liquid cells.
     liquid_region: Region,
+    /// The region the last pressure solve wrote.
+    pressure_region: Region,
     /// Validity of each face: `VALID`, `UNKNOWN`, or `FIXED` (solid).
     valid_u: Vec<u8>,
     valid_v: Vec<u8>,
@@ -85,6 +87,7 @@ impl CpuBackend {
             active: Region::full(&g),
             prev_active: Region::full(&g),
             liquid_region: Region::default(),
+            pressure_region: Region::default(),
             valid_u: vec![],
             valid_v: vec![],
             base_u: vec![],
@@ -266,7 +269,6 @@ impl Backend for CpuBackend {
                 self.st.phi.set(i, j, far);
                 let kind = self.empty_kind(i, j);
                 self.st.kinds.set(i, j, kind);
-                self.st.pressure.set(i, j, 0.0);
             }
         }
         self.active = new_active;
@@ -416,6 +418,16 @@ impl Backend for CpuBackend {
             }
         }
         let stats = pressure::solve_miccg(sys, &mut p, params);
+        // cells that held liquid last solve but not now carry no stale pressure
+        let old = self.pressure_region;
+        for j in old.j0..old.j1 {
+            for i in old.i0..old.i1 {
+                if !lr.contains(i, j) {
+                    self.st.pressure.set(i, j, 0.0);
+                }
+            }
+        }
+        self.pressure_region = lr;
         for j in lr.j0..lr.j1 {
             for i in lr.i0..lr.i1 {
                 let v = if self.st.kinds.at(i, j) == CellKind::Liquid {
