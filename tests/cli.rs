@@ -14,21 +14,65 @@ fn run_writes_every_output() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("o");
     wavetank()
-        .args(["run", "block", "--grid", "32", "--steps", "6", "--frames-every", "3", "--save-fields", "-q", "--out"])
+        .args([
+            "run",
+            "block",
+            "--grid",
+            "32",
+            "--steps",
+            "6",
+            "--frames-every",
+            "3",
+            "--save-fields",
+            "-q",
+            "--out",
+        ])
         .arg(&out)
         .assert()
         .success()
         .stdout(contains("metrics.csv"));
-    for f in ["metrics.csv", "summary.json", "run.gif", "frames/frame_00000.png", "frames/frame_00006.png", "fields/phi_00003.npy", "fields/particles_00006.npy"] {
+    for f in [
+        "metrics.csv",
+        "summary.json",
+        "run.gif",
+        "frames/frame_00000.png",
+        "frames/frame_00006.png",
+        "fields/phi_00003.npy",
+        "fields/particles_00006.npy",
+    ] {
         assert!(out.join(f).is_file(), "missing {f}");
     }
     let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
     let header = csv.lines().next().unwrap();
-    for col in ["step", "time", "dt", "substeps", "volume", "volume_change_pct", "kinetic_energy", "potential_energy", "grid_energy", "particle_energy", "mean_pressure", "max_speed", "max_divergence", "pressure_iterations", "pressure_residual", "particles", "front_x", "surface_left", "surface_right", "step_ms", "ms_solve_pressure", "ms_build_level_set"] {
+    for col in [
+        "step",
+        "time",
+        "dt",
+        "substeps",
+        "volume",
+        "volume_change_pct",
+        "kinetic_energy",
+        "potential_energy",
+        "grid_energy",
+        "particle_energy",
+        "mean_pressure",
+        "max_speed",
+        "max_divergence",
+        "pressure_iterations",
+        "pressure_residual",
+        "particles",
+        "front_x",
+        "surface_left",
+        "surface_right",
+        "step_ms",
+        "ms_solve_pressure",
+        "ms_build_level_set",
+    ] {
         assert!(header.split(',').any(|c| c == col), "column {col} missing");
     }
     assert_eq!(csv.lines().count(), 8, "header + frames 0..=6");
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["steps"], 6);
     assert_eq!(summary["interrupted"], false);
     assert!(summary["scene_toml"].as_str().unwrap().contains("[domain]"));
@@ -36,7 +80,22 @@ fn run_writes_every_output() {
 
 fn metrics_with_threads(threads: &str, out: &Path) -> Vec<u8> {
     wavetank()
-        .args(["run", "tilted", "--grid", "48", "--steps", "25", "--no-frames", "--no-timings", "-q", "--seed", "7", "--threads", threads, "--out"])
+        .args([
+            "run",
+            "tilted",
+            "--grid",
+            "48",
+            "--steps",
+            "25",
+            "--no-frames",
+            "--no-timings",
+            "-q",
+            "--seed",
+            "7",
+            "--threads",
+            threads,
+            "--out",
+        ])
         .arg(out)
         .assert()
         .success();
@@ -56,7 +115,16 @@ fn same_seed_gives_byte_identical_metrics_with_1_and_2_threads() {
 fn scenes_lists_every_builtin() {
     let a = wavetank().arg("scenes").assert().success();
     let out = String::from_utf8(a.get_output().stdout.clone()).unwrap();
-    for s in ["hat", "tilted", "block", "shake", "sideways", "still", "dam-break", "standing-wave"] {
+    for s in [
+        "hat",
+        "tilted",
+        "block",
+        "shake",
+        "sideways",
+        "still",
+        "dam-break",
+        "standing-wave",
+    ] {
         assert!(out.contains(s), "{s} not listed");
     }
 }
@@ -75,25 +143,145 @@ fn bad_input_gets_exit_code_2_and_a_clear_message() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let cases: Vec<(Vec<String>, &str)> = vec![
-        (vec!["run".into(), "nosuchscene".into()], "not a built-in scene"),
-        (vec!["run".into(), "tilted".into(), "--method".into(), "foo".into()], "expected one of sl, pic, flip, apic"),
-        (vec!["run".into(), "tilted".into(), "--backend".into(), "quantum".into()], "possible values"),
-        (vec!["run".into(), "tilted".into(), "--dt".into(), "-1".into()], "--dt must be a positive"),
-        (vec!["run".into(), "tilted".into(), "--dt".into(), "NaN".into()], "--dt must be a positive"),
-        (vec!["run".into(), "tilted".into(), "--cfl".into(), "0".into()], "--cfl must be a positive"),
-        (vec!["run".into(), "tilted".into(), "--grid".into(), "0".into()], "--grid must be at least 1"),
-        (vec!["run".into(), "tilted".into(), "--grid".into(), "100000".into()], "bytes"),
-        (vec!["run".into(), "tilted".into(), "--flip-ratio".into(), "1.5".into()], "--flip-ratio must be between 0 and 1"),
-        (vec!["run".into(), "tilted".into(), "--max-substeps".into(), "0".into()], "--max-substeps must be at least 1"),
-        (vec!["run".into(), "tilted".into(), "--threads".into(), "0".into()], "--threads must be at least 1"),
-        (vec!["run".into(), "tilted".into(), "--steps".into(), "3".into(), "--duration".into(), "1".into()], "cannot be used with"),
-        (vec!["run".into(), scene_file(d, "malformed.toml", "[domain\nwidth = 1")], "line"),
-        (vec!["run".into(), scene_file(d, "unknown.toml", &format!("{GOOD}colour = 3\n"))], "colour"),
-        (vec!["run".into(), scene_file(d, "dt0.toml", &format!("{GOOD}[time]\ndt = 0.0\n"))], "time.dt"),
-        (vec!["run".into(), scene_file(d, "outside.toml", &GOOD.replace("max = [0.5, 0.5]", "max = [1.5, 0.5]"))], "liquid[0]"),
-        (vec!["run".into(), scene_file(d, "dry.toml", "liquid = []\n[domain]\nwidth = 1.0\ncells_x = 16\n")], "no liquid"),
-        (vec!["run".into(), scene_file(d, "shape.toml", &GOOD.replace("\"box\"", "\"triangle\""))], "box"),
-        (vec!["scenes".into(), "--show".into(), "nope".into()], "unknown scene"),
+        (
+            vec!["run".into(), "nosuchscene".into()],
+            "not a built-in scene",
+        ),
+        (
+            vec![
+                "run".into(),
+                "tilted".into(),
+                "--method".into(),
+                "foo".into(),
+            ],
+            "expected one of sl, pic, flip, apic",
+        ),
+        (
+            vec![
+                "run".into(),
+                "tilted".into(),
+                "--backend".into(),
+                "quantum".into(),
+            ],
+            "possible values",
+        ),
+        (
+            vec!["run".into(), "tilted".into(), "--dt".into(), "-1".into()],
+            "--dt must be a positive",
+        ),
+        (
+            vec!["run".into(), "tilted".into(), "--dt".into(), "NaN".into()],
+            "--dt must be a positive",
+        ),
+        (
+            vec!["run".into(), "tilted".into(), "--cfl".into(), "0".into()],
+            "--cfl must be a positive",
+        ),
+        (
+            vec!["run".into(), "tilted".into(), "--grid".into(), "0".into()],
+            "--grid must be at least 1",
+        ),
+        (
+            vec![
+                "run".into(),
+                "tilted".into(),
+                "--grid".into(),
+                "100000".into(),
+            ],
+            "bytes",
+        ),
+        (
+            vec![
+                "run".into(),
+                "tilted".into(),
+                "--flip-ratio".into(),
+                "1.5".into(),
+            ],
+            "--flip-ratio must be between 0 and 1",
+        ),
+        (
+            vec![
+                "run".into(),
+                "tilted".into(),
+                "--max-substeps".into(),
+                "0".into(),
+            ],
+            "--max-substeps must be at least 1",
+        ),
+        (
+            vec![
+                "run".into(),
+                "tilted".into(),
+                "--threads".into(),
+                "0".into(),
+            ],
+            "--threads must be at least 1",
+        ),
+        (
+            vec![
+                "run".into(),
+                "tilted".into(),
+                "--steps".into(),
+                "3".into(),
+                "--duration".into(),
+                "1".into(),
+            ],
+            "cannot be used with",
+        ),
+        (
+            vec![
+                "run".into(),
+                scene_file(d, "malformed.toml", "[domain\nwidth = 1"),
+            ],
+            "line",
+        ),
+        (
+            vec![
+                "run".into(),
+                scene_file(d, "unknown.toml", &format!("{GOOD}colour = 3\n")),
+            ],
+            "colour",
+        ),
+        (
+            vec![
+                "run".into(),
+                scene_file(d, "dt0.toml", &format!("{GOOD}[time]\ndt = 0.0\n")),
+            ],
+            "time.dt",
+        ),
+        (
+            vec![
+                "run".into(),
+                scene_file(
+                    d,
+                    "outside.toml",
+                    &GOOD.replace("max = [0.5, 0.5]", "max = [1.5, 0.5]"),
+                ),
+            ],
+            "liquid[0]",
+        ),
+        (
+            vec![
+                "run".into(),
+                scene_file(
+                    d,
+                    "dry.toml",
+                    "liquid = []\n[domain]\nwidth = 1.0\ncells_x = 16\n",
+                ),
+            ],
+            "no liquid",
+        ),
+        (
+            vec![
+                "run".into(),
+                scene_file(d, "shape.toml", &GOOD.replace("\"box\"", "\"triangle\"")),
+            ],
+            "box",
+        ),
+        (
+            vec!["scenes".into(), "--show".into(), "nope".into()],
+            "unknown scene",
+        ),
     ];
     for (args, msg) in cases {
         let out = d.join("out");

@@ -76,7 +76,7 @@ fn projection_leaves_no_divergence() {
 /// The seed's experiment: 900 frames of `hat`, `tilted`, `block` at its settings (128²,
 /// dt = 0.033 s, 4 particles per cell, with CFL substepping). The issue's target is a volume
 /// change within 3 % and energy never above 1.01× the start. NOT MET YET: measured at 64²
-/// over 300 frames, the end volume is within −5.0 … +3.3 % (see README); this test stays
+/// over 300 frames, the end volume is within −5.5 … +3.5 % (see README); this test stays
 /// ignored until the stability work (issue 5) lands. Run with `cargo test -- --ignored`.
 #[test]
 #[ignore = "volume target of 3 % over 900 frames not met yet (issue 2 open)"]
@@ -100,14 +100,25 @@ fn check_volume_and_energy(cells: Option<usize>, frames: u64, bound_pct: f64) {
         for m in METHODS {
             let (_, f) = run(&sc, config(&sc, m, 16), frames);
             let e0 = f[0].m.kinetic_energy + f[0].m.potential_energy;
-            let emax = f.iter().map(|x| x.m.kinetic_energy + x.m.potential_energy).fold(0.0, f64::max);
+            let emax = f
+                .iter()
+                .map(|x| x.m.kinetic_energy + x.m.potential_energy)
+                .fold(0.0, f64::max);
             let end = f.last().unwrap().volume_change_pct;
-            report.push(format!("{name:7} {m:5} volume end {end:+.2} %  E_max/E0 {:.4}", emax / e0));
+            report.push(format!(
+                "{name:7} {m:5} volume end {end:+.2} %  E_max/E0 {:.4}",
+                emax / e0
+            ));
             if end.abs() > bound_pct {
-                failures.push(format!("{name} {m}: volume changed by {end:+.2} % (bound {bound_pct} %)"));
+                failures.push(format!(
+                    "{name} {m}: volume changed by {end:+.2} % (bound {bound_pct} %)"
+                ));
             }
             if emax > 1.01 * e0 {
-                failures.push(format!("{name} {m}: energy rose to {:.4} x its start", emax / e0));
+                failures.push(format!(
+                    "{name} {m}: energy rose to {:.4} x its start",
+                    emax / e0
+                ));
             }
         }
     }
