@@ -64,28 +64,16 @@ pub fn phi_from_particles(
             let j = (region.j0 + jr) as isize;
             let cy = (j as f32 + 0.5) * dx;
             // mirror planes of the box walls within the kernel (ghost particles)
-            let my: &[Option<f32>] = if cy < rk {
-                &[None, Some(0.0)]
-            } else if cy > height - rk {
-                &[None, Some(height)]
-            } else {
-                &[None]
-            };
+            let (my, ny_img) = mirror_planes(cy, rk, height);
             for (i, out) in row.iter_mut().enumerate().take(i1).skip(i0) {
                 let cx = (i as f32 + 0.5) * dx;
-                let mx: &[Option<f32>] = if cx < rk {
-                    &[None, Some(0.0)]
-                } else if cx > width - rk {
-                    &[None, Some(width)]
-                } else {
-                    &[None]
-                };
+                let (mx, nx_img) = mirror_planes(cx, rk, width);
                 let (mut sw, mut sx, mut sy) = (0.0f32, 0.0f32, 0.0f32);
                 for jj in (j - reach)..=(j + reach) {
                     let range = bins.row_range(i as isize - reach, i as isize + reach, jj);
                     for k in range {
-                        for ox in mx {
-                            for oy in my {
+                        for ox in &mx[..nx_img] {
+                            for oy in &my[..ny_img] {
                                 let px = ox.map_or(p.x[k], |w| 2.0 * w - p.x[k]);
                                 let py = oy.map_or(p.y[k], |h| 2.0 * h - p.y[k]);
                                 let (ddx, ddy) = (px - cx, py - cy);
@@ -109,6 +97,20 @@ pub fn phi_from_particles(
                 };
             }
         });
+}
+
+/// The images a kernel centred at coordinate `c` must count along one axis: the particle
+/// itself (`None`) and, within `rk` of a box wall at 0 or `extent`, its mirror across that
+/// wall (`Some(plane)`). Returns the images and how many of them are used.
+#[inline]
+fn mirror_planes(c: f32, rk: f32, extent: f32) -> ([Option<f32>; 2], usize) {
+    if c < rk {
+        ([None, Some(0.0)], 2)
+    } else if c > extent - rk {
+        ([None, Some(extent)], 2)
+    } else {
+        ([None, None], 1)
+    }
 }
 
 /// Redistances `phi` inside `region` to a signed distance with `|∇phi| = 1`, keeping the

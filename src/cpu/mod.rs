@@ -445,6 +445,10 @@ impl Backend for CpuBackend {
         let g = self.st.grid;
         self.reset_masks();
         let sys = &self.poisson;
+        // Applies the pressure as stored (f32), not the solver's f64 vector: the stored
+        // field is what upload/download carry, so a backend restarted from a State projects
+        // identically. (Switching to the f64 vector changes results at rounding level, and
+        // the runs are sensitive to that: see the note on issue 2.)
         let lr = self.liquid_region;
         let mut p = vec![0.0f64; sys.diag.len()];
         for j in lr.j0..lr.j1 {

@@ -153,57 +153,23 @@ impl Poisson {
         // u faces between cells (i-1, j) and (i, j)
         for j in region.j0..region.j1 {
             for i in region.i0..=region.i1.min(g.nx) {
-                if u_face_solid(g, kinds, i, j) {
-                    continue;
+                if !u_face_solid(g, kinds, i, j) {
+                    let (la, lb) = (liquid(i - 1, j), liquid(i, j));
+                    let (ka, kb) = (s.at_opt(i - 1, j, la), s.at_opt(i, j, lb));
+                    let flux = scale * vel.u.at(i, j) as f64;
+                    s.add_face(la, lb, ka, kb, 1, phi.at(i - 1, j), phi.at(i, j), flux);
                 }
-                let (a, b) = (i - 1, i);
-                let (la, lb) = (liquid(a, j), liquid(b, j));
-                let flux = vel.u.at(i, j) as f64;
-                if la {
-                    let k = s.at(a, j);
-                    s.rhs[k] += scale * flux;
-                }
-                if lb {
-                    let k = s.at(b, j);
-                    s.rhs[k] -= scale * flux;
-                }
-                s.couple(
-                    la,
-                    lb,
-                    s.at_opt(a, j, la),
-                    s.at_opt(b, j, lb),
-                    1,
-                    phi.at(a, j),
-                    phi.at(b, j),
-                );
             }
         }
         // v faces between cells (i, j-1) and (i, j)
         for j in region.j0..=region.j1.min(g.ny) {
             for i in region.i0..region.i1 {
-                if v_face_solid(g, kinds, i, j) {
-                    continue;
+                if !v_face_solid(g, kinds, i, j) {
+                    let (la, lb) = (liquid(i, j - 1), liquid(i, j));
+                    let (ka, kb) = (s.at_opt(i, j - 1, la), s.at_opt(i, j, lb));
+                    let flux = scale * vel.v.at(i, j) as f64;
+                    s.add_face(la, lb, ka, kb, w, phi.at(i, j - 1), phi.at(i, j), flux);
                 }
-                let (a, b) = (j - 1, j);
-                let (la, lb) = (liquid(i, a), liquid(i, b));
-                let flux = vel.v.at(i, j) as f64;
-                if la {
-                    let k = s.at(i, a);
-                    s.rhs[k] += scale * flux;
-                }
-                if lb {
-                    let k = s.at(i, b);
-                    s.rhs[k] -= scale * flux;
-                }
-                s.couple(
-                    la,
-                    lb,
-                    s.at_opt(i, a, la),
-                    s.at_opt(i, b, lb),
-                    w,
-                    phi.at(i, a),
-                    phi.at(i, b),
-                );
             }
         }
         s.unknowns = s.diag.iter().filter(|&&d| d > 0.0).count();
@@ -234,10 +200,12 @@ impl Poisson {
         }
     }
 
-    /// Adds one non-solid face between entries `ka` (lower) and `kb` (upper, `ka + stride`).
+    /// Adds one non-solid face between entries `ka` (lower) and `kb` (upper, `ka + stride`):
+    /// its coupling (or ghost-fluid diagonal term) and its scaled flux `flux`, which leaves
+    /// `ka` and enters `kb`.
     #[allow(clippy::too_many_arguments)]
     #[inline]
-    fn couple(
+    fn add_face(
         &mut self,
         la: bool,
         lb: bool,
@@ -246,7 +214,14 @@ impl Poisson {
         stride: usize,
         pa: f32,
         pb: f32,
+        flux: f64,
     ) {
+        if la {
+            self.rhs[ka] += flux;
+        }
+        if lb {
+            self.rhs[kb] -= flux;
+        }
         match (la, lb) {
             (true, true) => {
                 self.diag[ka] += 1.0;
