@@ -4,6 +4,7 @@
 //! so the pipeline is written once; a cross-check is "upload the same state to two
 //! backends, run one stage, download, compare".
 
+use crate::cpu::maintain::{MaintainParams, ReseedStats};
 use crate::cpu::pressure::{PressureParams, SolveStats};
 use crate::cpu::transfer::G2p;
 use crate::state::State;
@@ -35,6 +36,8 @@ pub struct Measures {
     pub surface_right: f64,
     /// Most particles in one cell.
     pub max_particles_per_cell: usize,
+    /// Particles sitting on (within 10⁻³ dx of) another particle.
+    pub coincident_particles: usize,
     /// Liquid cells.
     pub liquid_cells: usize,
 }
@@ -81,6 +84,12 @@ pub trait Backend: Send {
     fn grid_to_particles(&mut self, mode: G2p);
     /// Particles by RK3 through the grid, pushed out of solids.
     fn advect_particles(&mut self, dt: f32);
+    /// Pushes apart particles closer than the separation radius (bins them first).
+    fn separate_particles(&mut self, params: &MaintainParams);
+    /// Thins crowded liquid cells and tops up sparse deep ones, holding the total; uses
+    /// the current phi and cell kinds; leaves the particles binned. `frame` varies the
+    /// jitter.
+    fn reseed_particles(&mut self, params: &MaintainParams, frame: u64) -> ReseedStats;
     /// Number of particles (or markers).
     fn particle_count(&self) -> usize;
     /// Largest particle or face speed near the liquid (m/s), for the CFL substep count.

@@ -21,6 +21,7 @@
 
 pub mod backend;
 pub mod cpu;
+pub mod failure;
 pub mod grid;
 pub mod metrics;
 pub mod render;

@@ -7,7 +7,7 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 /// Fixed columns of `metrics.csv`, before the `ms_<stage>` columns.
-pub const COLUMNS: [&str; 26] = [
+pub const COLUMNS: [&str; 31] = [
     "step",
     "time",
     "dt",
@@ -28,6 +28,11 @@ pub const COLUMNS: [&str; 26] = [
     "pressure_converged",
     "particles",
     "max_particles_per_cell",
+    "coincident_particles",
+    "reseed_added",
+    "reseed_removed",
+    "volume_divergence",
+    "failures",
     "liquid_cells",
     "front_x",
     "surface_left",
@@ -47,7 +52,7 @@ pub fn header() -> String {
 pub fn row(f: &FrameMetrics, wall_ms_total: f64) -> String {
     let m = &f.m;
     let mut s = format!(
-        "{},{:.6},{},{},{:.4},{:.9e},{:.6},{:.9e},{:.9e},{:.9e},{:.9e},{:.6e},{:.6e},{:.6e},{:.6e},{},{:.3e},{},{},{},{},{:.6},{:.6},{:.6},{:.4},{:.3}",
+        "{},{:.6},{},{},{:.4},{:.9e},{:.6},{:.9e},{:.9e},{:.9e},{:.9e},{:.6e},{:.6e},{:.6e},{:.6e},{},{:.3e},{},{},{},{},{},{},{:.6e},{},{},{:.6},{:.6},{:.6},{:.4},{:.3}",
         f.step,
         f.time,
         f.dt,
@@ -68,6 +73,11 @@ pub fn row(f: &FrameMetrics, wall_ms_total: f64) -> String {
         f.pressure_converged as u8,
         f.particles,
         m.max_particles_per_cell,
+        m.coincident_particles,
+        f.reseeded.added,
+        f.reseeded.removed,
+        f.volume_divergence,
+        f.failures.join(";"),
         m.liquid_cells,
         m.front_x,
         m.surface_left,
@@ -185,8 +195,33 @@ pub struct Summary {
     pub unconverged_frames: u64,
     /// Whether the run was stopped by Ctrl-C.
     pub interrupted: bool,
+    /// Why the run stopped early on its own (`non_finite`), if it did.
+    pub stopped_by: Option<String>,
+    /// Stability fixes in use.
+    pub fixes: FixesSummary,
+    /// Every failure the detector saw: name, first frame, value, bound.
+    pub failures: Vec<crate::failure::Failure>,
+    /// Particles added / removed by reseeding over the run.
+    pub reseed_added: u64,
+    /// Particles removed by reseeding over the run.
+    pub reseed_removed: u64,
+    /// Most particles in one cell over the run.
+    pub max_particles_per_cell: usize,
     /// Output files written.
     pub files: Vec<String>,
+}
+
+/// The fixes of a run as written to `summary.json`.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct FixesSummary {
+    /// Separation radius / nominal spacing (0 = off).
+    pub separation: f32,
+    /// Reseeding.
+    pub reseed: bool,
+    /// Volume control.
+    pub volume_control: bool,
+    /// Particle-density correction gain (0 = off).
+    pub density_correction: f64,
 }
 
 impl Summary {
@@ -214,6 +249,9 @@ impl Summary {
         if !f.pressure_converged {
             self.unconverged_frames += 1;
         }
+        self.reseed_added += f.reseeded.added as u64;
+        self.reseed_removed += f.reseeded.removed as u64;
+        self.max_particles_per_cell = self.max_particles_per_cell.max(f.m.max_particles_per_cell);
     }
 
     /// Sets the timing medians from the per-frame records (frame 0 excluded).

@@ -200,6 +200,12 @@ pub fn run(
         max_substeps: cfg.max_substeps,
         pressure_tolerance: cfg.pressure.tolerance,
         seed: cfg.seed,
+        fixes: crate::metrics::FixesSummary {
+            separation: cfg.fixes.separation,
+            reseed: cfg.fixes.reseed,
+            volume_control: cfg.fixes.volume_control,
+            density_correction: cfg.pressure.density_correction,
+        },
         ..Default::default()
     };
     let mut frames = Vec::with_capacity(opts.frames as usize + 1);
@@ -237,7 +243,20 @@ pub fn run(
             }
         }
         report_progress(&bar, opts, k, &f);
+        let broken = f.failures.contains(&crate::failure::names::NON_FINITE);
         frames.push(f);
+        if broken {
+            // nothing after a NaN means anything: stop, keep everything written so far
+            summary.stopped_by = Some(crate::failure::names::NON_FINITE.to_string());
+            if let Some(b) = &bar {
+                b.suspend(|| {
+                    eprintln!("error: frame {k}: non-finite values in the state; the run stops here (all output so far is kept)")
+                });
+            } else {
+                eprintln!("error: frame {k}: non-finite values in the state; the run stops here (all output so far is kept)");
+            }
+            break;
+        }
     }
     if let Some(b) = &bar {
         b.finish_and_clear();
@@ -250,6 +269,7 @@ pub fn run(
     summary.interrupted = interrupted;
     summary.wall_time_s = start.elapsed().as_secs_f64();
     summary.set_timings(&frames);
+    summary.failures = sim.failures().to_vec();
     summary.files = files;
     let sum_path = opts.out_dir.join("summary.json");
     summary

@@ -13,20 +13,26 @@
 //!   extrapolate_velocity   into the air band, >= CFL + 2 layers
 //!   PIC*: grid_to_particles  PIC / FLIP blend / APIC
 //!   advect_particles       RK3 through the grid, pushed out of solids
-//! measure (once per frame)
+//! once per frame:
+//!   separate_particles     push apart particles closer than 0.8 x their spacing
+//!   build_level_set, classify_cells
+//!   reseed_particles       thin crowded cells, top up sparse deep ones
+//!   measure                reductions, then the failure detector
 //! ```
 
 use crate::backend::{Backend, MeasureParams, Measures};
+use crate::cpu::maintain::{MaintainParams, ReseedStats};
 use crate::cpu::pressure::{PressureParams, SolveStats};
 use crate::cpu::transfer::G2p;
 use crate::cpu::CpuBackend;
+use crate::failure::{Detector, DetectorParams, FrameCheck};
 use crate::grid::{CellKind, Field2, GridSize};
 use crate::scene::{MethodName as Method, Scene};
 use crate::state::{Particles, State};
 use std::time::Instant;
 
 /// Stage names, in pipeline order; metrics carry one `ms_<stage>` column each.
-pub const STAGES: [&str; 11] = [
+pub const STAGES: [&str; 13] = [
     "build_level_set",
     "classify_cells",
     "advect_velocity",
@@ -37,6 +43,8 @@ pub const STAGES: [&str; 11] = [
     "extrapolate_velocity",
     "grid_to_particles",
     "advect_particles",
+    "separate_particles",
+    "reseed_particles",
     "measure",
 ];
 
@@ -54,6 +62,8 @@ pub enum Stage {
     ExtrapolateVelocity,
     GridToParticles,
     AdvectParticles,
+    SeparateParticles,
+    ReseedParticles,
     Measure,
 }
 
@@ -71,6 +81,49 @@ impl StageTimes {
 /// Default gain of the particle-density correction (fraction of a cell's excess particle
 /// density removed per substep); see [`PressureParams::density_correction`].
 pub const DEFAULT_DENSITY_CORRECTION: f64 = 0.1;
+
+/// The stability fixes of issue 5, each switchable (all on by default).
+///
+/// - `separation`: pairwise push-out of particles closer than this fraction of their
+///   nominal spacing, once per frame (Bridson 2nd ed. §7.3; Ando & Tsuruno 2011); 0 = off.
+/// - `reseed`: particles per liquid cell kept between ½ and 2× the nominal count, the
+///   total held steady, new particles given the grid velocity (Bridson §7.4; seed §4.2).
+/// - `volume_control`: a uniform divergence target from the volume error, a PI controller
+///   with Kim et al. 2007's gains (`k_p = 2.3/(25 Δt)`, `k_i = k_p²/16`), so drift does not
+///   accumulate; works for `sl` too, whose level set otherwise grows.
+///
+/// The particle-density correction ([`PressureParams::density_correction`]) and CFL
+/// substepping ([`SimConfig::max_substeps`]) are the other two fixes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Fixes {
+    /// Separation radius / nominal spacing (0 = off).
+    pub separation: f32,
+    /// Reseeding on/off.
+    pub reseed: bool,
+    /// Volume control on/off.
+    pub volume_control: bool,
+}
+
+impl Default for Fixes {
+    fn default() -> Self {
+        Fixes {
+            separation: 0.8,
+            reseed: true,
+            volume_control: true,
+        }
+    }
+}
+
+impl Fixes {
+    /// Every fix off.
+    pub fn off() -> Self {
+        Fixes {
+            separation: 0.0,
+            reseed: false,
+            volume_control: false,
+        }
+    }
+}
 
 /// Settings of a run that are not part of the scene (or override it).
 #[derive(Clone, Debug, PartialEq)]
@@ -91,6 +144,10 @@ pub struct SimConfig {
     pub threads: usize,
     /// Seed of the particle jitter.
     pub seed: u64,
+    /// Stability fixes.
+    pub fixes: Fixes,
+    /// Failure detector bounds.
+    pub detector: DetectorParams,
 }
 
 impl SimConfig {
@@ -111,6 +168,8 @@ impl SimConfig {
                 .map(|n| n.get())
                 .unwrap_or(1),
             seed: scene.particles.seed,
+            fixes: Fixes::default(),
+            detector: DetectorParams::default(),
         }
     }
 }
@@ -144,6 +203,12 @@ pub struct FrameMetrics {
     pub step_ms: f64,
     /// Per-stage wall time of the frame (ms).
     pub stages: StageTimes,
+    /// Uniform divergence target of the volume controller this frame (1/s).
+    pub volume_divergence: f64,
+    /// What reseeding did at the end of the frame.
+    pub reseeded: ReseedStats,
+    /// Failures the detector saw in this frame (names of [`crate::failure::names`]).
+    pub failures: Vec<&'static str>,
 }
 
 /// A running simulation.
@@ -159,6 +224,15 @@ pub struct Simulation {
     measure_params: MeasureParams,
     /// Whether phi and the cell kinds match the particles (no substep since the last build).
     level_set_fresh: bool,
+    /// Particle maintenance settings (count target = the initial count).
+    maintain: MaintainParams,
+    /// Volume controller: integral of the relative volume error (s).
+    volume_integral: f64,
+    /// The last measured volume (m²).
+    last_volume: f64,
+    /// Grid energy at frame 0 (J/m).
+    energy0: f64,
+    detector: Detector,
 }
 
 /// Why a simulation could not start.
@@ -271,7 +345,6 @@ impl Simulation {
             pool.install(|| Box::new(CpuBackend::new(&st, threads)) as Box<dyn Backend>);
         let mut sim = Simulation {
             scene: scene.clone(),
-            cfg,
             backend,
             pool,
             grid,
@@ -280,6 +353,19 @@ impl Simulation {
             volume0: 0.0,
             measure_params,
             level_set_fresh: true,
+            maintain: MaintainParams {
+                per_cell: scene.particles.per_cell as usize,
+                separation: cfg.fixes.separation,
+                reseed: cfg.fixes.reseed,
+                target_count: st.particles.len(),
+                seed: cfg.seed ^ 0x5EED_5EED,
+                ..MaintainParams::default()
+            },
+            volume_integral: 0.0,
+            last_volume: 0.0,
+            energy0: 0.0,
+            detector: Detector::new(cfg.detector),
+            cfg,
         };
         let band = sim.band_for(sim.cfg.cfl);
         sim.pool.install(|| {
@@ -335,10 +421,12 @@ impl Simulation {
         let m = self.pool.install(|| self.backend.measure(&mp));
         if self.frame == 0 {
             self.volume0 = m.volume;
+            self.energy0 = m.kinetic_energy + m.potential_energy;
         }
+        self.last_volume = m.volume;
         let mut stages = StageTimes::default();
         stages.0[Stage::Measure as usize] = t0.elapsed().as_secs_f64() * 1e3;
-        FrameMetrics {
+        let mut f = FrameMetrics {
             step: self.frame,
             time: self.time,
             dt: self.cfg.frame_dt,
@@ -352,7 +440,70 @@ impl Simulation {
             particles: self.backend.particle_count(),
             step_ms: 0.0,
             stages,
+            ..Default::default()
+        };
+        f.failures = self.detect(&f);
+        f
+    }
+
+    /// Every failure the detector has seen so far.
+    pub fn failures(&self) -> &[crate::failure::Failure] {
+        self.detector.failures()
+    }
+
+    /// Runs the failure detector on a frame.
+    fn detect(&mut self, f: &FrameMetrics) -> Vec<&'static str> {
+        let m = &f.m;
+        let e = m.kinetic_energy + m.potential_energy;
+        let all_finite = [
+            m.volume,
+            m.kinetic_energy,
+            m.potential_energy,
+            m.particle_energy,
+            m.mean_pressure,
+            m.max_speed,
+            m.max_divergence,
+            f.pressure_residual,
+        ]
+        .iter()
+        .all(|v| v.is_finite());
+        let works = self.scene.physics.shake.is_some();
+        let check = FrameCheck {
+            frame: f.step,
+            all_finite,
+            volume_change_pct: f.volume_change_pct,
+            max_particles_per_cell: m.max_particles_per_cell,
+            per_cell: self.maintain.per_cell,
+            coincident: m.coincident_particles,
+            particles: f.particles,
+            cfl: f.cfl,
+            cfl_setting: self.cfg.cfl,
+            energy_ratio: (!works && self.energy0 > 0.0).then(|| e / self.energy0),
+            pressure_converged: f.pressure_converged,
+            pressure_residual: f.pressure_residual,
+        };
+        self.detector.check(&check)
+    }
+
+    /// The volume controller's divergence target for the next frame (1/s): Kim et al.
+    /// 2007, `c = −(k_p x + k_i ∫x dt)/(x + 1)` with `x` the relative volume error,
+    /// `k_p = 2.3/(25 Δt)`, `k_i = k_p²/16`, `Δt` the frame length. Limited to ±5 % of the
+    /// volume per frame.
+    fn volume_divergence(&mut self) -> f64 {
+        if !self.cfg.fixes.volume_control || self.volume0 <= 0.0 {
+            return 0.0;
         }
+        let dt = self.cfg.frame_dt;
+        let x = (self.last_volume - self.volume0) / self.volume0;
+        if !x.is_finite() {
+            return 0.0;
+        }
+        let kp = 2.3 / (25.0 * dt);
+        let ki = kp * kp / 16.0;
+        self.volume_integral += x * dt;
+        let c = -(kp * x + ki * self.volume_integral) / (x + 1.0).max(0.1);
+        let cap = 0.05 / dt;
+        c.clamp(-cap, cap)
     }
 
     fn volume_change_pct(&self, v: f64) -> f64 {
@@ -376,27 +527,44 @@ impl Simulation {
         (n, cells / n as f64)
     }
 
-    /// Advances one frame (`frame_dt`), substepping by CFL, and measures it.
+    /// Advances one frame (`frame_dt`), substepping by CFL, maintains the particles, and
+    /// measures it.
     pub fn step_frame(&mut self) -> FrameMetrics {
         let t_frame = Instant::now();
-        let (n, cfl) = self.plan_substeps();
+        let (n, planned_cfl) = self.plan_substeps();
         let sub_dt = self.cfg.frame_dt / n as f64;
-        let layers = Self::layers_for(cfl);
+        let layers = Self::layers_for(planned_cfl);
         let band = layers + 2;
+        let volume_divergence = self.volume_divergence();
         let mut times = StageTimes::default();
         let mut worst = SolveStats {
             converged: true,
             ..Default::default()
         };
         for _ in 0..n {
-            let st = self.substep(sub_dt, layers, band, &mut times);
+            let st = self.substep(sub_dt, layers, band, volume_divergence, &mut times);
             worst.iterations = worst.iterations.max(st.iterations);
             worst.residual = worst.residual.max(st.residual);
             worst.converged &= st.converged;
         }
         self.frame += 1;
-        // bring phi and the kinds up to the particles' new positions, so the frame's
-        // volume and energies describe one instant (the next substep reuses them)
+        // the CFL number the substeps actually had: the planned one, or the speed the
+        // frame ended with if the flow sped up beyond the plan
+        let cfl = planned_cfl.max(self.backend.max_speed() as f64 * sub_dt / self.grid.dx as f64);
+        // particle maintenance, then phi and the kinds brought up to the particles' new
+        // positions, so the frame's volume and energies describe one instant (the next
+        // substep reuses them); reseeding only touches deep or crowded liquid cells, so
+        // the level set it leaves behind still describes the liquid
+        let mp = self.maintain;
+        let frame = self.frame;
+        let mut reseeded = ReseedStats::default();
+        let t0 = Instant::now();
+        self.pool.install(|| {
+            if mp.separation > 0.0 && self.cfg.method != Method::Sl {
+                self.backend.separate_particles(&mp);
+            }
+        });
+        times.0[Stage::SeparateParticles as usize] += t0.elapsed().as_secs_f64() * 1e3;
         let t0 = Instant::now();
         self.pool.install(|| {
             self.backend.build_level_set(band);
@@ -404,9 +572,17 @@ impl Simulation {
         });
         self.level_set_fresh = true;
         times.0[Stage::BuildLevelSet as usize] += t0.elapsed().as_secs_f64() * 1e3;
-        let mp = self.measure_params;
         let t0 = Instant::now();
-        let m = self.pool.install(|| self.backend.measure(&mp));
+        self.pool.install(|| {
+            if mp.reseed {
+                reseeded = self.backend.reseed_particles(&mp, frame);
+            }
+        });
+        times.0[Stage::ReseedParticles as usize] += t0.elapsed().as_secs_f64() * 1e3;
+        let mparams = self.measure_params;
+        let t0 = Instant::now();
+        let m = self.pool.install(|| self.backend.measure(&mparams));
+        self.last_volume = m.volume;
         times.0[Stage::Measure as usize] += t0.elapsed().as_secs_f64() * 1e3;
         if !worst.converged {
             eprintln!(
@@ -414,7 +590,7 @@ impl Simulation {
                 self.frame, worst.iterations, worst.residual, self.cfg.pressure.tolerance
             );
         }
-        FrameMetrics {
+        let mut f = FrameMetrics {
             step: self.frame,
             time: self.time,
             dt: self.cfg.frame_dt,
@@ -428,7 +604,12 @@ impl Simulation {
             particles: self.backend.particle_count(),
             step_ms: t_frame.elapsed().as_secs_f64() * 1e3,
             stages: times,
-        }
+            volume_divergence,
+            reseeded,
+            failures: vec![],
+        };
+        f.failures = self.detect(&f);
+        f
     }
 
     /// One substep of `dt` (s): the stage sequence of the module docs.
@@ -437,9 +618,11 @@ impl Simulation {
         dt: f64,
         layers: usize,
         band: usize,
+        volume_divergence: f64,
         times: &mut StageTimes,
     ) -> SolveStats {
-        let cfg = self.cfg.clone();
+        let mut cfg = self.cfg.clone();
+        cfg.pressure.volume_divergence = volume_divergence;
         let fresh = std::mem::replace(&mut self.level_set_fresh, false);
         let a = self.scene.acceleration_at(self.time + 0.5 * dt);
         let accel = [a[0] as f32, a[1] as f32];

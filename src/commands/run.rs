@@ -18,6 +18,15 @@ pub enum BackendChoice {
     Cpu,
 }
 
+/// On or off.
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq)]
+pub enum Toggle {
+    /// Enabled.
+    On,
+    /// Disabled.
+    Off,
+}
+
 /// Arguments of `wavetank run`.
 #[derive(Args, Debug)]
 pub struct RunArgs {
@@ -75,10 +84,25 @@ pub struct RunArgs {
     /// Relative residual the pressure solve must reach.
     #[arg(long, value_name = "TOL", default_value_t = 1e-6)]
     pub tolerance: f64,
-    /// Particle-density correction gain (0 disables): crowded liquid cells get a divergence
-    /// target that spreads their particles out again, so clumping cannot eat volume.
-    #[arg(long, value_name = "K", default_value_t = wavetank::sim::DEFAULT_DENSITY_CORRECTION)]
-    pub density_correction: f64,
+    /// Stability fixes: `on` (default) or `off` (no separation, reseeding, volume control
+    /// or density correction; add --max-substeps 1 for the seed paper's configuration).
+    /// The flags below override single fixes.
+    #[arg(long, value_enum, default_value_t = Toggle::On)]
+    pub fixes: Toggle,
+    /// Particle-density correction gain (0 disables) [default: 0.1, 0 with --fixes off]:
+    /// crowded liquid cells get a divergence target that spreads their particles out again.
+    #[arg(long, value_name = "K")]
+    pub density_correction: Option<f64>,
+    /// Particle separation radius as a fraction of the nominal particle spacing, 0..=1
+    /// (0 disables) [default: 0.8, 0 with --fixes off].
+    #[arg(long, value_name = "F")]
+    pub separation: Option<f64>,
+    /// Turn particle reseeding off.
+    #[arg(long)]
+    pub no_reseed: bool,
+    /// Turn the volume controller off.
+    #[arg(long)]
+    pub no_volume_control: bool,
     /// Write 0 in the timing columns of metrics.csv, so two runs can be compared byte for byte.
     #[arg(long)]
     pub no_timings: bool,
@@ -158,13 +182,32 @@ pub fn resolve(a: &RunArgs) -> Result<(Scene, SimConfig, u64), CmdError> {
         cfg.seed = s;
     }
     cfg.pressure.tolerance = a.tolerance;
-    if !(a.density_correction.is_finite() && (0.0..=1.0).contains(&a.density_correction)) {
-        return Err(CmdError::Input(format!(
-            "--density-correction must be between 0 (off) and 1 (got {})",
-            a.density_correction
-        )));
+    if a.fixes == Toggle::Off {
+        cfg.fixes = wavetank::sim::Fixes::off();
+        cfg.pressure.density_correction = 0.0;
     }
-    cfg.pressure.density_correction = a.density_correction;
+    if let Some(k) = a.density_correction {
+        if !(k.is_finite() && (0.0..=1.0).contains(&k)) {
+            return Err(CmdError::Input(format!(
+                "--density-correction must be between 0 (off) and 1 (got {k})"
+            )));
+        }
+        cfg.pressure.density_correction = k;
+    }
+    if let Some(f) = a.separation {
+        if !(f.is_finite() && (0.0..=1.0).contains(&f)) {
+            return Err(CmdError::Input(format!(
+                "--separation must be between 0 (off) and 1 (got {f})"
+            )));
+        }
+        cfg.fixes.separation = f as f32;
+    }
+    if a.no_reseed {
+        cfg.fixes.reseed = false;
+    }
+    if a.no_volume_control {
+        cfg.fixes.volume_control = false;
+    }
     let frames = match a.steps {
         Some(n) => n,
         None => (scene.time.duration / scene.time.dt).round().max(1.0) as u64,
@@ -232,6 +275,12 @@ pub fn execute(a: RunArgs) -> Result<ExitCode, CmdError> {
         eprintln!(
             "warning: {} frames had a pressure solve that hit its iteration cap",
             s.unconverged_frames
+        );
+    }
+    for f in &s.failures {
+        eprintln!(
+            "failure: {} first at frame {} (value {:.4}, bound {:.4}; seen on {} frames, worst {:.4})",
+            f.name, f.first_frame, f.value, f.bound, f.frames, f.worst
         );
     }
     if s.interrupted {

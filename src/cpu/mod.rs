@@ -10,6 +10,7 @@ pub mod bins;
 pub mod extrapolate;
 pub mod interp;
 pub mod level_set;
+pub mod maintain;
 pub mod measure;
 pub mod particles;
 pub mod pressure;
@@ -21,6 +22,7 @@ use crate::grid::{CellKind, Field2, GridSize, MacVel, Region};
 use crate::state::{Particles, State};
 use bins::Bins;
 use level_set::LevelSetParams;
+use maintain::{MaintainParams, ReseedStats};
 use pressure::{Poisson, PressureParams, SolveStats};
 use transfer::{G2p, FIXED, UNKNOWN};
 
@@ -393,19 +395,23 @@ impl Backend for CpuBackend {
             Poisson::assemble(&g, &self.st.kinds, &self.st.phi, &self.st.vel, dt, rho, lr);
         for j in lr.j0..lr.j1 {
             for i in lr.i0..lr.i1 {
-                let t = if params.density_correction > 0.0 {
+                let density = if params.density_correction > 0.0 {
                     self.density_excess(i, j, params.particles_per_cell)
                         .map_or(0.0, |e| {
-                            (params.density_correction * (e - DENSITY_DEADBAND).max(0.0)
-                                / dt as f64) as f32
+                            params.density_correction * (e - DENSITY_DEADBAND).max(0.0) / dt as f64
                         })
+                } else {
+                    0.0
+                };
+                let t = if self.st.kinds.at(i, j) == CellKind::Liquid {
+                    (density + params.volume_divergence) as f32
                 } else {
                     0.0
                 };
                 self.div_target.set(i, j, t);
             }
         }
-        if params.density_correction > 0.0 {
+        if params.density_correction > 0.0 || params.volume_divergence != 0.0 {
             self.poisson
                 .add_divergence_target(&g, dt, rho, &self.div_target);
         }
@@ -535,6 +541,54 @@ impl Backend for CpuBackend {
         );
     }
 
+    fn separate_particles(&mut self, params: &MaintainParams) {
+        let g = self.st.grid;
+        bins::sort_by_cell(
+            &g,
+            &mut self.st.particles,
+            &mut self.scratch_particles,
+            &mut self.bins,
+        );
+        maintain::separate_particles(
+            &g,
+            &self.st.particles,
+            &self.bins,
+            self.solid_phi.as_ref(),
+            params,
+            &mut self.scratch_particles,
+        );
+        std::mem::swap(&mut self.st.particles, &mut self.scratch_particles);
+        bins::sort_by_cell(
+            &g,
+            &mut self.st.particles,
+            &mut self.scratch_particles,
+            &mut self.bins,
+        );
+    }
+
+    fn reseed_particles(&mut self, params: &MaintainParams, frame: u64) -> ReseedStats {
+        let g = self.st.grid;
+        let stats = maintain::reseed_particles(
+            &g,
+            &self.st.particles,
+            &self.bins,
+            &self.st.phi,
+            &self.st.kinds,
+            &self.st.vel,
+            params,
+            frame,
+            &mut self.scratch_particles,
+        );
+        std::mem::swap(&mut self.st.particles, &mut self.scratch_particles);
+        bins::sort_by_cell(
+            &g,
+            &mut self.st.particles,
+            &mut self.scratch_particles,
+            &mut self.bins,
+        );
+        stats
+    }
+
     fn particle_count(&self) -> usize {
         self.st.particles.len()
     }
@@ -648,6 +702,7 @@ impl Backend for CpuBackend {
             surface_left: measure::surface_height(&g, &st.phi, 0),
             surface_right: measure::surface_height(&g, &st.phi, g.nx - 1),
             max_particles_per_cell: self.bins.max_count(),
+            coincident_particles: maintain::coincident_particles(p, 1e-3 * g.dx),
             liquid_cells: n_liq,
         }
     }

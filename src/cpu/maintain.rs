@@ -1,0 +1,437 @@
+//! Particle maintenance between frames: separation (no two particles on one point) and
+//! reseeding (particles per liquid cell kept within a band, the total held steady).
+//!
+//! Both read cell-sorted particles ([`super::bins`]) and write a new particle buffer (no
+//! in-place update while neighbours are read), so the result is the same for any thread
+//! count.
+//!
+//! Sources: Bridson, *Fluid Simulation for Computer Graphics* (2nd ed.), §7.3–7.4 (particle
+//! reseeding and keeping particles apart); the seed paper's §4.2 (its corner collapse, which
+//! these two fix); Ando & Tsuruno 2011 for the pairwise push used in separation.
+
+use super::bins::Bins;
+use super::interp::sample_bilinear_grad;
+use super::particles::{push_inside_box, push_out_of_solid};
+use super::transfer::grid_velocity;
+use crate::grid::{CellKind, Field2, GridSize, MacVel, U_FACE, V_FACE};
+use crate::state::Particles;
+use rayon::prelude::*;
+
+/// Settings of the maintenance stages.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MaintainParams {
+    /// Nominal particles per cell `n₀`.
+    pub per_cell: usize,
+    /// Separation radius as a fraction of the nominal spacing `dx/√n₀` (0 = off).
+    pub separation: f32,
+    /// Whether reseeding runs.
+    pub reseed: bool,
+    /// A deep liquid cell (centre at least one cell below the surface) with fewer than
+    /// `reseed_low · n₀` particles is topped up to `n₀`.
+    pub reseed_low: f32,
+    /// A liquid cell with more than `reseed_high · n₀` particles is thinned to that count.
+    pub reseed_high: f32,
+    /// Particle count the reseeding holds (the initial count): additions never take the
+    /// total above it.
+    pub target_count: usize,
+    /// Seed of the reseeding jitter.
+    pub seed: u64,
+}
+
+impl Default for MaintainParams {
+    fn default() -> Self {
+        MaintainParams {
+            per_cell: 4,
+            separation: 0.8,
+            reseed: true,
+            reseed_low: 0.5,
+            reseed_high: 2.0,
+            target_count: 0,
+            seed: 0,
+        }
+    }
+}
+
+/// What reseeding did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ReseedStats {
+    /// Particles added in sparse cells.
+    pub added: usize,
+    /// Particles removed from crowded cells.
+    pub removed: usize,
+}
+
+/// A reproducible number in `[0, 1)` from a key.
+#[inline]
+fn hash01(seed: u64, key: u64) -> f32 {
+    let mut z = seed ^ key.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^= z >> 31;
+    (z >> 40) as f32 / (1u64 << 24) as f32
+}
+
+/// Pushes apart particles closer than `r = separation · dx/√n₀`: each particle moves by
+/// `¼ (r − d)` away from every neighbour at distance `d < r` (so a pair closes half its
+/// overlap per call), then back inside the walls and out of solids. Particles on one point
+/// separate along a direction hashed from the pair. `src` must be sorted by cell with
+/// `bins`; the result goes to `dst` (velocities copied).
+pub fn separate_particles(
+    g: &GridSize,
+    src: &Particles,
+    bins: &Bins,
+    solid_phi: Option<&Field2<f32>>,
+    params: &MaintainParams,
+    dst: &mut Particles,
+) {
+    dst.clone_from(src);
+    if params.separation <= 0.0 || src.is_empty() {
+        return;
+    }
+    let r = params.separation * g.dx / (params.per_cell.max(1) as f32).sqrt();
+    let r2 = r * r;
+    let inv_dx = 1.0 / g.dx;
+    let (xs, ys) = (&src.x, &src.y);
+    dst.x
+        .par_iter_mut()
+        .zip(dst.y.par_iter_mut())
+        .enumerate()
+        .for_each(|(k, (ox, oy))| {
+            let (px, py) = (xs[k], ys[k]);
+            let ci = (px * inv_dx).floor() as isize;
+            let cj = (py * inv_dx).floor() as isize;
+            let (mut dx, mut dy) = (0.0f32, 0.0f32);
+            for jj in cj - 1..=cj + 1 {
+                for l in bins.row_range(ci - 1, ci + 1, jj) {
+                    if l == k {
+                        continue;
+                    }
+                    let (ex, ey) = (px - xs[l], py - ys[l]);
+                    let d2 = ex * ex + ey * ey;
+                    if d2 >= r2 {
+                        continue;
+                    }
+                    let d = d2.sqrt();
+                    let (nx, ny) = if d > 1e-6 * g.dx {
+                        (ex / d, ey / d)
+                    } else {
+                        // on one point: a direction from the pair, opposite for the two
+                        let (a, b) = if k < l { (k, l) } else { (l, k) };
+                        let ang = std::f32::consts::TAU * hash01(a as u64, b as u64);
+                        let s = if k < l { 1.0 } else { -1.0 };
+                        (s * ang.cos(), s * ang.sin())
+                    };
+                    dx += 0.25 * (r - d) * nx;
+                    dy += 0.25 * (r - d) * ny;
+                }
+            }
+            let (mut nx, mut ny) = push_inside_box(g, px + dx, py + dy);
+            if let Some(s) = solid_phi {
+                (nx, ny) = push_out_of_solid(g, s, nx, ny);
+            }
+            *ox = nx;
+            *oy = ny;
+        });
+}
+
+/// The cell's particle indices to drop, thinning it to `keep`: repeatedly the particle of
+/// the closest pair with the higher index (the most redundant one).
+fn thin_cell(src: &Particles, range: std::ops::Range<usize>, keep: usize) -> Vec<usize> {
+    let mut alive: Vec<usize> = range.collect();
+    let mut dropped = vec![];
+    while alive.len() > keep {
+        let mut best = (f32::INFINITY, 0usize);
+        for a in 0..alive.len() {
+            for b in a + 1..alive.len() {
+                let (p, q) = (alive[a], alive[b]);
+                let d = (src.x[p] - src.x[q]).powi(2) + (src.y[p] - src.y[q]).powi(2);
+                if d < best.0 {
+                    best = (d, b);
+                }
+            }
+        }
+        dropped.push(alive.remove(best.1));
+    }
+    dropped
+}
+
+/// Reseeding (Bridson §7.4): liquid cells holding more than `reseed_high · n₀` particles
+/// are thinned to that count; deep liquid cells (`phi ≤ −dx` at the centre) holding fewer
+/// than `reseed_low · n₀` are topped up to `n₀` with stratified, seeded-jittered particles
+/// carrying the interpolated grid velocity (and, for APIC, the grid's velocity gradient).
+/// Additions are limited so the total never exceeds `target_count`; sparse cells are
+/// served emptiest first. `src` must be sorted by cell with `bins`; the result goes to
+/// `dst`. `frame` varies the jitter from call to call.
+#[allow(clippy::too_many_arguments)]
+pub fn reseed_particles(
+    g: &GridSize,
+    src: &Particles,
+    bins: &Bins,
+    phi: &Field2<f32>,
+    kinds: &Field2<CellKind>,
+    vel: &MacVel,
+    params: &MaintainParams,
+    frame: u64,
+    dst: &mut Particles,
+) -> ReseedStats {
+    let n0 = params.per_cell.max(1);
+    let high = ((params.reseed_high * n0 as f32).round() as usize).max(n0);
+    let low = (params.reseed_low * n0 as f32).round() as usize;
+    let r = bins.region;
+    let mut drop = vec![false; src.len()];
+    let mut removed = 0usize;
+    let mut sparse: Vec<(usize, usize, usize)> = vec![]; // (count, i, j)
+    for j in r.j0..r.j1 {
+        for i in r.i0..r.i1 {
+            if kinds.at(i, j) != CellKind::Liquid {
+                continue;
+            }
+            let range = bins.row_range(i as isize, i as isize, j as isize);
+            let n = range.len();
+            if n > high {
+                for k in thin_cell(src, range, high) {
+                    drop[k] = true;
+                    removed += 1;
+                }
+            } else if n < low && phi.at(i, j) <= -g.dx {
+                sparse.push((n, i, j));
+            }
+        }
+    }
+    sparse.sort();
+    let mut budget = (params.target_count + removed).saturating_sub(src.len());
+    let has_vel = src.has_velocity();
+    let has_c = src.has_affine();
+    dst.x.clear();
+    dst.y.clear();
+    dst.vx.clear();
+    dst.vy.clear();
+    for c in dst.c.iter_mut() {
+        c.clear();
+    }
+    for k in 0..src.len() {
+        if drop[k] {
+            continue;
+        }
+        dst.x.push(src.x[k]);
+        dst.y.push(src.y[k]);
+        if has_vel {
+            dst.vx.push(src.vx[k]);
+            dst.vy.push(src.vy[k]);
+        }
+        if has_c {
+            for (d, s) in dst.c.iter_mut().zip(src.c.iter()) {
+                d.push(s[k]);
+            }
+        }
+    }
+    let s = (n0 as f64).sqrt().ceil() as usize;
+    let inv_dx = 1.0 / g.dx;
+    let mut added = 0usize;
+    for &(n, i, j) in &sparse {
+        let want = (n0 - n).min(budget);
+        if want == 0 {
+            break;
+        }
+        budget -= want;
+        for q in 0..want {
+            let key = ((((frame << 20) ^ j as u64) << 20 ^ i as u64) << 8) ^ q as u64;
+            let sub = q % (s * s);
+            let (a, b) = (sub % s, sub / s);
+            let jx = hash01(params.seed, 2 * key);
+            let jy = hash01(params.seed, 2 * key + 1);
+            let x = (i as f32 + (a as f32 + jx) / s as f32) * g.dx;
+            let y = (j as f32 + (b as f32 + jy) / s as f32) * g.dx;
+            dst.x.push(x);
+            dst.y.push(y);
+            if has_vel {
+                let (u, v) = grid_velocity(vel, inv_dx, x, y);
+                dst.vx.push(u);
+                dst.vy.push(v);
+            }
+            if has_c {
+                let (_, gu) = sample_bilinear_grad(&vel.u, U_FACE, inv_dx, x, y);
+                let (_, gv) = sample_bilinear_grad(&vel.v, V_FACE, inv_dx, x, y);
+                dst.c[0].push(gu[0]);
+                dst.c[1].push(gu[1]);
+                dst.c[2].push(gv[0]);
+                dst.c[3].push(gv[1]);
+            }
+        }
+        added += want;
+    }
+    ReseedStats { added, removed }
+}
+
+/// Particles sharing a position with another: positions are snapped to a lattice of
+/// spacing `eps` (m) and every particle whose lattice point holds another is counted.
+/// O(n log n), so a total collapse (the seed's failure) is cheap to detect.
+pub fn coincident_particles(p: &Particles, eps: f32) -> usize {
+    let inv = 1.0 / eps;
+    let mut keys: Vec<(i64, i64)> =
+        p.x.iter()
+            .zip(&p.y)
+            .map(|(&x, &y)| ((x * inv).round() as i64, (y * inv).round() as i64))
+            .collect();
+    keys.par_sort_unstable();
+    let mut n = 0;
+    let mut k = 0;
+    while k < keys.len() {
+        let mut l = k + 1;
+        while l < keys.len() && keys[l] == keys[k] {
+            l += 1;
+        }
+        if l - k > 1 {
+            n += l - k;
+        }
+        k = l;
+    }
+    n
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cpu::bins::sort_by_cell;
+
+    fn grid() -> GridSize {
+        GridSize {
+            nx: 8,
+            ny: 8,
+            dx: 0.1,
+        }
+    }
+
+    fn sorted(g: &GridSize, mut p: Particles) -> (Particles, Bins) {
+        let mut dst = Particles::default();
+        let mut bins = Bins::default();
+        sort_by_cell(g, &mut p, &mut dst, &mut bins);
+        (p, bins)
+    }
+
+    #[test]
+    fn particles_on_one_point_are_pushed_apart_symmetrically() {
+        let g = grid();
+        let p = Particles {
+            x: vec![0.35; 2],
+            y: vec![0.45; 2],
+            vx: vec![1.0; 2],
+            vy: vec![0.0; 2],
+            ..Default::default()
+        };
+        let (p, bins) = sorted(&g, p);
+        let params = MaintainParams::default();
+        let mut out = Particles::default();
+        separate_particles(&g, &p, &bins, None, &params, &mut out);
+        let d = ((out.x[0] - out.x[1]).powi(2) + (out.y[0] - out.y[1]).powi(2)).sqrt();
+        let r = 0.8 * 0.1 / 2.0;
+        // each moves r/4 away from the other: the pair closes half the overlap
+        assert!(
+            (d - 0.5 * r).abs() < 1e-5,
+            "distance {d}, expected {}",
+            0.5 * r
+        );
+        // the centre of mass stays put, velocities are copied
+        assert!(((out.x[0] + out.x[1]) * 0.5 - 0.35).abs() < 1e-6);
+        assert!(((out.y[0] + out.y[1]) * 0.5 - 0.45).abs() < 1e-6);
+        assert_eq!(out.vx, vec![1.0; 2]);
+    }
+
+    #[test]
+    fn coincident_particles_are_counted() {
+        let p = Particles {
+            x: vec![0.1, 0.1, 0.1, 0.3, 0.5],
+            y: vec![0.2, 0.2, 0.2, 0.3, 0.5],
+            ..Default::default()
+        };
+        assert_eq!(coincident_particles(&p, 1e-4), 3);
+    }
+
+    #[test]
+    fn well_spaced_particles_do_not_move() {
+        let g = grid();
+        let mut p = Particles::default();
+        for j in 0..4 {
+            for i in 0..4 {
+                p.x.push(0.2 + 0.05 * i as f32 + 0.025);
+                p.y.push(0.2 + 0.05 * j as f32 + 0.025);
+            }
+        }
+        let (p, bins) = sorted(&g, p);
+        let mut out = Particles::default();
+        separate_particles(&g, &p, &bins, None, &MaintainParams::default(), &mut out);
+        assert_eq!(out.x, p.x);
+        assert_eq!(out.y, p.y);
+    }
+
+    #[test]
+    fn reseeding_moves_particles_from_crowded_to_sparse_cells_and_keeps_the_count() {
+        let g = grid();
+        let mut kinds = Field2::new(8, 8, CellKind::Air);
+        let mut phi = Field2::new(8, 8, 1.0f32);
+        for j in 0..8 {
+            for i in 0..8 {
+                kinds.set(i, j, CellKind::Liquid);
+                phi.set(i, j, -0.5);
+            }
+        }
+        // 4 per cell everywhere, except cell (2,2) holds 20 and (5,5) none
+        let mut p = Particles::default();
+        for j in 0..8 {
+            for i in 0..8 {
+                let n = match (i, j) {
+                    (2, 2) => 20,
+                    (5, 5) => 0,
+                    _ => 4,
+                };
+                for q in 0..n {
+                    p.x.push((i as f32 + 0.1 + 0.8 * (q as f32 / 20.0)) * 0.1);
+                    p.y.push((j as f32 + 0.5) * 0.1);
+                }
+            }
+        }
+        let target = p.len();
+        p.vx = vec![0.0; target];
+        p.vy = vec![0.0; target];
+        let (p, bins) = sorted(&g, p);
+        let mut vel = MacVel::zeros(&g);
+        vel.u.data.iter_mut().for_each(|u| *u = 2.0);
+        let params = MaintainParams {
+            target_count: target,
+            ..Default::default()
+        };
+        let mut out = Particles::default();
+        let st = reseed_particles(&g, &p, &bins, &phi, &kinds, &vel, &params, 1, &mut out);
+        assert_eq!(st.removed, 12, "20 thinned to 8");
+        assert_eq!(st.added, 4, "the empty cell topped up to 4");
+        assert!(out.len() <= target);
+        let (out, bins) = sorted(&g, out);
+        assert_eq!(bins.count(2, 2), 8);
+        assert_eq!(bins.count(5, 5), 4);
+        // new particles carry the grid velocity
+        for k in bins.row_range(5, 5, 5) {
+            assert!((out.vx[k] - 2.0).abs() < 1e-6 && out.vy[k].abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn reseeding_adds_nothing_beyond_the_target_count() {
+        let g = grid();
+        let mut kinds = Field2::new(8, 8, CellKind::Liquid);
+        kinds.data.iter_mut().for_each(|k| *k = CellKind::Liquid);
+        let phi = Field2::new(8, 8, -1.0f32);
+        let mut p = Particles::default();
+        p.x.push(0.05);
+        p.y.push(0.05);
+        let (p, bins) = sorted(&g, p);
+        let params = MaintainParams {
+            target_count: 3,
+            ..Default::default()
+        };
+        let mut out = Particles::default();
+        let vel = MacVel::zeros(&g);
+        let st = reseed_particles(&g, &p, &bins, &phi, &kinds, &vel, &params, 0, &mut out);
+        assert_eq!(st.added, 2);
+        assert_eq!(out.len(), 3);
+    }
+}
