@@ -11,12 +11,16 @@ use serde::Serialize;
 pub struct DetectorParams {
     /// Largest tolerated |volume change| since frame 0 (%).
     pub volume_drift_pct: f64,
+    /// Frames the volume bound must be exceeded in a row before it counts as drift: a
+    /// splash's spray inflates the level set for a moment, a drift stays.
+    pub volume_drift_frames: u64,
     /// Clumping: most particles in one cell above `clump_factor ×` the nominal count.
     pub clump_factor: f64,
     /// Clumping: fraction of all particles that share a position with another.
     pub coincident_fraction: f64,
     /// A substep's CFL number above `cfl_factor ×` the setting (the cap on substeps or a
-    /// speed-up within the frame defeated the substepping).
+    /// speed-up within the frame defeated the substepping). 2: RK3 particle steps beside
+    /// a wall go unstable from about 2.5 cells per step (measured on `tilted`).
     pub cfl_factor: f64,
     /// Grid energy above `(1 + energy_rise) ×` its start, in a scene without work input.
     pub energy_rise: f64,
@@ -26,9 +30,10 @@ impl Default for DetectorParams {
     fn default() -> Self {
         DetectorParams {
             volume_drift_pct: 5.0,
+            volume_drift_frames: 30,
             clump_factor: 4.0,
             coincident_fraction: 0.01,
-            cfl_factor: 1.5,
+            cfl_factor: 2.0,
             energy_rise: 0.01,
         }
     }
@@ -104,6 +109,8 @@ pub struct Detector {
     /// Bounds.
     pub params: DetectorParams,
     failures: Vec<Failure>,
+    /// Frames in a row with the volume beyond its bound.
+    drift_run: u64,
 }
 
 impl Detector {
@@ -112,6 +119,7 @@ impl Detector {
         Detector {
             params,
             failures: vec![],
+            drift_run: 0,
         }
     }
 
@@ -156,6 +164,11 @@ impl Detector {
             hit(self, names::NON_FINITE, f64::NAN, 0.0);
         }
         if c.volume_change_pct.abs() > p.volume_drift_pct {
+            self.drift_run += 1;
+        } else {
+            self.drift_run = 0;
+        }
+        if self.drift_run >= p.volume_drift_frames.max(1) {
             hit(
                 self,
                 names::VOLUME_DRIFT,
@@ -224,7 +237,10 @@ mod tests {
 
     #[test]
     fn each_failure_is_named_with_its_first_frame_and_value() {
-        let mut d = Detector::default();
+        let mut d = Detector::new(DetectorParams {
+            volume_drift_frames: 1,
+            ..Default::default()
+        });
         let bad = FrameCheck {
             frame: 12,
             all_finite: false,
@@ -251,6 +267,25 @@ mod tests {
             (12, 40.0, 60.0, 2)
         );
         assert!(d.has(names::CLUMPING) && d.has(names::NON_FINITE));
+    }
+
+    #[test]
+    fn a_brief_volume_excursion_is_not_drift_but_a_lasting_one_is() {
+        let mut d = Detector::default();
+        let off = |frame| FrameCheck {
+            frame,
+            volume_change_pct: 8.0,
+            ..calm()
+        };
+        for k in 1..=29 {
+            assert!(d.check(&off(k)).is_empty());
+        }
+        assert!(d.check(&calm()).is_empty());
+        for k in 31..=59 {
+            assert!(d.check(&off(k)).is_empty());
+        }
+        assert_eq!(d.check(&off(60)), vec![names::VOLUME_DRIFT]);
+        assert_eq!(d.failures()[0].first_frame, 60);
     }
 
     #[test]

@@ -463,7 +463,7 @@ pub struct TimeSettings {
     /// CFL number: cells a particle or face value may travel per substep
     /// (default 1.0); in (0, 10].
     pub cfl: f64,
-    /// Most substeps per frame (default 16); in 1..=1000.
+    /// Most substeps per frame (default 32); in 1..=1000.
     pub max_substeps: u32,
 }
 
@@ -473,7 +473,7 @@ impl Default for TimeSettings {
             dt: 0.033,
             duration: 10.0,
             cfl: 1.0,
-            max_substeps: 16,
+            max_substeps: 32,
         }
     }
 }
@@ -1604,7 +1604,7 @@ mod tests {
         assert_eq!(s.time, TimeSettings::default());
         assert_eq!(
             (s.time.dt, s.time.duration, s.time.cfl, s.time.max_substeps),
-            (0.033, 10.0, 1.0, 16)
+            (0.033, 10.0, 1.0, 32)
         );
         assert_eq!(s.physics.gravity, [0.0, -9.81]);
         assert_eq!(s.physics.density, 997.0);

@@ -169,7 +169,10 @@ impl SimConfig {
                 .unwrap_or(1),
             seed: scene.particles.seed,
             fixes: Fixes::default(),
-            detector: DetectorParams::default(),
+            detector: DetectorParams {
+                volume_drift_frames: (1.0 / scene.time.dt).ceil() as u64,
+                ..DetectorParams::default()
+            },
         }
     }
 }
@@ -514,43 +517,55 @@ impl Simulation {
         }
     }
 
-    /// Substeps for the next frame and their CFL number: `ceil(dt·v/(cfl·dx))`, capped.
-    /// `v` is the fastest particle/face plus what the acceleration adds over the frame.
-    fn plan_substeps(&self) -> (u32, f64) {
-        let dt = self.cfg.frame_dt;
+    /// The next substep's length (s) and CFL number, re-planned before every substep from
+    /// the current speeds (adaptive substepping): the `remaining` time of the frame is split
+    /// evenly into `ceil(remaining·v/(cfl·dx))` parts, `v` being the fastest particle/face
+    /// plus what the acceleration adds over the remaining time. After `done` substeps, the
+    /// one that reaches the cap takes all of the remaining time.
+    fn plan_substep(&self, remaining: f64, done: u32) -> (f64, f64) {
         let a = self.scene.acceleration_at(self.time);
         let amag = (a[0] * a[0] + a[1] * a[1]).sqrt();
-        let v = self.backend.max_speed() as f64 + amag * dt;
-        let cells = dt * v / self.grid.dx as f64;
-        let n = ((cells / self.cfg.cfl).ceil() as u64).clamp(1, self.cfg.max_substeps.max(1) as u64)
-            as u32;
-        (n, cells / n as f64)
+        let v = self.backend.max_speed() as f64 + amag * remaining;
+        let cells = remaining * v / self.grid.dx as f64;
+        let left = self.cfg.max_substeps.max(1).saturating_sub(done).max(1) as f64;
+        let n = (cells / self.cfg.cfl).ceil().clamp(1.0, left);
+        (remaining / n, cells / n)
     }
 
     /// Advances one frame (`frame_dt`), substepping by CFL, maintains the particles, and
     /// measures it.
     pub fn step_frame(&mut self) -> FrameMetrics {
         let t_frame = Instant::now();
-        let (n, planned_cfl) = self.plan_substeps();
-        let sub_dt = self.cfg.frame_dt / n as f64;
-        let layers = Self::layers_for(planned_cfl);
-        let band = layers + 2;
         let volume_divergence = self.volume_divergence();
         let mut times = StageTimes::default();
         let mut worst = SolveStats {
             converged: true,
             ..Default::default()
         };
-        for _ in 0..n {
-            let st = self.substep(sub_dt, layers, band, volume_divergence, &mut times);
+        let frame_end = self.time + self.cfg.frame_dt;
+        let (mut n, mut cfl) = (0u32, 0.0f64);
+        let (mut sub_dt, mut band);
+        loop {
+            let remaining = frame_end - self.time;
+            let (h, c) = self.plan_substep(remaining, n);
+            let layers = Self::layers_for(c.max(self.cfg.cfl));
+            band = layers + 2;
+            let st = self.substep(h, layers, band, volume_divergence, &mut times);
             worst.iterations = worst.iterations.max(st.iterations);
             worst.residual = worst.residual.max(st.residual);
             worst.converged &= st.converged;
+            n += 1;
+            cfl = cfl.max(c);
+            sub_dt = h;
+            if h >= remaining {
+                break;
+            }
         }
+        self.time = frame_end;
         self.frame += 1;
         // the CFL number the substeps actually had: the planned one, or the speed the
         // frame ended with if the flow sped up beyond the plan
-        let cfl = planned_cfl.max(self.backend.max_speed() as f64 * sub_dt / self.grid.dx as f64);
+        let cfl = cfl.max(self.backend.max_speed() as f64 * sub_dt / self.grid.dx as f64);
         // particle maintenance, then phi and the kinds brought up to the particles' new
         // positions, so the frame's volume and energies describe one instant (the next
         // substep reuses them); reseeding only touches deep or crowded liquid cells, so

@@ -29,7 +29,7 @@ pub struct MaintainParams {
     /// A deep liquid cell (centre at least one cell below the surface) with fewer than
     /// `reseed_low · n₀` particles is topped up to `n₀`.
     pub reseed_low: f32,
-    /// A liquid cell with more than `reseed_high · n₀` particles is thinned to that count.
+    /// A cell with more than `reseed_high · n₀` particles is thinned to that count.
     pub reseed_high: f32,
     /// Particle count the reseeding holds (the initial count): additions never take the
     /// total above it.
@@ -155,8 +155,9 @@ fn thin_cell(src: &Particles, range: std::ops::Range<usize>, keep: usize) -> Vec
     dropped
 }
 
-/// Reseeding (Bridson §7.4): liquid cells holding more than `reseed_high · n₀` particles
-/// are thinned to that count; deep liquid cells (`phi ≤ −dx` at the centre) holding fewer
+/// Reseeding (Bridson §7.4): cells holding more than `reseed_high · n₀` particles (liquid
+/// or not: a dense sheet whose cell centre lies outside the level set is crowded too) are
+/// thinned to that count; deep liquid cells (`phi ≤ −dx` at the centre) holding fewer
 /// than `reseed_low · n₀` are topped up to `n₀` with stratified, seeded-jittered particles
 /// carrying the interpolated grid velocity (and, for APIC, the grid's velocity gradient).
 /// Additions are limited so the total never exceeds `target_count`; sparse cells are
@@ -183,9 +184,6 @@ pub fn reseed_particles(
     let mut sparse: Vec<(usize, usize, usize)> = vec![]; // (count, i, j)
     for j in r.j0..r.j1 {
         for i in r.i0..r.i1 {
-            if kinds.at(i, j) != CellKind::Liquid {
-                continue;
-            }
             let range = bins.row_range(i as isize, i as isize, j as isize);
             let n = range.len();
             if n > high {
@@ -193,7 +191,7 @@ pub fn reseed_particles(
                     drop[k] = true;
                     removed += 1;
                 }
-            } else if n < low && phi.at(i, j) <= -g.dx {
+            } else if n < low && kinds.at(i, j) == CellKind::Liquid && phi.at(i, j) <= -g.dx {
                 sparse.push((n, i, j));
             }
         }
