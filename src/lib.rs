@@ -28,6 +28,7 @@ pub mod render;
 pub mod run;
 pub mod scene;
 pub mod sim;
+pub mod stability;
 pub mod state;
 
 pub use scene::{MethodName as Method, Scene, SceneError};

@@ -611,7 +611,8 @@ pub struct ParticleSettings {
     pub per_cell: u32,
     /// Random seed for the jitter (default 1); at most `i64::MAX` (TOML integers are signed).
     pub seed: u64,
-    /// Jitter as a fraction of the sub-cell spacing (default 0.5); in [0, 1].
+    /// Jitter as a fraction of the sub-cell spacing (default 0.25); in [0, 1]. Applies to
+    /// the pic/flip/apic particles; `sl` markers sit on the unjittered stratified lattice.
     pub jitter: f64,
 }
 
@@ -620,7 +621,7 @@ impl Default for ParticleSettings {
         ParticleSettings {
             per_cell: 4,
             seed: 1,
-            jitter: 0.5,
+            jitter: 0.25,
         }
     }
 }
@@ -1611,7 +1612,7 @@ mod tests {
         assert!(s.physics.shake.is_none());
         assert_eq!(
             (s.particles.per_cell, s.particles.seed, s.particles.jitter),
-            (4, 1, 0.5)
+            (4, 1, 0.25)
         );
         assert_eq!(
             (s.method.name, s.method.flip_ratio),

@@ -89,8 +89,11 @@ pub const DEFAULT_DENSITY_CORRECTION: f64 = 0.1;
 /// - `reseed`: particles per liquid cell kept between ½ and 2× the nominal count, the
 ///   total held steady, new particles given the grid velocity (Bridson §7.4; seed §4.2).
 /// - `volume_control`: a uniform divergence target from the volume error, a PI controller
-///   with Kim et al. 2007's gains (`k_p = 2.3/(25 Δt)`, `k_i = k_p²/16`), so drift does not
-///   accumulate; works for `sl` too, whose level set otherwise grows.
+///   of Kim et al. 2007's form (`k_p = 2.3/(N Δt)`, `k_i = k_p²/16`), so drift does not
+///   accumulate; works for `sl` too, whose level set otherwise grows. Kim et al. use
+///   `N = 25`; we use 10 frames, because the sloshing of `shake` (period 60 frames) moves
+///   the level-set volume by ±1 % faster than a 25-frame controller follows (measured at
+///   64², 900 frames: apic ends at −1.25 % with 25, −0.08 % with 10).
 ///
 /// The particle-density correction ([`PressureParams::density_correction`]) and CFL
 /// substepping ([`SimConfig::max_substeps`]) are the other two fixes.
@@ -102,6 +105,9 @@ pub struct Fixes {
     pub reseed: bool,
     /// Volume control on/off.
     pub volume_control: bool,
+    /// The volume controller's time constant in frames `N` (`k_p = 2.3/(N Δt)`: a volume
+    /// error decays tenfold in `N` frames).
+    pub volume_frames: f64,
 }
 
 impl Default for Fixes {
@@ -110,6 +116,7 @@ impl Default for Fixes {
             separation: 0.8,
             reseed: true,
             volume_control: true,
+            volume_frames: 10.0,
         }
     }
 }
@@ -121,6 +128,7 @@ impl Fixes {
             separation: 0.0,
             reseed: false,
             volume_control: false,
+            ..Fixes::default()
         }
     }
 }
@@ -281,7 +289,15 @@ pub fn initial_state(scene: &Scene, method: Method, seed: u64) -> State {
     }
     let liquid = scene.liquid_cells();
     let s = (scene.particles.per_cell as f64).sqrt().round() as usize;
-    let amp = scene.particles.jitter as f32;
+    // `sl` markers carry no velocity, so the jitter that keeps PIC/FLIP/APIC transfers from
+    // aliasing buys them nothing; jittered markers make a flat surface bumpy by ~5 % of a
+    // cell, and sl (which barely damps) then sloshes at 0.04 m/s in still water. Markers
+    // sit on the stratified lattice instead.
+    let amp = if method == Method::Sl {
+        0.0
+    } else {
+        scene.particles.jitter as f32
+    };
     let mut p = Particles::default();
     for j in 0..ny {
         for i in 0..nx {
@@ -490,7 +506,8 @@ impl Simulation {
 
     /// The volume controller's divergence target for the next frame (1/s): Kim et al.
     /// 2007, `c = −(k_p x + k_i ∫x dt)/(x + 1)` with `x` the relative volume error,
-    /// `k_p = 2.3/(25 Δt)`, `k_i = k_p²/16`, `Δt` the frame length. Limited to ±5 % of the
+    /// `k_p = 2.3/(N Δt)`, `k_i = k_p²/16`, `Δt` the frame length, `N` =
+    /// [`Fixes::volume_frames`]. Limited to ±5 % of the
     /// volume per frame.
     fn volume_divergence(&mut self) -> f64 {
         if !self.cfg.fixes.volume_control || self.volume0 <= 0.0 {
@@ -501,7 +518,7 @@ impl Simulation {
         if !x.is_finite() {
             return 0.0;
         }
-        let kp = 2.3 / (25.0 * dt);
+        let kp = 2.3 / (self.cfg.fixes.volume_frames.max(1.0) * dt);
         let ki = kp * kp / 16.0;
         self.volume_integral += x * dt;
         let c = -(kp * x + ki * self.volume_integral) / (x + 1.0).max(0.1);

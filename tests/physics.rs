@@ -74,32 +74,34 @@ fn projection_leaves_no_divergence() {
     }
 }
 
-/// The seed's experiment: 900 frames of `hat`, `tilted`, `block` at its settings (128²,
-/// dt = 0.033 s, 4 particles per cell, with CFL substepping). The issue's target is a volume
-/// change within 3 % and energy never above 1.01× the start. NOT MET YET: measured at 64²
-/// over 300 frames, the end volume is within −5.5 … +3.5 % (see README); this test stays
-/// ignored until the stability work (issue 5) lands. Run with `cargo test -- --ignored`.
+/// The seed's experiment at its settings (128², dt = 0.033 s, 4 particles per cell, with
+/// CFL substepping and the stability fixes on): 900 frames of `hat`, `tilted`, `block` and
+/// `shake`; the volume ends within ±0.5 % (issue 5; issue 2 asks for 3 %) and the energy
+/// of the scenes without work input never rises above 1.01× the start. About 20 minutes
+/// on 2 cores, so CI runs the 64² version below; run this one with
+/// `cargo test --release -- --ignored`. Measured figures are in the README.
 #[test]
-#[ignore = "volume target of 3 % over 900 frames not met yet (issue 2 open)"]
-fn paper_scenes_hold_volume_and_energy_over_900_frames() {
-    check_volume_and_energy(None, 900, 3.0);
+#[ignore = "20 minutes on 2 cores; CI runs the 64² version"]
+fn paper_scenes_hold_volume_and_energy_over_900_frames_128() {
+    check_volume_and_energy(None, 900, 0.5);
 }
 
-/// Regression guard at 64² over 300 frames: the end volume stays within 6 % and the
-/// energy never rises above 1.01× the start, for every method and paper scene. (The seed
-/// loses or gains 13–29 % in the same experiment.)
+/// The same 900-frame experiment at 64² (dx doubled), every method: volume within ±0.5 %
+/// at the end, energy never above 1.01× its start. (The seed loses or gains 13–29 % over
+/// 900 frames.)
 #[test]
-fn paper_scenes_volume_and_energy_regression_64() {
-    check_volume_and_energy(Some(64), 300, 6.0);
+fn paper_scenes_hold_volume_and_energy_over_900_frames_64() {
+    check_volume_and_energy(Some(64), 900, 0.5);
 }
 
 fn check_volume_and_energy(cells: Option<usize>, frames: u64, bound_pct: f64) {
     let mut report = vec![];
     let mut failures = vec![];
-    for name in ["hat", "tilted", "block"] {
+    for name in ["hat", "tilted", "block", "shake"] {
         let sc = scene(name, cells);
+        let works = sc.physics.shake.is_some();
         for m in METHODS {
-            let (_, f) = run(&sc, config(&sc, m, 16), frames);
+            let (_, f) = run(&sc, config(&sc, m, 32), frames);
             let e0 = f[0].m.kinetic_energy + f[0].m.potential_energy;
             let emax = f
                 .iter()
@@ -115,7 +117,7 @@ fn check_volume_and_energy(cells: Option<usize>, frames: u64, bound_pct: f64) {
                     "{name} {m}: volume changed by {end:+.2} % (bound {bound_pct} %)"
                 ));
             }
-            if emax > 1.01 * e0 {
+            if !works && emax > 1.01 * e0 {
                 failures.push(format!(
                     "{name} {m}: energy rose to {:.4} x its start",
                     emax / e0

@@ -1,0 +1,65 @@
+//! Issue 5's targets: where the seed's methods fail, wavetank with its fixes does not, and
+//! the failure detector sees the failure when the fixes are off.
+
+mod common;
+
+use common::{config, run, scene, METHODS};
+use wavetank::failure::names;
+use wavetank::sim::Fixes;
+
+/// The seed's failure case (`sideways`: gravity (15, −9.8) at dt 0.033 s, 300 frames,
+/// 128²) with the fixes on, every method: no non-finite values, no clumping, volume at
+/// the end within ±2 %. (The seed's own code loses 50–97 % here.)
+#[test]
+fn sideways_with_the_fixes_on_holds_volume_for_every_method() {
+    let sc = scene("sideways", None);
+    let mut report = vec![];
+    let mut bad = vec![];
+    for m in METHODS {
+        let (sim, f) = run(&sc, config(&sc, m, 32), 300);
+        let end = f.last().unwrap().volume_change_pct;
+        let exc = f
+            .iter()
+            .map(|x| x.volume_change_pct.abs())
+            .fold(0.0, f64::max);
+        let names_seen: Vec<_> = sim.failures().iter().map(|x| x.name).collect();
+        report.push(format!(
+            "{m:5} volume end {end:+.2} %  max |change| {exc:.2} %  failures {names_seen:?}"
+        ));
+        for n in [names::NON_FINITE, names::CLUMPING, names::COINCIDENT] {
+            if names_seen.contains(&n) {
+                bad.push(format!("{m}: {n}"));
+            }
+        }
+        if end.abs() > 2.0 {
+            bad.push(format!("{m}: volume changed by {end:+.2} %"));
+        }
+    }
+    eprintln!("{}", report.join("\n"));
+    assert!(bad.is_empty(), "{}", bad.join("\n"));
+}
+
+/// With the fixes off and one step per frame (the seed's configuration), the detector
+/// reports the collapse on `sideways`: clumping, particles on one point and volume drift.
+#[test]
+fn sideways_without_the_fixes_is_reported_as_a_failure() {
+    let sc = scene("sideways", Some(64));
+    for m in [wavetank::Method::Pic, wavetank::Method::Flip] {
+        let mut cfg = config(&sc, m, 1);
+        cfg.fixes = Fixes::off();
+        cfg.pressure.density_correction = 0.0;
+        let (sim, f) = run(&sc, cfg, 300);
+        let seen: Vec<_> = sim.failures().iter().map(|x| x.name).collect();
+        let end = f.last().unwrap().volume_change_pct;
+        eprintln!("{m}: volume end {end:+.1} %, failures {seen:?}");
+        for n in [names::CLUMPING, names::VOLUME_DRIFT, names::CFL] {
+            assert!(seen.contains(&n), "{m}: {n} not reported (saw {seen:?})");
+        }
+        let clump = sim
+            .failures()
+            .iter()
+            .find(|x| x.name == names::CLUMPING)
+            .unwrap();
+        assert!(clump.worst > 100.0, "{m}: worst clump only {}", clump.worst);
+    }
+}
