@@ -20,6 +20,9 @@
 #![warn(missing_docs)]
 
 pub mod backend;
+pub mod bench;
+pub mod charts;
+pub mod compare;
 pub mod cpu;
 pub mod grid;
 pub mod metrics;

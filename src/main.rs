@@ -21,6 +21,12 @@ enum Command {
     Run(commands::run::RunArgs),
     /// List the built-in scenes (or print one as TOML with --show NAME).
     Scenes(commands::scenes::ScenesArgs),
+    /// Run one scene once per method (same settings): side-by-side GIF, contact sheet,
+    /// volume and energy charts (PNG + SVG), compare.csv and a table.
+    Compare(commands::compare::CompareArgs),
+    /// Sweep method x pressure solver x grid x backend: speed, per-stage times and
+    /// measured accuracy into bench.csv, plus speed-vs-accuracy, stage and scaling charts.
+    Bench(commands::bench::BenchArgs),
 }
 
 fn main() -> ExitCode {
@@ -28,6 +34,8 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Some(Command::Run(a)) => commands::run::execute(a),
         Some(Command::Scenes(a)) => commands::scenes::execute(a),
+        Some(Command::Compare(a)) => commands::compare::execute(a),
+        Some(Command::Bench(a)) => commands::bench::execute(a),
         None => commands::run::execute_default(),
     };
     match result {

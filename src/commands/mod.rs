@@ -1,5 +1,7 @@
 //! One file per subcommand; each is thin and calls the library.
 
+pub mod bench;
+pub mod compare;
 pub mod run;
 pub mod scenes;
 

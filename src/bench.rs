@@ -1,0 +1,752 @@
+//! `wavetank bench`: a sweep over method × pressure solver × grid × backend that measures
+//! speed and accuracy of each configuration, writes `bench.csv` row by row and draws the
+//! speed-vs-accuracy, stage-breakdown and scaling charts.
+//!
+//! Each configuration runs every scene of [`BenchSettings::scenes`] for the same number of
+//! frames (so the same simulated time on every grid: the frame length is the scene's) and
+//! derives, each measured, never assumed:
+//! - speed: median wall ms per frame of the speed scene (`tilted` when present, else the
+//!   first scene) after the warm-up frames, its per-stage medians and mean liquid cells;
+//! - volume drift (%) at the end of `hat`, `tilted`, `block`, and the largest |drift|;
+//! - the pressure solve's largest relative residual and the largest |div u| (1/s) after
+//!   projection, over every frame of every scene;
+//! - `still`: the largest speed (m/s) in the last frame and the bottom-pressure error
+//!   against ρ·g·h, relative to ρ·g·(mean depth);
+//! - self-convergence on `block` and `dam-break`: the area where the liquid region
+//!   (phi < 0) at the end differs from the finest grid's run of the same method, solver
+//!   and backend, over the fine run's liquid area (the coarse phi is resampled bilinearly
+//!   onto the fine grid's cell centres); the finest grid is its own reference (0);
+//! - energy: end/start ratio of the grid energy on the speed scene, and the largest rise
+//!   above the start (%) over the moving scenes (all but `still`).
+
+use crate::charts::{self, ScalingChart, StackedBars, TradeoffChart, TradeoffPoint};
+use crate::compare::failures_seen;
+use crate::grid::{CellKind, Field2};
+use crate::metrics::median;
+use crate::scene::{MethodName as Method, Scene};
+use crate::sim::{FrameMetrics, SimConfig, Simulation, STAGES};
+use crate::state::State;
+use std::collections::HashMap;
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Scenes whose volume drift is measured.
+pub const VOLUME_SCENES: [&str; 3] = ["hat", "tilted", "block"];
+/// Scenes whose self-convergence is measured.
+pub const CONVERGENCE_SCENES: [&str; 2] = ["block", "dam-break"];
+/// The hydrostatic scene.
+pub const STILL_SCENE: &str = "still";
+/// The scene timed for speed when present.
+pub const SPEED_SCENE: &str = "tilted";
+/// The default scene list: every measure.
+pub const DEFAULT_SCENES: [&str; 5] = ["tilted", "hat", "block", "dam-break", "still"];
+/// Backends that exist today.
+pub const BACKENDS: [&str; 1] = ["cpu"];
+/// Pressure solvers that exist today.
+pub const SOLVERS: [&str; 1] = ["miccg"];
+
+/// Why a sweep failed.
+#[derive(Debug, thiserror::Error)]
+pub enum BenchError {
+    /// Bad input.
+    #[error("{0}")]
+    Input(String),
+    /// An output could not be written.
+    #[error("cannot write {path}: {msg}")]
+    Output {
+        /// The path.
+        path: PathBuf,
+        /// The error.
+        msg: String,
+    },
+    /// A simulation could not start.
+    #[error("{0}")]
+    Sim(String),
+}
+
+fn out_err(path: &Path, e: impl std::fmt::Display) -> BenchError {
+    BenchError::Output {
+        path: path.to_path_buf(),
+        msg: e.to_string(),
+    }
+}
+
+/// One configuration of the sweep.
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+pub struct BenchPoint {
+    /// Advection method.
+    pub method: Method,
+    /// Pressure solver name (one of [`SOLVERS`]).
+    pub solver: String,
+    /// Grid cells along x.
+    pub grid: usize,
+    /// Backend name (one of [`BACKENDS`]).
+    pub backend: String,
+}
+
+/// Settings shared by every configuration.
+#[derive(Clone, Debug)]
+pub struct BenchSettings {
+    /// Frames per scene run (after frame 0).
+    pub frames: u64,
+    /// Leading frames left out of the speed median.
+    pub warmup: u64,
+    /// Worker threads of the CPU backend.
+    pub threads: usize,
+    /// Scenes to run (built-in names or files).
+    pub scenes: Vec<String>,
+}
+
+/// The machine the sweep runs on.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Machine {
+    /// CPU model (`model name` of /proc/cpuinfo, else `unknown`).
+    pub cpu_model: String,
+    /// Logical cores available to this process.
+    pub cores: usize,
+}
+
+impl Machine {
+    /// Reads the CPU model and the available cores.
+    pub fn detect() -> Machine {
+        let cpu_model = std::fs::read_to_string("/proc/cpuinfo")
+            .ok()
+            .and_then(|s| {
+                s.lines()
+                    .find(|l| l.starts_with("model name"))
+                    .and_then(|l| l.split(':').nth(1))
+                    .map(|m| m.trim().to_string())
+            })
+            .unwrap_or_else(|| "unknown".to_string());
+        Machine {
+            cpu_model,
+            cores: std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1),
+        }
+    }
+}
+
+/// Every figure of one configuration (one row of `bench.csv`). `None` = not measured
+/// (its scene was not in the sweep).
+#[derive(Clone, Debug, PartialEq)]
+pub struct BenchRow {
+    /// The configuration.
+    pub point: BenchPoint,
+    /// Grid cells along y (of the speed scene).
+    pub grid_y: usize,
+    /// Worker threads.
+    pub threads: usize,
+    /// GPU adapter name (`-` on the CPU backend).
+    pub adapter: String,
+    /// The scene timed for speed.
+    pub speed_scene: String,
+    /// Median wall time per frame after the warm-up (ms).
+    pub ms_per_frame: f64,
+    /// Median per-stage wall time per frame after the warm-up (ms), in [`STAGES`] order.
+    pub stage_ms: [f64; STAGES.len()],
+    /// Mean substeps per frame of the speed scene.
+    pub substeps_mean: f64,
+    /// Mean liquid cells per frame of the speed scene.
+    pub liquid_cells_mean: f64,
+    /// Volume change at the end (%) per scene of [`VOLUME_SCENES`].
+    pub volume_drift_pct: [Option<f64>; 3],
+    /// Largest |volume change at the end| over those scenes (%).
+    pub volume_drift_max_abs_pct: Option<f64>,
+    /// Largest relative residual of any pressure solve.
+    pub pressure_residual_max: f64,
+    /// Largest |div u| after projection over every frame (1/s).
+    pub max_divergence: f64,
+    /// `still`: largest speed in the last frame (m/s).
+    pub still_max_speed: Option<f64>,
+    /// `still`: largest |p − ρ·g·depth| in the bottom row over ρ·g·(mean depth).
+    pub still_bottom_pressure_rel_err: Option<f64>,
+    /// Self-convergence error per scene of [`CONVERGENCE_SCENES`] (area fraction).
+    pub self_convergence: [Option<f64>; 2],
+    /// Grid cells along x of the reference run of the self-convergence measure.
+    pub reference_grid: usize,
+    /// Grid energy at the end over the start, speed scene.
+    pub energy_end_ratio: f64,
+    /// Largest rise of the grid energy above its start over the moving scenes (%).
+    pub energy_max_rise_pct: f64,
+    /// Failures seen in any run (see [`failures_seen`]), prefixed by the scene.
+    pub failures: Vec<String>,
+}
+
+impl BenchRow {
+    /// Mean of the measured self-convergence errors (`None` when none was measured).
+    pub fn self_convergence_mean(&self) -> Option<f64> {
+        let v: Vec<f64> = self.self_convergence.iter().flatten().copied().collect();
+        (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+    }
+}
+
+/// Volume change from the first to the last value of a series (%); 0 for an empty series
+/// or a zero start.
+pub fn drift_pct(series: &[f64]) -> f64 {
+    match (series.first(), series.last()) {
+        (Some(&a), Some(&b)) if a != 0.0 => 100.0 * (b - a) / a,
+        _ => 0.0,
+    }
+}
+
+/// `(end / start, largest rise above the start in %)` of an energy series (NaN, NaN for a
+/// series with a zero or missing start).
+pub fn energy_stats(series: &[f64]) -> (f64, f64) {
+    match (series.first(), series.last()) {
+        (Some(&a), Some(&b)) if a != 0.0 => {
+            let max = series.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            (b / a, (100.0 * (max - a) / a.abs()).max(0.0))
+        }
+        _ => (f64::NAN, f64::NAN),
+    }
+}
+
+/// Bilinear sample of a cell-centred field of cell size `dx` (m) at `(x, y)` (m), clamped
+/// to the outermost cell centres.
+pub fn sample_centred(f: &Field2<f32>, dx: f64, x: f64, y: f64) -> f64 {
+    let gx = (x / dx - 0.5).clamp(0.0, (f.w - 1) as f64);
+    let gy = (y / dx - 0.5).clamp(0.0, (f.h - 1) as f64);
+    let (i0, j0) = (gx.floor() as usize, gy.floor() as usize);
+    let (i1, j1) = ((i0 + 1).min(f.w - 1), (j0 + 1).min(f.h - 1));
+    let (tx, ty) = (gx - i0 as f64, gy - j0 as f64);
+    let v = |i, j| f.at(i, j) as f64;
+    (1.0 - ty) * ((1.0 - tx) * v(i0, j0) + tx * v(i1, j0)) + ty * ((1.0 - tx) * v(i0, j1) + tx * v(i1, j1))
+}
+
+/// Symmetric-difference area of the liquid regions `phi < 0` of a run (`phi`, cell size
+/// `dx` in m) and a reference run on a finer (or equal) grid (`reference`, `dx_ref`), over
+/// the reference's liquid area. `phi` is resampled bilinearly at the reference's cell
+/// centres. NaN when the reference has no liquid.
+pub fn symmetric_difference(phi: &Field2<f32>, dx: f64, reference: &Field2<f32>, dx_ref: f64) -> f64 {
+    let (mut diff, mut liquid) = (0usize, 0usize);
+    for j in 0..reference.h {
+        for i in 0..reference.w {
+            let r = reference.at(i, j) < 0.0;
+            let x = (i as f64 + 0.5) * dx_ref;
+            let y = (j as f64 + 0.5) * dx_ref;
+            let c = sample_centred(phi, dx, x, y) < 0.0;
+            liquid += r as usize;
+            diff += (r != c) as usize;
+        }
+    }
+    if liquid == 0 {
+        f64::NAN
+    } else {
+        diff as f64 / liquid as f64
+    }
+}
+
+/// Largest error of the bottom-row pressure against hydrostatics, relative to
+/// ρ·g·(mean depth): for every column whose bottom cell is liquid, the depth of that cell's
+/// centre is the surface height (the zero crossing of phi going up the column, linear
+/// between cell centres) minus its centre height, and the expected pressure ρ·|g|·depth
+/// (Pa). NaN when no bottom cell is liquid.
+pub fn bottom_pressure_error(state: &State, rho: f64, gravity: f64) -> f64 {
+    let g = state.grid;
+    let dx = g.dx as f64;
+    let (mut worst, mut depth_sum, mut n) = (0.0f64, 0.0f64, 0usize);
+    for i in 0..g.nx {
+        if state.kinds.at(i, 0) != CellKind::Liquid {
+            continue;
+        }
+        let mut surface = g.ny as f64 * dx;
+        for j in 1..g.ny {
+            let (a, b) = (state.phi.at(i, j - 1) as f64, state.phi.at(i, j) as f64);
+            if a < 0.0 && b >= 0.0 {
+                surface = (j as f64 - 0.5 + a / (a - b)) * dx;
+                break;
+            }
+        }
+        let depth = surface - 0.5 * dx;
+        let want = rho * gravity * depth;
+        worst = worst.max((state.pressure.at(i, 0) as f64 - want).abs());
+        depth_sum += surface;
+        n += 1;
+    }
+    if n == 0 || depth_sum <= 0.0 {
+        return f64::NAN;
+    }
+    worst / (rho * gravity * depth_sum / n as f64)
+}
+
+/// Loads a scene of the sweep at `grid` cells along x.
+pub fn scene_at(name: &str, grid: usize) -> Result<Scene, BenchError> {
+    let s = Scene::load(name).map_err(|e| BenchError::Input(format!("--scenes: {e}")))?;
+    let s = s
+        .with_cells_x(grid)
+        .map_err(|e| BenchError::Input(format!("--grids {grid} for scene {name}: {e}")))?;
+    s.validate(&format!("{name} at --grids {grid}"))
+        .map_err(|e| BenchError::Input(e.to_string()))?;
+    Ok(s)
+}
+
+/// One scene run: frames and the final state. `None` when interrupted.
+fn run_scene(
+    scene: &Scene,
+    cfg: SimConfig,
+    frames: u64,
+    interrupt: &AtomicBool,
+) -> Result<Option<(Vec<FrameMetrics>, State)>, BenchError> {
+    let mut sim = Simulation::new(scene, cfg).map_err(|e| BenchError::Sim(e.to_string()))?;
+    let mut out = vec![sim.measure_now()];
+    for _ in 0..frames {
+        if interrupt.load(Ordering::SeqCst) {
+            return Ok(None);
+        }
+        out.push(sim.step_frame());
+    }
+    Ok(Some((out, sim.state())))
+}
+
+/// Orders the sweep: for each backend, solver and method, grids from the finest down (the
+/// finest run is the self-convergence reference of the coarser ones).
+pub fn order_points(points: &mut [BenchPoint]) {
+    points.sort_by(|a, b| {
+        (&a.backend, &a.solver, a.method as u8)
+            .cmp(&(&b.backend, &b.solver, b.method as u8))
+            .then(b.grid.cmp(&a.grid))
+    });
+}
+
+/// Relative work of a configuration (for the progress ETA): cells × frames, with the
+/// CFL substeps growing with the grid.
+pub fn work(p: &BenchPoint) -> u64 {
+    (p.grid as u64).pow(3)
+}
+
+/// Runs one configuration. `refs` holds the final phi (and dx) of the finest run of each
+/// backend/solver/method/scene, filled by the first (finest) run. `None` when interrupted.
+pub fn run_point(
+    p: &BenchPoint,
+    settings: &BenchSettings,
+    refs: &mut HashMap<(String, String, Method, String), (Field2<f32>, f64, usize)>,
+    interrupt: &AtomicBool,
+) -> Result<Option<BenchRow>, BenchError> {
+    let speed_scene = if settings.scenes.iter().any(|s| s == SPEED_SCENE) {
+        SPEED_SCENE.to_string()
+    } else {
+        settings
+            .scenes
+            .first()
+            .cloned()
+            .ok_or_else(|| BenchError::Input("--scenes: no scene given".into()))?
+    };
+    let mut row = BenchRow {
+        point: p.clone(),
+        grid_y: 0,
+        threads: settings.threads,
+        adapter: "-".into(),
+        speed_scene: speed_scene.clone(),
+        ms_per_frame: f64::NAN,
+        stage_ms: [f64::NAN; STAGES.len()],
+        substeps_mean: f64::NAN,
+        liquid_cells_mean: f64::NAN,
+        volume_drift_pct: [None; 3],
+        volume_drift_max_abs_pct: None,
+        pressure_residual_max: 0.0,
+        max_divergence: 0.0,
+        still_max_speed: None,
+        still_bottom_pressure_rel_err: None,
+        self_convergence: [None; 2],
+        reference_grid: p.grid,
+        energy_end_ratio: f64::NAN,
+        energy_max_rise_pct: 0.0,
+        failures: vec![],
+    };
+    for name in &settings.scenes {
+        let scene = scene_at(name, p.grid)?;
+        let mut cfg = SimConfig::from_scene(&scene);
+        cfg.method = p.method;
+        cfg.threads = settings.threads;
+        let Some((frames, state)) = run_scene(&scene, cfg, settings.frames, interrupt)? else {
+            return Ok(None);
+        };
+        for f in &frames {
+            row.pressure_residual_max = row.pressure_residual_max.max(f.pressure_residual);
+            row.max_divergence = row.max_divergence.max(f.m.max_divergence);
+        }
+        for e in failures_seen(&frames) {
+            row.failures.push(format!("{name}: {e}"));
+        }
+        let energy: Vec<f64> = frames
+            .iter()
+            .map(|f| f.m.kinetic_energy + f.m.potential_energy)
+            .collect();
+        let (end_ratio, rise) = energy_stats(&energy);
+        if name != STILL_SCENE {
+            row.energy_max_rise_pct = row.energy_max_rise_pct.max(rise);
+        }
+        if *name == speed_scene {
+            let timed: Vec<&FrameMetrics> =
+                frames.iter().filter(|f| f.step > settings.warmup).collect();
+            row.ms_per_frame = median(&timed.iter().map(|f| f.step_ms).collect::<Vec<_>>());
+            for (k, s) in row.stage_ms.iter_mut().enumerate() {
+                *s = median(&timed.iter().map(|f| f.stages.0[k]).collect::<Vec<_>>());
+            }
+            let n = timed.len().max(1) as f64;
+            row.substeps_mean = timed.iter().map(|f| f.substeps as f64).sum::<f64>() / n;
+            row.liquid_cells_mean = timed.iter().map(|f| f.m.liquid_cells as f64).sum::<f64>() / n;
+            row.energy_end_ratio = end_ratio;
+            row.grid_y = state.grid.ny;
+        }
+        if let Some(k) = VOLUME_SCENES.iter().position(|s| s == name) {
+            let v: Vec<f64> = frames.iter().map(|f| f.m.volume).collect();
+            row.volume_drift_pct[k] = Some(drift_pct(&v));
+        }
+        if name == STILL_SCENE {
+            row.still_max_speed = frames.last().map(|f| f.m.max_speed);
+            let g = scene.physics.gravity;
+            row.still_bottom_pressure_rel_err = Some(bottom_pressure_error(
+                &state,
+                scene.physics.density,
+                g[0].hypot(g[1]),
+            ));
+        }
+        if let Some(k) = CONVERGENCE_SCENES.iter().position(|s| s == name) {
+            let key = (p.backend.clone(), p.solver.clone(), p.method, name.clone());
+            let dx = state.grid.dx as f64;
+            let (rphi, rdx, rgrid) = refs
+                .entry(key)
+                .or_insert_with(|| (state.phi.clone(), dx, p.grid))
+                .clone();
+            row.reference_grid = rgrid;
+            row.self_convergence[k] = Some(if rgrid == p.grid {
+                0.0
+            } else {
+                symmetric_difference(&state.phi, dx, &rphi, rdx)
+            });
+        }
+    }
+    row.volume_drift_max_abs_pct = row
+        .volume_drift_pct
+        .iter()
+        .flatten()
+        .map(|v| v.abs())
+        .reduce(f64::max);
+    Ok(Some(row))
+}
+
+/// Columns of `bench.csv`, before the `ms_<stage>` columns.
+pub const CSV_COLUMNS: [&str; 28] = [
+    "cpu_model",
+    "cores",
+    "backend",
+    "adapter",
+    "threads",
+    "solver",
+    "method",
+    "grid_x",
+    "grid_y",
+    "frames",
+    "warmup",
+    "speed_scene",
+    "ms_per_frame_median",
+    "substeps_mean",
+    "liquid_cells_mean",
+    "volume_drift_hat_pct",
+    "volume_drift_tilted_pct",
+    "volume_drift_block_pct",
+    "volume_drift_max_abs_pct",
+    "pressure_residual_max",
+    "max_div_after_projection",
+    "still_max_speed_mps",
+    "still_bottom_pressure_rel_err",
+    "selfconv_block",
+    "selfconv_dam_break",
+    "selfconv_reference_grid",
+    "energy_end_over_start",
+    "energy_max_rise_pct",
+];
+
+/// The header line of `bench.csv` (the `failures` column last).
+pub fn csv_header() -> String {
+    let mut c: Vec<String> = CSV_COLUMNS.iter().map(|s| s.to_string()).collect();
+    c.extend(STAGES.iter().map(|s| format!("ms_{s}")));
+    c.push("failures".into());
+    c.join(",")
+}
+
+fn quote(s: &str) -> String {
+    format!("\"{}\"", s.replace('"', "'"))
+}
+
+fn opt(v: Option<f64>) -> String {
+    v.map(|x| format!("{x:.6e}")).unwrap_or_default()
+}
+
+/// One line of `bench.csv`.
+pub fn csv_row(m: &Machine, s: &BenchSettings, r: &BenchRow) -> String {
+    let p = &r.point;
+    let mut c = vec![
+        quote(&m.cpu_model),
+        m.cores.to_string(),
+        p.backend.clone(),
+        quote(&r.adapter),
+        r.threads.to_string(),
+        p.solver.clone(),
+        p.method.to_string(),
+        p.grid.to_string(),
+        r.grid_y.to_string(),
+        s.frames.to_string(),
+        s.warmup.to_string(),
+        r.speed_scene.clone(),
+        format!("{:.4}", r.ms_per_frame),
+        format!("{:.3}", r.substeps_mean),
+        format!("{:.1}", r.liquid_cells_mean),
+    ];
+    c.extend(r.volume_drift_pct.iter().map(|&v| opt(v)));
+    c.push(opt(r.volume_drift_max_abs_pct));
+    c.push(format!("{:.6e}", r.pressure_residual_max));
+    c.push(format!("{:.6e}", r.max_divergence));
+    c.push(opt(r.still_max_speed));
+    c.push(opt(r.still_bottom_pressure_rel_err));
+    c.extend(r.self_convergence.iter().map(|&v| opt(v)));
+    c.push(r.reference_grid.to_string());
+    c.push(format!("{:.6}", r.energy_end_ratio));
+    c.push(format!("{:.4}", r.energy_max_rise_pct));
+    c.extend(r.stage_ms.iter().map(|v| format!("{v:.4}")));
+    c.push(quote(&r.failures.join("; ")));
+    c.join(",")
+}
+
+/// `bench.csv`, flushed after every row so an interrupted sweep keeps its finished rows.
+pub struct BenchCsv {
+    out: BufWriter<File>,
+    path: PathBuf,
+}
+
+impl BenchCsv {
+    /// Creates the file and writes the header.
+    pub fn create(path: &Path) -> Result<BenchCsv, BenchError> {
+        let f = File::create(path).map_err(|e| out_err(path, e))?;
+        let mut out = BufWriter::new(f);
+        writeln!(out, "{}", csv_header())
+            .and_then(|_| out.flush())
+            .map_err(|e| out_err(path, e))?;
+        Ok(BenchCsv {
+            out,
+            path: path.to_path_buf(),
+        })
+    }
+    /// Appends and flushes one row.
+    pub fn write(&mut self, m: &Machine, s: &BenchSettings, r: &BenchRow) -> Result<(), BenchError> {
+        writeln!(self.out, "{}", csv_row(m, s, r))
+            .and_then(|_| self.out.flush())
+            .map_err(|e| out_err(&self.path, e))
+    }
+}
+
+fn label(p: &BenchPoint) -> String {
+    format!("{}/{}", p.backend, p.solver)
+}
+
+/// Draws every chart of a sweep into `dir`; returns the file names written.
+pub fn write_charts(rows: &[BenchRow], dir: &Path) -> Result<Vec<String>, BenchError> {
+    let cerr = |e: charts::ChartError| BenchError::Output {
+        path: dir.to_path_buf(),
+        msg: e.to_string(),
+    };
+    let mut files = Vec::new();
+    let mut emit = |name: &str, res: Result<Vec<PathBuf>, charts::ChartError>| {
+        res.map_err(cerr)?;
+        files.push(format!("{name}.png"));
+        files.push(format!("{name}.svg"));
+        Ok::<(), BenchError>(())
+    };
+    let tradeoff = |err: &dyn Fn(&BenchRow) -> Option<f64>| -> Vec<TradeoffPoint> {
+        rows.iter()
+            .filter_map(|r| {
+                err(r).map(|e| TradeoffPoint {
+                    method: r.point.method.to_string(),
+                    solver: label(&r.point),
+                    grid: r.point.grid,
+                    ms: r.ms_per_frame,
+                    error: e,
+                })
+            })
+            .collect()
+    };
+    let frames_note = |rows: &[BenchRow]| {
+        rows.first()
+            .map(|r| format!(" ({} scene, threads {})", r.speed_scene, r.threads))
+            .unwrap_or_default()
+    };
+    emit(
+        "speed_vs_volume_drift",
+        charts::write_chart(
+            &TradeoffChart {
+                title: format!("speed vs volume drift{}", frames_note(rows)),
+                y_label: "largest |volume drift| on hat, tilted, block (%)".into(),
+                points: tradeoff(&|r| r.volume_drift_max_abs_pct),
+            },
+            &dir.join("speed_vs_volume_drift"),
+        ),
+    )?;
+    emit(
+        "speed_vs_self_convergence",
+        charts::write_chart(
+            &TradeoffChart {
+                title: "speed vs self-convergence (finest grid is the reference, not drawn)"
+                    .into(),
+                y_label: "liquid region error vs finest grid (area fraction)".into(),
+                points: tradeoff(&|r| {
+                    (r.point.grid != r.reference_grid)
+                        .then(|| r.self_convergence_mean())
+                        .flatten()
+                }),
+            },
+            &dir.join("speed_vs_self_convergence"),
+        ),
+    )?;
+    emit(
+        "speed_vs_still_water",
+        charts::write_chart(
+            &TradeoffChart {
+                title: "speed vs still-water error".into(),
+                y_label: "still: max speed after the run (m/s)".into(),
+                points: tradeoff(&|r| r.still_max_speed),
+            },
+            &dir.join("speed_vs_still_water"),
+        ),
+    )?;
+    // stage breakdown at 128² when swept, else at the largest grid
+    let grid = if rows.iter().any(|r| r.point.grid == 128) {
+        128
+    } else {
+        rows.iter().map(|r| r.point.grid).max().unwrap_or(0)
+    };
+    let used: Vec<usize> = (0..STAGES.len())
+        .filter(|&k| {
+            rows.iter()
+                .any(|r| r.point.grid == grid && r.stage_ms[k].is_finite() && r.stage_ms[k] > 0.0)
+        })
+        .collect();
+    emit(
+        "stage_breakdown",
+        charts::write_chart(
+            &StackedBars {
+                title: format!("median ms per stage per frame at {grid}² (speed scene)"),
+                y_label: "ms per frame".into(),
+                segments: used.iter().map(|&k| STAGES[k].to_string()).collect(),
+                bars: rows
+                    .iter()
+                    .filter(|r| r.point.grid == grid)
+                    .map(|r| {
+                        (
+                            format!("{} {}", r.point.method, label(&r.point)),
+                            used.iter().map(|&k| r.stage_ms[k]).collect(),
+                        )
+                    })
+                    .collect(),
+            },
+            &dir.join("stage_breakdown"),
+        ),
+    )?;
+    let mut groups: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
+    for r in rows {
+        let name = format!("{} {}", label(&r.point), r.point.method);
+        let pt = (r.liquid_cells_mean, r.ms_per_frame);
+        match groups.iter_mut().find(|g| g.0 == name) {
+            Some(g) => g.1.push(pt),
+            None => groups.push((name, vec![pt])),
+        }
+    }
+    emit(
+        "scaling",
+        charts::write_chart(
+            &ScalingChart {
+                title: "ms per frame vs liquid cells (fitted power law)".into(),
+                x_label: "mean liquid cells".into(),
+                y_label: "ms per frame".into(),
+                groups,
+            },
+            &dir.join("scaling"),
+        ),
+    )?;
+    Ok(files)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grid::GridSize;
+
+    fn disk(n: usize, dx: f64, c: (f64, f64), r: f64) -> Field2<f32> {
+        let mut f = Field2::new(n, n, 0.0f32);
+        for j in 0..n {
+            for i in 0..n {
+                let (x, y) = ((i as f64 + 0.5) * dx, (j as f64 + 0.5) * dx);
+                f.set(i, j, ((x - c.0).hypot(y - c.1) - r) as f32);
+            }
+        }
+        f
+    }
+
+    #[test]
+    fn shifted_disk_has_the_lens_formula_error() {
+        // two disks of radius r, centres d apart: symmetric difference = 2(πr² − lens)
+        let (r, d) = (0.25, 0.1);
+        let lens = 2.0 * r * r * (d / (2.0 * r)).acos() - 0.5 * d * (4.0 * r * r - d * d).sqrt();
+        let want = 2.0 * (std::f64::consts::PI * r * r - lens) / (std::f64::consts::PI * r * r);
+        let fine = disk(400, 1.0 / 400.0, (0.5, 0.5), r);
+        let coarse = disk(100, 1.0 / 100.0, (0.5 + d, 0.5), r);
+        let got = symmetric_difference(&coarse, 0.01, &fine, 1.0 / 400.0);
+        assert!((got - want).abs() < 0.01, "got {got}, want {want}");
+        // the same disk on a coarser grid: only a thin rim differs
+        let same = disk(100, 0.01, (0.5, 0.5), r);
+        let e = symmetric_difference(&same, 0.01, &fine, 1.0 / 400.0);
+        assert!(e < 0.02, "{e}");
+        // no reference liquid
+        let dry = Field2::new(4, 4, 1.0f32);
+        assert!(symmetric_difference(&same, 0.01, &dry, 0.25).is_nan());
+    }
+
+    #[test]
+    fn constant_series_has_zero_drift_and_no_energy_rise() {
+        assert_eq!(drift_pct(&[2.0; 10]), 0.0);
+        assert!((drift_pct(&[2.0, 5.0, 2.2]) - 10.0).abs() < 1e-12);
+        assert_eq!(drift_pct(&[]), 0.0);
+        assert_eq!(energy_stats(&[3.0; 5]), (1.0, 0.0));
+        let (r, rise) = energy_stats(&[10.0, 12.0, 9.0]);
+        assert!((r - 0.9).abs() < 1e-12 && (rise - 20.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn hydrostatic_pressure_has_zero_bottom_error() {
+        let (n, dx) = (8usize, 0.1f32);
+        let mut st = State::empty(GridSize { nx: n, ny: n, dx });
+        let h = 0.43f64; // surface height (m)
+        for j in 0..n {
+            for i in 0..n {
+                let y = (j as f64 + 0.5) * dx as f64;
+                st.phi.set(i, j, (y - h) as f32);
+                if y < h {
+                    st.kinds.set(i, j, CellKind::Liquid);
+                    st.pressure.set(i, j, (1000.0 * 9.81 * (h - y)) as f32);
+                }
+            }
+        }
+        let e = bottom_pressure_error(&st, 1000.0, 9.81);
+        assert!(e < 1e-5, "{e}");
+        st.pressure.set(3, 0, st.pressure.at(3, 0) * 1.1);
+        let e = bottom_pressure_error(&st, 1000.0, 9.81);
+        // 10 % of the bottom depth (h − dx/2) relative to the mean surface height h
+        assert!((e - 0.1 * (h - 0.05) / h).abs() < 1e-4, "{e}");
+    }
+
+    #[test]
+    fn sweep_order_puts_the_finest_grid_first() {
+        let p = |m, g| BenchPoint {
+            method: m,
+            solver: "miccg".into(),
+            grid: g,
+            backend: "cpu".into(),
+        };
+        let mut v = vec![p(Method::Flip, 16), p(Method::Pic, 16), p(Method::Flip, 32), p(Method::Pic, 32)];
+        order_points(&mut v);
+        assert_eq!(v, vec![p(Method::Pic, 32), p(Method::Pic, 16), p(Method::Flip, 32), p(Method::Flip, 16)]);
+    }
+}

@@ -1,0 +1,202 @@
+//! `wavetank compare`: one scene, several methods, the same settings (see
+//! [`wavetank::compare`]).
+
+use super::run::BackendChoice;
+use super::CmdError;
+use clap::Args;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use wavetank::compare::{compare, table, CompareError, CompareOptions};
+use wavetank::{Method, Scene, SimConfig};
+
+/// The scenes of the seed paper's experiment, run when no scene is given.
+pub const PAPER_SCENES: [&str; 2] = ["tilted", "shake"];
+
+/// Arguments of `wavetank compare`.
+#[derive(Args, Debug)]
+pub struct CompareArgs {
+    /// A built-in scene name or a scene .toml file [default: the paper's experiment, `tilted`
+    /// and `shake`, each into its own subfolder of --out].
+    pub scene: Option<String>,
+    /// Methods to compare, comma separated: sl, pic, flip, apic.
+    #[arg(long, value_name = "LIST", default_value = "sl,pic,flip,apic")]
+    pub methods: String,
+    /// Backend.
+    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
+    pub backend: BackendChoice,
+    /// Grid cells along x (the physical box is kept) [default: the scene's].
+    #[arg(long, value_name = "N")]
+    pub grid: Option<usize>,
+    /// Simulated seconds [default: the scene's duration].
+    #[arg(long, value_name = "S", allow_negative_numbers = true, conflicts_with = "steps")]
+    pub duration: Option<f64>,
+    /// Number of frames instead of --duration.
+    #[arg(long, value_name = "N")]
+    pub steps: Option<u64>,
+    /// Output directory.
+    #[arg(long, value_name = "DIR", default_value = "out/compare")]
+    pub out: PathBuf,
+    /// A folder with the seed paper's conservation-*.csv series (e.g. ../shared/seed/data),
+    /// drawn in the volume and energy charts of scene `tilted`.
+    #[arg(long, value_name = "DIR")]
+    pub seed_data: Option<PathBuf>,
+    /// Add a frame to the side-by-side GIF every K frames.
+    #[arg(long, value_name = "K", default_value_t = 2)]
+    pub gif_every: u64,
+    /// Instants (rows) of the contact sheet, evenly spaced over the run.
+    #[arg(long, value_name = "N", default_value_t = 4)]
+    pub instants: usize,
+    /// Worker threads [default: all cores].
+    #[arg(long, value_name = "N")]
+    pub threads: Option<usize>,
+    /// No progress output.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// Parses a comma-separated method list (`--methods`).
+pub fn parse_methods(flag: &str, list: &str) -> Result<Vec<Method>, CmdError> {
+    let mut out = Vec::new();
+    for part in list.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+        let m = part.parse::<Method>().map_err(|e| {
+            CmdError::Input(format!("{flag}: {e}"))
+        })?;
+        if !out.contains(&m) {
+            out.push(m);
+        }
+    }
+    if out.is_empty() {
+        return Err(CmdError::Input(format!(
+            "{flag}: no method given (allowed: sl, pic, flip, apic)"
+        )));
+    }
+    Ok(out)
+}
+
+fn setup(a: &CompareArgs, name: &str) -> Result<(Scene, SimConfig, u64), CmdError> {
+    let mut scene = Scene::load(name).map_err(|e| CmdError::Input(e.to_string()))?;
+    if let Some(n) = a.grid {
+        if n < 4 {
+            return Err(CmdError::Input(format!(
+                "--grid must be at least 4 cells (got {n})"
+            )));
+        }
+        scene = scene
+            .with_cells_x(n)
+            .map_err(|e| CmdError::Input(format!("--grid {n}: {e}")))?;
+    }
+    if let Some(d) = a.duration {
+        if !(d.is_finite() && d > 0.0) {
+            return Err(CmdError::Input(format!(
+                "--duration must be a positive, finite number of seconds (got {d})"
+            )));
+        }
+        scene.time.duration = d;
+    }
+    scene
+        .validate(&format!("{name} (with command-line overrides)"))
+        .map_err(|e| CmdError::Input(e.to_string()))?;
+    let mut cfg = SimConfig::from_scene(&scene);
+    if let Some(t) = a.threads {
+        cfg.threads = t;
+    }
+    let frames = match a.steps {
+        Some(0) => return Err(CmdError::Input("--steps must be at least 1 (got 0)".into())),
+        Some(n) => n,
+        None => (scene.time.duration / scene.time.dt).round().max(1.0) as u64,
+    };
+    Ok((scene, cfg, frames))
+}
+
+/// `wavetank compare ...`
+pub fn execute(a: CompareArgs) -> Result<ExitCode, CmdError> {
+    let methods = parse_methods("--methods", &a.methods)?;
+    let _ = a.backend; // auto and cpu both select the CPU reference backend today
+    if a.threads == Some(0) {
+        return Err(CmdError::Input("--threads must be at least 1 (got 0)".into()));
+    }
+    if a.gif_every == 0 {
+        return Err(CmdError::Input("--gif-every must be at least 1 (got 0)".into()));
+    }
+    if a.instants < 2 {
+        return Err(CmdError::Input(format!(
+            "--instants must be at least 2 (got {})",
+            a.instants
+        )));
+    }
+    if let Some(d) = &a.seed_data {
+        if !d.is_dir() {
+            return Err(CmdError::Input(format!(
+                "--seed-data {}: not a folder (it should hold the seed paper's conservation-*.csv)",
+                d.display()
+            )));
+        }
+    }
+    let jobs: Vec<(String, PathBuf)> = match &a.scene {
+        Some(s) => vec![(s.clone(), a.out.clone())],
+        None => PAPER_SCENES
+            .iter()
+            .map(|s| (s.to_string(), a.out.join(s)))
+            .collect(),
+    };
+    // check every job's input before running any
+    let mut prepared = Vec::new();
+    for (name, out) in jobs {
+        let (scene, cfg, frames) = setup(&a, &name)?;
+        prepared.push((scene, cfg, frames, out));
+    }
+    let interrupt = Arc::new(AtomicBool::new(false));
+    {
+        let flag = interrupt.clone();
+        let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
+    }
+    for (scene, cfg, frames, out) in prepared {
+        if interrupt.load(Ordering::SeqCst) {
+            break;
+        }
+        if !a.quiet {
+            eprintln!(
+                "wavetank compare: {} ({}x{}), {} frames of {} s, methods {}",
+                scene.name,
+                scene.domain.cells_x,
+                scene.cells_y(),
+                frames,
+                cfg.frame_dt,
+                methods
+                    .iter()
+                    .map(|m| m.to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+        }
+        let opts = CompareOptions {
+            out_dir: out.clone(),
+            frames,
+            gif_every: a.gif_every,
+            sheet_instants: a.instants,
+            seed_data: a.seed_data.clone(),
+            progress: !a.quiet,
+        };
+        let rep = compare(&scene, &cfg, &methods, &opts, &interrupt).map_err(|e| match e {
+            CompareError::Input(m) => CmdError::Input(m),
+            e => CmdError::Failed(e.to_string()),
+        })?;
+        println!("{} ({} frames):", scene.name, rep.runs[0].summary.steps);
+        print!("{}", table(&rep.rows));
+        println!(
+            "wrote {}",
+            rep.files
+                .iter()
+                .map(|f| format!("{}/{f}", out.display()))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        if rep.interrupted {
+            eprintln!("interrupted: everything up to the last frame is written");
+            return Ok(ExitCode::from(130));
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}

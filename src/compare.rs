@@ -1,0 +1,679 @@
+//! `wavetank compare`: one scene, several methods, the same settings; side-by-side
+//! animation, a contact sheet, volume and energy charts (the seed paper's Figures 3–5, 9
+//! and 10), `compare.csv` and a table.
+//!
+//! The methods are stepped in lockstep, frame by frame, so the side-by-side GIF is
+//! streamed and never held in memory. Timings therefore interleave the methods; each
+//! frame's wall time still belongs to one method alone.
+
+use crate::charts::{self, Line, LineChart};
+use crate::metrics::{median, CsvWriter, Summary};
+use crate::render::{self, FrameView, GifWriter, RenderOptions};
+use crate::scene::{MethodName as Method, Scene};
+use crate::sim::{FrameMetrics, SimConfig, Simulation};
+use image::RgbImage;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+/// Why a comparison could not finish.
+#[derive(Debug, thiserror::Error)]
+pub enum CompareError {
+    /// Bad input (seed data folder, methods).
+    #[error("{0}")]
+    Input(String),
+    /// An output could not be written.
+    #[error("cannot write {path}: {msg}")]
+    Output {
+        /// The path.
+        path: PathBuf,
+        /// The error.
+        msg: String,
+    },
+    /// The simulation could not start.
+    #[error("{0}")]
+    Sim(String),
+}
+
+fn out_err(path: &Path, e: impl std::fmt::Display) -> CompareError {
+    CompareError::Output {
+        path: path.to_path_buf(),
+        msg: e.to_string(),
+    }
+}
+
+/// What to run and write.
+#[derive(Clone, Debug)]
+pub struct CompareOptions {
+    /// Output directory (created if missing).
+    pub out_dir: PathBuf,
+    /// Frames to simulate after frame 0.
+    pub frames: u64,
+    /// Add a GIF frame every `gif_every` frames (≥ 1).
+    pub gif_every: u64,
+    /// Rows (instants) of the contact sheet, evenly spaced from frame 0 to the last (≥ 2).
+    pub sheet_instants: usize,
+    /// A folder with the seed paper's `conservation-*.csv` series, drawn for `tilted`.
+    pub seed_data: Option<PathBuf>,
+    /// Progress lines on stderr.
+    pub progress: bool,
+}
+
+/// One method's run.
+#[derive(Clone, Debug)]
+pub struct MethodRun {
+    /// The method.
+    pub method: Method,
+    /// Every frame's metrics (frame 0 first).
+    pub frames: Vec<FrameMetrics>,
+    /// The running statistics (as in `summary.json` of `wavetank run`).
+    pub summary: Summary,
+}
+
+/// The figures of one row of `compare.csv` / the terminal table.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CompareRow {
+    /// Method name.
+    pub method: String,
+    /// Median wall time per frame (ms), frame 0 excluded.
+    pub ms_per_frame: f64,
+    /// Volume change at the last frame (%).
+    pub volume_end_pct: f64,
+    /// Largest |volume change| over the run (%).
+    pub volume_max_excursion_pct: f64,
+    /// Grid energy (kinetic + potential) at the end over the start.
+    pub energy_end_over_start: f64,
+    /// Particle energy at the end over the start (NaN for `sl`: markers carry no velocity).
+    pub particle_energy_end_over_start: f64,
+    /// Most particles in one cell over the run.
+    pub max_particles_per_cell: usize,
+    /// Failures seen (see [`failures_seen`]); empty when none.
+    pub failures: Vec<String>,
+}
+
+/// What the frames say went wrong, as short phrases: pressure solves that stopped at
+/// their iteration cap, and non-finite measures (volume, energies, speeds, divergence).
+/// Kept as a list of strings so other detectors can add entries.
+pub fn failures_seen(frames: &[FrameMetrics]) -> Vec<String> {
+    let mut out = Vec::new();
+    let unconverged: Vec<u64> = frames
+        .iter()
+        .filter(|f| !f.pressure_converged)
+        .map(|f| f.step)
+        .collect();
+    if let Some(first) = unconverged.first() {
+        out.push(format!(
+            "pressure unconverged in {} frames (first: frame {first})",
+            unconverged.len()
+        ));
+    }
+    let finite = |f: &FrameMetrics| {
+        let m = &f.m;
+        [
+            m.volume,
+            m.kinetic_energy,
+            m.potential_energy,
+            m.particle_energy,
+            m.max_speed,
+            m.max_divergence,
+            f.pressure_residual,
+        ]
+        .iter()
+        .all(|v| v.is_finite())
+    };
+    if let Some(f) = frames.iter().find(|f| !finite(f)) {
+        out.push(format!("non-finite values from frame {}", f.step));
+    }
+    out
+}
+
+impl CompareRow {
+    /// The row of one run.
+    pub fn of(run: &MethodRun) -> CompareRow {
+        let fr = &run.frames;
+        let first = fr.first().cloned().unwrap_or_default();
+        let last = fr.last().cloned().unwrap_or_default();
+        let e = |f: &FrameMetrics| f.m.kinetic_energy + f.m.potential_energy;
+        let ratio = |a: f64, b: f64| if b != 0.0 { a / b } else { f64::NAN };
+        CompareRow {
+            method: run.method.to_string(),
+            ms_per_frame: median(
+                &fr.iter()
+                    .filter(|f| f.step > 0)
+                    .map(|f| f.step_ms)
+                    .collect::<Vec<_>>(),
+            ),
+            volume_end_pct: last.volume_change_pct,
+            volume_max_excursion_pct: fr
+                .iter()
+                .map(|f| f.volume_change_pct.abs())
+                .fold(0.0, f64::max),
+            energy_end_over_start: ratio(e(&last), e(&first)),
+            particle_energy_end_over_start: if run.method == Method::Sl {
+                f64::NAN
+            } else {
+                ratio(last.m.particle_energy, first.m.particle_energy)
+            },
+            max_particles_per_cell: fr
+                .iter()
+                .map(|f| f.m.max_particles_per_cell)
+                .max()
+                .unwrap_or(0),
+            failures: failures_seen(fr),
+        }
+    }
+}
+
+/// Header of `compare.csv`.
+pub const CSV_HEADER: &str = "scene,method,grid_x,grid_y,frames,ms_per_frame_median,volume_change_end_pct,volume_max_excursion_pct,energy_end_over_start,particle_energy_end_over_start,max_particles_per_cell,failures";
+
+/// The terminal table of a comparison.
+pub fn table(rows: &[CompareRow]) -> String {
+    let mut s = format!(
+        "{:<6} {:>10} {:>10} {:>11} {:>10} {:>10} {:>8}  {}\n",
+        "method", "ms/frame", "volume %", "max |dV| %", "E end/E0", "Ep end/E0", "max ppc", "failures"
+    );
+    for r in rows {
+        s.push_str(&format!(
+            "{:<6} {:>10.2} {:>+10.2} {:>11.2} {:>10.3} {:>10} {:>8}  {}\n",
+            r.method,
+            r.ms_per_frame,
+            r.volume_end_pct,
+            r.volume_max_excursion_pct,
+            r.energy_end_over_start,
+            if r.particle_energy_end_over_start.is_finite() {
+                format!("{:.3}", r.particle_energy_end_over_start)
+            } else {
+                "-".into()
+            },
+            r.max_particles_per_cell,
+            if r.failures.is_empty() {
+                "none".to_string()
+            } else {
+                r.failures.join("; ")
+            }
+        ));
+    }
+    s
+}
+
+/// One series of the seed paper's `conservation-*.csv`: one row per frame of 0.033 s.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SeedSeries {
+    /// Legend name, e.g. `seed SL` or `seed PIC/FLIP α=0.9`.
+    pub label: String,
+    /// Total volume per frame (m²): fluid-cell count × dx².
+    pub volume: Vec<f64>,
+    /// Total grid energy per frame (J/m).
+    pub energy: Vec<f64>,
+    /// Total particle energy per frame (J/m).
+    pub particle_energy: Vec<f64>,
+}
+
+/// Frame length of the seed paper's runs (s).
+pub const SEED_DT: f64 = 0.033;
+
+/// Reads every `conservation-*.csv` in `dir` (header line, then `volume, energy, particle
+/// energy` per frame), sorted by name.
+pub fn load_seed_series(dir: &Path) -> Result<Vec<SeedSeries>, CompareError> {
+    let bad = |msg: String| CompareError::Input(format!("--seed-data {}: {msg}", dir.display()));
+    let entries = std::fs::read_dir(dir).map_err(|e| bad(e.to_string()))?;
+    let mut names: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("conservation-") && n.ends_with(".csv"))
+        })
+        .collect();
+    names.sort();
+    if names.is_empty() {
+        return Err(bad("holds no conservation-*.csv file".into()));
+    }
+    let mut out = Vec::new();
+    for p in names {
+        let text = std::fs::read_to_string(&p).map_err(|e| bad(format!("{}: {e}", p.display())))?;
+        let stem = p.file_stem().and_then(|s| s.to_str()).unwrap_or_default();
+        let label = if stem.contains("semilag") {
+            "seed SL".to_string()
+        } else if let Some(a) = stem.split("alpha").nth(1) {
+            let digits: String = a.chars().take_while(|c| c.is_ascii_digit()).collect();
+            match digits.parse::<u32>() {
+                Ok(100) => "seed PIC".to_string(),
+                Ok(n) => format!("seed PIC/FLIP α={:.1}", n as f64 / 100.0),
+                Err(_) => format!("seed {stem}"),
+            }
+        } else {
+            format!("seed {stem}")
+        };
+        let mut s = SeedSeries {
+            label,
+            volume: vec![],
+            energy: vec![],
+            particle_energy: vec![],
+        };
+        for (k, line) in text.lines().enumerate().skip(1) {
+            if line.trim().is_empty() {
+                continue;
+            }
+            let v: Result<Vec<f64>, _> = line.split(',').map(|c| c.trim().parse::<f64>()).collect();
+            match v {
+                Ok(v) if v.len() >= 3 => {
+                    s.volume.push(v[0]);
+                    s.energy.push(v[1]);
+                    s.particle_energy.push(v[2]);
+                }
+                _ => {
+                    return Err(bad(format!(
+                        "{} line {}: expected three numbers, got `{line}`",
+                        p.display(),
+                        k + 1
+                    )))
+                }
+            }
+        }
+        out.push(s);
+    }
+    Ok(out)
+}
+
+/// What a comparison produced.
+#[derive(Clone, Debug)]
+pub struct CompareReport {
+    /// One run per method, in the order asked.
+    pub runs: Vec<MethodRun>,
+    /// Their rows.
+    pub rows: Vec<CompareRow>,
+    /// Files written, relative to the output directory.
+    pub files: Vec<String>,
+    /// Whether Ctrl-C stopped it early.
+    pub interrupted: bool,
+}
+
+/// Renders one labelled panel of `sim`'s current state.
+fn panel(sim: &Simulation, colour_max: f32) -> Result<RgbImage, CompareError> {
+    let st = sim.state();
+    let g = st.grid;
+    let speed = Simulation::speed_field(&st);
+    let label = format!("{}  t = {:.2} s", sim.config().method, sim.time());
+    let view = FrameView {
+        nx: g.nx,
+        ny: g.ny,
+        dx: g.dx,
+        phi: &st.phi.data,
+        speed: &speed.data,
+        solid: &st.solid.data,
+        particles: None,
+        max_speed_for_colour: colour_max,
+        label: Some(&label),
+    };
+    let ppc = (256 / g.nx.max(g.ny).max(1)).clamp(1, 4) as u32;
+    render::try_render_frame(
+        &view,
+        &RenderOptions {
+            pixels_per_cell: ppc,
+        },
+    )
+    .map_err(|e| CompareError::Sim(format!("cannot draw a frame: {e}")))
+}
+
+/// Panels side by side (`gap` px of the background colour between them), or stacked rows.
+fn tile(images: &[RgbImage], horizontal: bool, gap: u32) -> RgbImage {
+    let (w, h) = images.iter().fold((0u32, 0u32), |(w, h), im| {
+        if horizontal {
+            (w + im.width() + gap, h.max(im.height()))
+        } else {
+            (w.max(im.width()), h + im.height() + gap)
+        }
+    });
+    let (w, h) = if horizontal {
+        (w.saturating_sub(gap).max(1), h.max(1))
+    } else {
+        (w.max(1), h.saturating_sub(gap).max(1))
+    };
+    let mut out = RgbImage::from_pixel(w, h, image::Rgb(render::BACKGROUND));
+    let mut at = 0i64;
+    for im in images {
+        if horizontal {
+            image::imageops::replace(&mut out, im, at, 0);
+            at += (im.width() + gap) as i64;
+        } else {
+            image::imageops::replace(&mut out, im, 0, at);
+            at += (im.height() + gap) as i64;
+        }
+    }
+    out
+}
+
+/// Runs `scene` once per method with `base`'s settings (its `method` is replaced) and
+/// writes everything into `opts.out_dir`. Stops after the current frame when `interrupt`
+/// becomes true and still writes every file from the frames done.
+pub fn compare(
+    scene: &Scene,
+    base: &SimConfig,
+    methods: &[Method],
+    opts: &CompareOptions,
+    interrupt: &AtomicBool,
+) -> Result<CompareReport, CompareError> {
+    if methods.is_empty() {
+        return Err(CompareError::Input("--methods: no method given".into()));
+    }
+    let seed = match &opts.seed_data {
+        Some(d) => load_seed_series(d)?,
+        None => vec![],
+    };
+    let dir = &opts.out_dir;
+    crate::run::prepare_out_dir(dir).map_err(|e| CompareError::Input(e.to_string()))?;
+    let mut sims = Vec::new();
+    let mut csvs = Vec::new();
+    let mut files = Vec::new();
+    for &m in methods {
+        let mut cfg = base.clone();
+        cfg.method = m;
+        sims.push(Simulation::new(scene, cfg).map_err(|e| CompareError::Sim(e.to_string()))?);
+        let name = format!("metrics-{m}.csv");
+        let p = dir.join(&name);
+        csvs.push(CsvWriter::create(&p).map_err(|e| out_err(&p, e))?);
+        files.push(name);
+    }
+    let a = scene.physics.gravity;
+    let colour_max = (2.0 * a[0].hypot(a[1]) * sims[0].grid().height() as f64)
+        .sqrt()
+        .max(0.5) as f32;
+    let gif_path = dir.join("compare.gif");
+    let delay = (base.frame_dt * opts.gif_every.max(1) as f64 * 1000.0)
+        .round()
+        .max(20.0) as u32;
+    let mut gif = GifWriter::create(&gif_path, delay, 1024).map_err(|e| out_err(&gif_path, e))?;
+    files.push("compare.gif".into());
+    let instants = opts.sheet_instants.max(2);
+    let sheet_frames: Vec<u64> = (0..instants)
+        .map(|k| (k as f64 * opts.frames as f64 / (instants - 1) as f64).round() as u64)
+        .collect();
+    let mut sheet_rows: Vec<RgbImage> = Vec::new();
+    let mut runs: Vec<MethodRun> = methods
+        .iter()
+        .map(|&m| MethodRun {
+            method: m,
+            frames: vec![],
+            summary: Summary::default(),
+        })
+        .collect();
+    let start = Instant::now();
+    let mut interrupted = false;
+    for k in 0..=opts.frames {
+        if k > 0 && interrupt.load(Ordering::SeqCst) {
+            interrupted = true;
+            break;
+        }
+        for ((sim, run), csv) in sims.iter_mut().zip(runs.iter_mut()).zip(csvs.iter_mut()) {
+            let f = if k == 0 {
+                sim.measure_now()
+            } else {
+                sim.step_frame()
+            };
+            csv.write(&f, start.elapsed().as_secs_f64() * 1e3)
+                .map_err(|e| out_err(csv.path(), e))?;
+            run.summary.add(&f);
+            run.frames.push(f);
+        }
+        let want_gif = k % opts.gif_every.max(1) == 0 || k == opts.frames;
+        let want_sheet = sheet_frames.contains(&k) && sheet_rows.len() < instants;
+        if want_gif || want_sheet {
+            let panels: Result<Vec<RgbImage>, _> =
+                sims.iter().map(|s| panel(s, colour_max)).collect();
+            let row = tile(&panels?, true, 4);
+            if want_gif {
+                gif.add_frame(&row).map_err(|e| out_err(&gif_path, e))?;
+            }
+            if want_sheet {
+                sheet_rows.push(row);
+            }
+        }
+        if opts.progress && k > 0 && (k % (opts.frames / 10).max(1) == 0 || k == opts.frames) {
+            eprintln!(
+                "frame {k}/{}: {}",
+                opts.frames,
+                runs.iter()
+                    .map(|r| {
+                        let f = r.frames.last().cloned().unwrap_or_default();
+                        format!("{} {:+.2} %", r.method, f.volume_change_pct)
+                    })
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+        }
+    }
+    gif.finish().map_err(|e| out_err(&gif_path, e))?;
+    // an interrupted run ends its sheet at the last frame done
+    if interrupted || sheet_rows.is_empty() {
+        let panels: Result<Vec<RgbImage>, _> = sims.iter().map(|s| panel(s, colour_max)).collect();
+        sheet_rows.push(tile(&panels?, true, 4));
+    }
+    let sheet_path = dir.join("contact-sheet.png");
+    render::save_png(&tile(&sheet_rows, false, 4), &sheet_path)
+        .map_err(|e| out_err(&sheet_path, e))?;
+    files.push("contact-sheet.png".into());
+    for (run, sim) in runs.iter_mut().zip(&sims) {
+        run.summary.set_timings(&run.frames);
+        run.summary.scene = scene.name.clone();
+        run.summary.method = run.method.to_string();
+        run.summary.grid = [sim.grid().nx, sim.grid().ny];
+        run.summary.interrupted = interrupted;
+    }
+    let seed_for_scene = if scene.name == "tilted" { &seed[..] } else { &[] };
+    if !seed.is_empty() && seed_for_scene.is_empty() && opts.progress {
+        eprintln!(
+            "note: the seed series are of scene `tilted`; not drawn for `{}`",
+            scene.name
+        );
+    }
+    files.extend(write_charts(scene, &runs, seed_for_scene, dir)?);
+    let rows: Vec<CompareRow> = runs.iter().map(CompareRow::of).collect();
+    let csv_path = dir.join("compare.csv");
+    let mut text = String::from(CSV_HEADER);
+    text.push('\n');
+    for (r, sim) in rows.iter().zip(&sims) {
+        text.push_str(&format!(
+            "{},{},{},{},{},{:.4},{:.6},{:.6},{:.6},{:.6},{},\"{}\"\n",
+            scene.name,
+            r.method,
+            sim.grid().nx,
+            sim.grid().ny,
+            sim.frame(),
+            r.ms_per_frame,
+            r.volume_end_pct,
+            r.volume_max_excursion_pct,
+            r.energy_end_over_start,
+            r.particle_energy_end_over_start,
+            r.max_particles_per_cell,
+            r.failures.join("; ").replace('"', "'"),
+        ));
+    }
+    let mut f = std::fs::File::create(&csv_path).map_err(|e| out_err(&csv_path, e))?;
+    f.write_all(text.as_bytes())
+        .map_err(|e| out_err(&csv_path, e))?;
+    files.push("compare.csv".into());
+    Ok(CompareReport {
+        runs,
+        rows,
+        files,
+        interrupted,
+    })
+}
+
+/// `volume.{png,svg}` and `energy.{png,svg}`.
+fn write_charts(
+    scene: &Scene,
+    runs: &[MethodRun],
+    seed: &[SeedSeries],
+    dir: &Path,
+) -> Result<Vec<String>, CompareError> {
+    let cerr = |e: charts::ChartError| CompareError::Output {
+        path: dir.to_path_buf(),
+        msg: e.to_string(),
+    };
+    let n = runs.len();
+    let mut vol = Vec::new();
+    let mut en = Vec::new();
+    for (i, r) in runs.iter().enumerate() {
+        vol.push(Line {
+            label: format!("{} (level-set area)", r.method),
+            points: r
+                .frames
+                .iter()
+                .map(|f| (f.time, f.volume_change_pct))
+                .collect(),
+            colour: i,
+            dashed: false,
+        });
+        en.push(Line {
+            label: format!("{} grid", r.method),
+            points: r
+                .frames
+                .iter()
+                .map(|f| (f.time, f.m.kinetic_energy + f.m.potential_energy))
+                .collect(),
+            colour: i,
+            dashed: false,
+        });
+        if r.method != Method::Sl {
+            en.push(Line {
+                label: format!("{} particles", r.method),
+                points: r
+                    .frames
+                    .iter()
+                    .map(|f| (f.time, f.m.particle_energy))
+                    .collect(),
+                colour: i,
+                dashed: true,
+            });
+        }
+    }
+    let t_end = runs
+        .iter()
+        .filter_map(|r| r.frames.last().map(|f| f.time))
+        .fold(0.0, f64::max);
+    for (k, s) in seed.iter().enumerate() {
+        let c = n + k;
+        let v0 = s.volume.first().copied().unwrap_or(0.0);
+        // only the part of the seed's run that overlaps ours, so our lines stay readable
+        let upto = |len: usize| {
+            ((t_end / SEED_DT).floor() as usize + 1)
+                .min(len)
+                .max(len.min(2))
+        };
+        vol.push(Line {
+            label: format!("{} (fluid cells × dx²)", s.label),
+            points: s.volume[..upto(s.volume.len())]
+                .iter()
+                .enumerate()
+                .map(|(j, &v)| (j as f64 * SEED_DT, 100.0 * (v - v0) / v0))
+                .collect(),
+            colour: c,
+            dashed: true,
+        });
+        // energy: the seed's pure SL and pure PIC only (seven blends would hide ours)
+        if s.label == "seed SL" || s.label == "seed PIC" {
+            en.push(Line {
+                label: format!("{} grid", s.label),
+                points: s.energy[..upto(s.energy.len())]
+                    .iter()
+                    .enumerate()
+                    .map(|(j, &v)| (j as f64 * SEED_DT, v))
+                    .collect(),
+                colour: c,
+                dashed: false,
+            });
+            en.push(Line {
+                label: format!("{} particles", s.label),
+                points: s.particle_energy[..upto(s.particle_energy.len())]
+                    .iter()
+                    .enumerate()
+                    .map(|(j, &v)| (j as f64 * SEED_DT, v))
+                    .collect(),
+                colour: c,
+                dashed: true,
+            });
+        }
+    }
+    let grid = runs
+        .first()
+        .map(|r| format!("{}x{}", r.summary.grid[0], r.summary.grid[1]))
+        .unwrap_or_default();
+    let mut files = Vec::new();
+    charts::write_chart(
+        &LineChart {
+            title: format!("{}: volume change, {grid}", scene.name),
+            x_label: "time (s)".into(),
+            y_label: "volume change (%)".into(),
+            lines: vol,
+        },
+        &dir.join("volume"),
+    )
+    .map_err(cerr)?;
+    files.extend(["volume.png".to_string(), "volume.svg".to_string()]);
+    charts::write_chart(
+        &LineChart {
+            title: format!(
+                "{}: total energy (kinetic + potential), {grid}; dashed: particles",
+                scene.name
+            ),
+            x_label: "time (s)".into(),
+            y_label: "energy (J/m)".into(),
+            lines: en,
+        },
+        &dir.join("energy"),
+    )
+    .map_err(cerr)?;
+    files.extend(["energy.png".to_string(), "energy.svg".to_string()]);
+    Ok(files)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn failures_list_unconverged_and_non_finite_frames() {
+        let mut f = vec![FrameMetrics::default(); 4];
+        for (k, x) in f.iter_mut().enumerate() {
+            x.step = k as u64;
+            x.pressure_converged = true;
+        }
+        assert!(failures_seen(&f).is_empty());
+        f[2].pressure_converged = false;
+        f[3].m.volume = f64::NAN;
+        let s = failures_seen(&f);
+        assert_eq!(s.len(), 2, "{s:?}");
+        assert!(s[0].contains("unconverged in 1 frames (first: frame 2)"));
+        assert!(s[1].contains("non-finite values from frame 3"));
+    }
+
+    #[test]
+    fn seed_series_parse_and_label() {
+        let d = tempfile::tempdir().unwrap();
+        std::fs::write(
+            d.path().join("conservation-pic-alpha90-state1.csv"),
+            "Total Volume, Total Energy, Total Energy (Particle) \n1.5,10,9\n1.6, 11, 8\n",
+        )
+        .unwrap();
+        std::fs::write(
+            d.path().join("conservation-semilag-state1.csv"),
+            "h\n1,2,3\n",
+        )
+        .unwrap();
+        let s = load_seed_series(d.path()).unwrap();
+        assert_eq!(s.len(), 2);
+        assert_eq!(s[0].label, "seed PIC/FLIP α=0.9");
+        assert_eq!(s[0].volume, vec![1.5, 1.6]);
+        assert_eq!(s[0].particle_energy, vec![9.0, 8.0]);
+        assert_eq!(s[1].label, "seed SL");
+        std::fs::write(d.path().join("conservation-x.csv"), "h\n1,zz,3\n").unwrap();
+        let e = load_seed_series(d.path()).unwrap_err().to_string();
+        assert!(e.contains("line 2"), "{e}");
+        let empty = tempfile::tempdir().unwrap();
+        assert!(load_seed_series(empty.path()).is_err());
+    }
+}
