@@ -213,14 +213,20 @@ pub fn sample_centred(f: &Field2<f32>, dx: f64, x: f64, y: f64) -> f64 {
     let (i1, j1) = ((i0 + 1).min(f.w - 1), (j0 + 1).min(f.h - 1));
     let (tx, ty) = (gx - i0 as f64, gy - j0 as f64);
     let v = |i, j| f.at(i, j) as f64;
-    (1.0 - ty) * ((1.0 - tx) * v(i0, j0) + tx * v(i1, j0)) + ty * ((1.0 - tx) * v(i0, j1) + tx * v(i1, j1))
+    (1.0 - ty) * ((1.0 - tx) * v(i0, j0) + tx * v(i1, j0))
+        + ty * ((1.0 - tx) * v(i0, j1) + tx * v(i1, j1))
 }
 
 /// Symmetric-difference area of the liquid regions `phi < 0` of a run (`phi`, cell size
 /// `dx` in m) and a reference run on a finer (or equal) grid (`reference`, `dx_ref`), over
 /// the reference's liquid area. `phi` is resampled bilinearly at the reference's cell
 /// centres. NaN when the reference has no liquid.
-pub fn symmetric_difference(phi: &Field2<f32>, dx: f64, reference: &Field2<f32>, dx_ref: f64) -> f64 {
+pub fn symmetric_difference(
+    phi: &Field2<f32>,
+    dx: f64,
+    reference: &Field2<f32>,
+    dx_ref: f64,
+) -> f64 {
     let (mut diff, mut liquid) = (0usize, 0usize);
     for j in 0..reference.h {
         for i in 0..reference.w {
@@ -532,7 +538,12 @@ impl BenchCsv {
         })
     }
     /// Appends and flushes one row.
-    pub fn write(&mut self, m: &Machine, s: &BenchSettings, r: &BenchRow) -> Result<(), BenchError> {
+    pub fn write(
+        &mut self,
+        m: &Machine,
+        s: &BenchSettings,
+        r: &BenchRow,
+    ) -> Result<(), BenchError> {
         writeln!(self.out, "{}", csv_row(m, s, r))
             .and_then(|_| self.out.flush())
             .map_err(|e| out_err(&self.path, e))
@@ -589,8 +600,7 @@ pub fn write_charts(rows: &[BenchRow], dir: &Path) -> Result<Vec<String>, BenchE
         "speed_vs_self_convergence",
         charts::write_chart(
             &TradeoffChart {
-                title: "speed vs self-convergence (finest grid is the reference, not drawn)"
-                    .into(),
+                title: "speed vs self-convergence (finest grid is the reference, not drawn)".into(),
                 y_label: "liquid region error vs finest grid (area fraction)".into(),
                 points: tradeoff(&|r| {
                     (r.point.grid != r.reference_grid)
@@ -745,8 +755,21 @@ mod tests {
             grid: g,
             backend: "cpu".into(),
         };
-        let mut v = vec![p(Method::Flip, 16), p(Method::Pic, 16), p(Method::Flip, 32), p(Method::Pic, 32)];
+        let mut v = vec![
+            p(Method::Flip, 16),
+            p(Method::Pic, 16),
+            p(Method::Flip, 32),
+            p(Method::Pic, 32),
+        ];
         order_points(&mut v);
-        assert_eq!(v, vec![p(Method::Pic, 32), p(Method::Pic, 16), p(Method::Flip, 32), p(Method::Flip, 16)]);
+        assert_eq!(
+            v,
+            vec![
+                p(Method::Pic, 32),
+                p(Method::Pic, 16),
+                p(Method::Flip, 32),
+                p(Method::Flip, 16)
+            ]
+        );
     }
 }

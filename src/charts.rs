@@ -254,15 +254,15 @@ impl Chart for LineChart {
                 .collect();
             let c = colour(l.colour);
             let style = c.stroke_width(2);
-            let legend = move |(x, y): (i32, i32)| PathElement::new(vec![(x, y), (x + 24, y)], style);
+            let legend =
+                move |(x, y): (i32, i32)| PathElement::new(vec![(x, y), (x + 24, y)], style);
             if l.dashed {
                 chart
                     .draw_series(DashedLineSeries::new(pts, 6, 4, style))
                     .map_err(draw_err)?
                     .label(l.label.as_str())
                     .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 8, y)], style)
-                            as PathElement<(i32, i32)>
+                        PathElement::new(vec![(x, y), (x + 8, y)], style) as PathElement<(i32, i32)>
                     });
             } else {
                 chart
@@ -364,7 +364,11 @@ fn marker<DB: DrawingBackend, X: Ranged<ValueType = f64>, Y: Ranged<ValueType = 
             .draw_series(std::iter::once(Circle::new(c, r, style.filled())))
             .map(|_| ()),
         1 => chart
-            .draw_series(std::iter::once(TriangleMarker::new(c, r + 1, style.filled())))
+            .draw_series(std::iter::once(TriangleMarker::new(
+                c,
+                r + 1,
+                style.filled(),
+            )))
             .map(|_| ()),
         2 => chart
             .draw_series(std::iter::once(
@@ -427,6 +431,8 @@ impl Chart for TradeoffChart {
             .map_err(draw_err)?;
         chart
             .configure_mesh()
+            .x_labels(12)
+            .y_labels(12)
             .x_desc("ms per frame (log)")
             .y_desc(format!("{} (log)", self.y_label))
             .label_style(("sans-serif", 14))
@@ -548,7 +554,7 @@ impl Chart for StackedBars {
             .margin(14)
             .x_label_area_size(44)
             .y_label_area_size(80)
-            .build_cartesian_2d((0..n).into_segmented(), 0.0..top * 1.08)
+            .build_cartesian_2d((0..n.max(2) - 1).into_segmented(), 0.0..top * 1.08)
             .map_err(draw_err)?;
         let fmt = |v: &SegmentValue<usize>| match v {
             SegmentValue::CenterOf(i) | SegmentValue::Exact(i) => {
@@ -629,6 +635,8 @@ impl Chart for ScalingChart {
             .map_err(draw_err)?;
         chart
             .configure_mesh()
+            .x_labels(12)
+            .y_labels(12)
             .x_desc(format!("{} (log)", self.x_label))
             .y_desc(format!("{} (log)", self.y_label))
             .label_style(("sans-serif", 14))
@@ -742,7 +750,9 @@ mod tests {
             lines: vec![
                 Line {
                     label: "flip".into(),
-                    points: (0..50).map(|k| (k as f64 * 0.1, (k as f64).sin())).collect(),
+                    points: (0..50)
+                        .map(|k| (k as f64 * 0.1, (k as f64).sin()))
+                        .collect(),
                     colour: 0,
                     dashed: false,
                 },
@@ -793,7 +803,10 @@ mod tests {
                     title: "stages".into(),
                     y_label: "ms".into(),
                     segments: vec!["a".into(), "b".into()],
-                    bars: vec![("x".into(), vec![1.0, 2.0]), ("y".into(), vec![f64::NAN, 1.0])],
+                    bars: vec![
+                        ("x".into(), vec![1.0, 2.0]),
+                        ("y".into(), vec![f64::NAN, 1.0]),
+                    ],
                 },
                 &dir.path().join("bars"),
             )

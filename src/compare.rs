@@ -172,7 +172,14 @@ pub const CSV_HEADER: &str = "scene,method,grid_x,grid_y,frames,ms_per_frame_med
 pub fn table(rows: &[CompareRow]) -> String {
     let mut s = format!(
         "{:<6} {:>10} {:>10} {:>11} {:>10} {:>10} {:>8}  {}\n",
-        "method", "ms/frame", "volume %", "max |dV| %", "E end/E0", "Ep end/E0", "max ppc", "failures"
+        "method",
+        "ms/frame",
+        "volume %",
+        "max |dV| %",
+        "E end/E0",
+        "Ep end/E0",
+        "max ppc",
+        "failures"
     );
     for r in rows {
         s.push_str(&format!(
@@ -462,7 +469,11 @@ pub fn compare(
         run.summary.grid = [sim.grid().nx, sim.grid().ny];
         run.summary.interrupted = interrupted;
     }
-    let seed_for_scene = if scene.name == "tilted" { &seed[..] } else { &[] };
+    let seed_for_scene = if scene.name == "tilted" {
+        &seed[..]
+    } else {
+        &[]
+    };
     if !seed.is_empty() && seed_for_scene.is_empty() && opts.progress {
         eprintln!(
             "note: the seed series are of scene `tilted`; not drawn for `{}`",

@@ -18,18 +18,18 @@ use wavetank::bench::{
 /// Arguments of `wavetank bench`.
 #[derive(Args, Debug)]
 pub struct BenchArgs {
-    /// Smoke-test sweep (under 2 minutes on 2 cores): grids 16,32, methods pic,flip,
-    /// 12 frames, 2 warm-up frames. Flags given explicitly still win.
+    /// Smoke-test sweep (well under 2 minutes on 2 cores): grids 16,32,64, every method,
+    /// 30 frames, 3 warm-up frames. Flags given explicitly still win.
     #[arg(long)]
     pub quick: bool,
     /// Scenes, comma separated [default: tilted,hat,block,dam-break,still, which feed every
     /// measure]. Speed is timed on `tilted` when present, else on the first scene.
     #[arg(long, value_name = "LIST")]
     pub scenes: Option<String>,
-    /// Methods, comma separated: sl, pic, flip, apic [default: all; --quick: pic,flip].
+    /// Methods, comma separated: sl, pic, flip, apic [default: all].
     #[arg(long, value_name = "LIST")]
     pub methods: Option<String>,
-    /// Grid sizes (cells along x), comma separated [default: 64,128,256,512; --quick: 16,32].
+    /// Grid sizes (cells along x), comma separated [default: 64,128,256,512; --quick: 16,32,64].
     #[arg(long, value_name = "LIST")]
     pub grids: Option<String>,
     /// Backends, comma separated (today: cpu).
@@ -38,10 +38,10 @@ pub struct BenchArgs {
     /// Pressure solvers, comma separated (today: miccg).
     #[arg(long, value_name = "LIST", default_value = "miccg")]
     pub pressure: String,
-    /// Frames per scene run [default: 60 (2 s); --quick: 12].
+    /// Frames per scene run [default: 60 (2 s); --quick: 30].
     #[arg(long, value_name = "N")]
     pub frames: Option<u64>,
-    /// Leading frames left out of the speed median [default: 5; --quick: 2].
+    /// Leading frames left out of the speed median [default: 5; --quick: 3].
     #[arg(long, value_name = "N")]
     pub warmup: Option<u64>,
     /// Worker threads [default: all cores].
@@ -134,15 +134,14 @@ pub fn execute(a: BenchArgs) -> Result<ExitCode, CmdError> {
     let q = a.quick;
     let methods = parse_methods(
         "--methods",
-        a.methods
-            .as_deref()
-            .unwrap_or(if q { "pic,flip" } else { "sl,pic,flip,apic" }),
+        a.methods.as_deref().unwrap_or("sl,pic,flip,apic"),
     )?;
-    let grids = parse_grids(
-        a.grids
-            .as_deref()
-            .unwrap_or(if q { "16,32" } else { "64,128,256,512" }),
-    )?;
+    let grids =
+        parse_grids(
+            a.grids
+                .as_deref()
+                .unwrap_or(if q { "16,32,64" } else { "64,128,256,512" }),
+        )?;
     let backends = parse_backends(&a.backends)?;
     let solvers = parse_solvers(&a.pressure)?;
     let scenes = match &a.scenes {
@@ -152,15 +151,17 @@ pub fn execute(a: BenchArgs) -> Result<ExitCode, CmdError> {
     if scenes.is_empty() {
         return Err(CmdError::Input("--scenes: no scene given".into()));
     }
-    let frames = a.frames.unwrap_or(if q { 12 } else { 60 });
-    let warmup = a.warmup.unwrap_or(if q { 2 } else { 5 });
+    let frames = a.frames.unwrap_or(if q { 30 } else { 60 });
+    let warmup = a.warmup.unwrap_or(if q { 3 } else { 5 });
     if frames <= warmup {
         return Err(CmdError::Input(format!(
             "--frames ({frames}) must be larger than --warmup ({warmup})"
         )));
     }
     if a.threads == Some(0) {
-        return Err(CmdError::Input("--threads must be at least 1 (got 0)".into()));
+        return Err(CmdError::Input(
+            "--threads must be at least 1 (got 0)".into(),
+        ));
     }
     // every scene at every grid must load before anything runs
     for s in &scenes {
@@ -273,7 +274,7 @@ pub fn execute(a: BenchArgs) -> Result<ExitCode, CmdError> {
         let f = |v: Option<f64>, p: usize| v.map(|x| format!("{x:.p$}")).unwrap_or("-".into());
         println!(
             "{:<5} {:<10} {:>5} {:>9.2} {:>11} {:>10} {:>10} {:>10.3}  {}",
-            r.point.method,
+            r.point.method.as_str(),
             format!("{}/{}", r.point.backend, r.point.solver),
             r.point.grid,
             r.ms_per_frame,

@@ -30,7 +30,12 @@ pub struct CompareArgs {
     #[arg(long, value_name = "N")]
     pub grid: Option<usize>,
     /// Simulated seconds [default: the scene's duration].
-    #[arg(long, value_name = "S", allow_negative_numbers = true, conflicts_with = "steps")]
+    #[arg(
+        long,
+        value_name = "S",
+        allow_negative_numbers = true,
+        conflicts_with = "steps"
+    )]
     pub duration: Option<f64>,
     /// Number of frames instead of --duration.
     #[arg(long, value_name = "N")]
@@ -60,9 +65,9 @@ pub struct CompareArgs {
 pub fn parse_methods(flag: &str, list: &str) -> Result<Vec<Method>, CmdError> {
     let mut out = Vec::new();
     for part in list.split(',').map(str::trim).filter(|s| !s.is_empty()) {
-        let m = part.parse::<Method>().map_err(|e| {
-            CmdError::Input(format!("{flag}: {e}"))
-        })?;
+        let m = part
+            .parse::<Method>()
+            .map_err(|e| CmdError::Input(format!("{flag}: {e}")))?;
         if !out.contains(&m) {
             out.push(m);
         }
@@ -115,10 +120,14 @@ pub fn execute(a: CompareArgs) -> Result<ExitCode, CmdError> {
     let methods = parse_methods("--methods", &a.methods)?;
     let _ = a.backend; // auto and cpu both select the CPU reference backend today
     if a.threads == Some(0) {
-        return Err(CmdError::Input("--threads must be at least 1 (got 0)".into()));
+        return Err(CmdError::Input(
+            "--threads must be at least 1 (got 0)".into(),
+        ));
     }
     if a.gif_every == 0 {
-        return Err(CmdError::Input("--gif-every must be at least 1 (got 0)".into()));
+        return Err(CmdError::Input(
+            "--gif-every must be at least 1 (got 0)".into(),
+        ));
     }
     if a.instants < 2 {
         return Err(CmdError::Input(format!(

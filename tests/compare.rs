@@ -1,0 +1,118 @@
+//! `wavetank compare`: every output on a tiny run, the seed series in the charts, bad flags.
+
+use assert_cmd::Command;
+use predicates::str::contains;
+use std::path::Path;
+
+fn wavetank() -> Command {
+    Command::cargo_bin("wavetank").unwrap()
+}
+
+fn seed_dir(dir: &Path) -> std::path::PathBuf {
+    // a stand-in for ../shared/seed/data (the project does not ship the paper's series)
+    let d = dir.join("seed");
+    std::fs::create_dir_all(&d).unwrap();
+    std::fs::write(
+        d.join("conservation-semilag-state1.csv"),
+        "Total Volume, Total Energy, Total Energy (Particle) \n1.8, 11000, 10000\n1.9, 10900, 9900\n2.0, 10800, 9800\n",
+    )
+    .unwrap();
+    std::fs::write(
+        d.join("conservation-pic-alpha100-state1.csv"),
+        "Total Volume, Total Energy, Total Energy (Particle) \n1.8, 11000, 10000\n1.79, 10500, 9500\n",
+    )
+    .unwrap();
+    d
+}
+
+#[test]
+fn compare_writes_every_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("c");
+    let seed = seed_dir(dir.path());
+    wavetank()
+        .args([
+            "compare",
+            "tilted",
+            "--grid",
+            "16",
+            "--steps",
+            "6",
+            "--methods",
+            "sl,pic,flip,apic",
+            "-q",
+            "--seed-data",
+        ])
+        .arg(&seed)
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .success()
+        .stdout(contains("ms/frame"))
+        .stdout(contains("apic"));
+    for f in [
+        "compare.gif",
+        "contact-sheet.png",
+        "volume.png",
+        "volume.svg",
+        "energy.png",
+        "energy.svg",
+        "compare.csv",
+        "metrics-sl.csv",
+        "metrics-apic.csv",
+    ] {
+        assert!(out.join(f).is_file(), "missing {f}");
+    }
+    let csv = std::fs::read_to_string(out.join("compare.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 5, "{csv}");
+    assert!(csv
+        .lines()
+        .nth(1)
+        .unwrap()
+        .starts_with("tilted,sl,16,16,6,"));
+    let svg = std::fs::read_to_string(out.join("volume.svg")).unwrap();
+    assert!(
+        svg.contains("seed SL (fluid cells"),
+        "seed series not in the volume chart"
+    );
+    let svg = std::fs::read_to_string(out.join("energy.svg")).unwrap();
+    assert!(
+        svg.contains("seed PIC grid"),
+        "seed series not in the energy chart"
+    );
+    // the contact sheet has one row per instant (4) and one panel per method (4)
+    let sheet = image::open(out.join("contact-sheet.png")).unwrap();
+    assert!(sheet.width() > sheet.height() / 2 && sheet.height() > 3 * 16);
+}
+
+#[test]
+fn compare_bad_flags_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases: [(&[&str], &str); 6] = [
+        (
+            &["tilted", "--methods", "sl,foo"],
+            "--methods: unknown method `foo`",
+        ),
+        (&["tilted", "--backend", "gpu"], "gpu"),
+        (&["tilted", "--grid", "2"], "--grid must be at least 4"),
+        (
+            &["tilted", "--duration", "-1"],
+            "--duration must be a positive",
+        ),
+        (&["nosuchscene"], "nosuchscene"),
+        (
+            &["tilted", "--seed-data", "/nonexistent/seed"],
+            "--seed-data /nonexistent/seed",
+        ),
+    ];
+    for (args, msg) in cases {
+        wavetank()
+            .arg("compare")
+            .args(args)
+            .arg("--out")
+            .arg(dir.path().join("x"))
+            .assert()
+            .code(2)
+            .stderr(contains(msg));
+    }
+}
