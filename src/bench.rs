@@ -323,12 +323,16 @@ pub fn work(p: &BenchPoint) -> u64 {
     (p.grid as u64).pow(3)
 }
 
+/// Final phi (m), its cell size (m) and grid cells along x of the finest run of each
+/// (backend, solver, method, scene): the self-convergence references.
+pub type References = HashMap<(String, String, Method, String), (Field2<f32>, f64, usize)>;
+
 /// Runs one configuration. `refs` holds the final phi (and dx) of the finest run of each
 /// backend/solver/method/scene, filled by the first (finest) run. `None` when interrupted.
 pub fn run_point(
     p: &BenchPoint,
     settings: &BenchSettings,
-    refs: &mut HashMap<(String, String, Method, String), (Field2<f32>, f64, usize)>,
+    refs: &mut References,
     interrupt: &AtomicBool,
 ) -> Result<Option<BenchRow>, BenchError> {
     let speed_scene = if settings.scenes.iter().any(|s| s == SPEED_SCENE) {
@@ -698,7 +702,7 @@ mod tests {
     #[test]
     fn shifted_disk_has_the_lens_formula_error() {
         // two disks of radius r, centres d apart: symmetric difference = 2(πr² − lens)
-        let (r, d) = (0.25, 0.1);
+        let (r, d) = (0.25f64, 0.1f64);
         let lens = 2.0 * r * r * (d / (2.0 * r)).acos() - 0.5 * d * (4.0 * r * r - d * d).sqrt();
         let want = 2.0 * (std::f64::consts::PI * r * r - lens) / (std::f64::consts::PI * r * r);
         let fine = disk(400, 1.0 / 400.0, (0.5, 0.5), r);
