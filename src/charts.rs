@@ -150,21 +150,36 @@ fn linear_range(values: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
     Some((lo - pad, hi + pad))
 }
 
-/// `[lo, hi]` of the finite positive values, padded by a factor 1.3 on each side.
+/// `[lo, hi]` of log10 of the finite positive values, padded (log axes are drawn as
+/// linear axes in log10 space, labelled with the values themselves, so every range gets
+/// tick labels).
 fn log_range(values: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
-    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for v in values.filter(|v| v.is_finite() && *v > 0.0) {
-        lo = lo.min(v);
-        hi = hi.max(v);
+    let (lo, hi) = linear_range(
+        values
+            .filter(|v| v.is_finite() && *v > 0.0)
+            .map(|v| v.log10()),
+    )?;
+    if hi - lo < 0.2 {
+        let mid = 0.5 * (lo + hi);
+        return Some((mid - 0.1, mid + 0.1));
     }
-    if lo > hi {
-        return None;
+    Some((lo, hi))
+}
+
+/// `(log10 x, log10 y)`.
+fn lg(p: (f64, f64)) -> (f64, f64) {
+    (p.0.log10(), p.1.log10())
+}
+
+/// Tick label of a log-space coordinate: the value `10^v`, 3 significant digits.
+fn pow_label(v: &f64) -> String {
+    let x = 10f64.powf(*v);
+    if (0.01..10000.0).contains(&x) {
+        let digits = (2 - x.log10().floor() as i32).max(0) as usize;
+        format!("{x:.digits$}")
+    } else {
+        format!("{x:.2e}")
     }
-    if hi / lo < 1.5 {
-        let mid = (lo * hi).sqrt();
-        return Some((mid / 1.5, mid * 1.5));
-    }
-    Some((lo / 1.3, hi * 1.3))
 }
 
 fn drawable(p: &(f64, f64), log_x: bool, log_y: bool) -> bool {
@@ -427,12 +442,14 @@ impl Chart for TradeoffChart {
             .margin(14)
             .x_label_area_size(44)
             .y_label_area_size(80)
-            .build_cartesian_2d((xr.0..xr.1).log_scale(), (yr.0..yr.1).log_scale())
+            .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)
             .map_err(draw_err)?;
         chart
             .configure_mesh()
-            .x_labels(12)
-            .y_labels(12)
+            .x_labels(10)
+            .y_labels(10)
+            .x_label_formatter(&pow_label)
+            .y_label_formatter(&pow_label)
             .x_desc("ms per frame (log)")
             .y_desc(format!("{} (log)", self.y_label))
             .label_style(("sans-serif", 14))
@@ -445,7 +462,7 @@ impl Chart for TradeoffChart {
             .map(|(p, &o)| if o { *p } else { (f64::NAN, f64::NAN) })
             .collect();
         let front = pareto_front(&drawn);
-        let front_pts: Vec<(f64, f64)> = front.iter().map(|&i| drawn[i]).collect();
+        let front_pts: Vec<(f64, f64)> = front.iter().map(|&i| lg(drawn[i])).collect();
         let front_style = RGBColor(30, 30, 30).mix(0.35).stroke_width(8);
         chart
             .draw_series(LineSeries::new(front_pts.clone(), front_style))
@@ -467,7 +484,7 @@ impl Chart for TradeoffChart {
                     .iter()
                     .zip(&ok)
                     .filter(|(p, &o)| o && &p.method == m && &p.solver == s)
-                    .map(|(p, _)| (p.grid, (p.ms, p.error)))
+                    .map(|(p, _)| (p.grid, lg((p.ms, p.error))))
                     .collect();
                 pts.sort_by_key(|p| p.0);
                 let style = colour(si).mix(0.6).stroke_width(1);
@@ -479,10 +496,10 @@ impl Chart for TradeoffChart {
         for (p, _) in self.points.iter().zip(&ok).filter(|(_, &o)| o) {
             let mi = methods.iter().position(|m| m == &p.method).unwrap_or(0);
             let si = solvers.iter().position(|s| s == &p.solver).unwrap_or(0);
-            marker(&mut chart, (p.ms, p.error), mi, colour(si).into())?;
+            marker(&mut chart, lg((p.ms, p.error)), mi, colour(si).into())?;
             chart
                 .draw_series(std::iter::once(
-                    EmptyElement::at((p.ms, p.error))
+                    EmptyElement::at(lg((p.ms, p.error)))
                         + Text::new(format!("{}²", p.grid), (8, -16), ("sans-serif", 12)),
                 ))
                 .map_err(draw_err)?;
@@ -631,12 +648,14 @@ impl Chart for ScalingChart {
             .margin(14)
             .x_label_area_size(44)
             .y_label_area_size(80)
-            .build_cartesian_2d((xr.0..xr.1).log_scale(), (yr.0..yr.1).log_scale())
+            .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)
             .map_err(draw_err)?;
         chart
             .configure_mesh()
-            .x_labels(12)
-            .y_labels(12)
+            .x_labels(10)
+            .y_labels(10)
+            .x_label_formatter(&pow_label)
+            .y_label_formatter(&pow_label)
             .x_desc(format!("{} (log)", self.x_label))
             .y_desc(format!("{} (log)", self.y_label))
             .label_style(("sans-serif", 14))
@@ -654,10 +673,10 @@ impl Chart for ScalingChart {
                     let (x0, x1) = pts
                         .iter()
                         .fold((f64::INFINITY, 0.0f64), |a, p| (a.0.min(p.0), a.1.max(p.0)));
-                    let f = |x: f64| 10f64.powf(icpt + slope * x.log10());
+                    let f = |x: f64| icpt + slope * x.log10();
                     chart
                         .draw_series(DashedLineSeries::new(
-                            vec![(x0, f(x0)), (x1, f(x1))],
+                            vec![(x0.log10(), f(x0)), (x1.log10(), f(x1))],
                             6,
                             4,
                             c.stroke_width(1),
@@ -669,7 +688,7 @@ impl Chart for ScalingChart {
             };
             let style = c.filled();
             chart
-                .draw_series(pts.iter().map(|&p| Circle::new(p, 5, style)))
+                .draw_series(pts.iter().map(|&p| Circle::new(lg(p), 5, style)))
                 .map_err(draw_err)?
                 .label(label)
                 .legend(move |(x, y)| legend_shape(0, (x + 10, y), style));
