@@ -752,6 +752,67 @@ mod tests {
     }
 
     #[test]
+    fn csv_rows_match_the_header_and_leave_unmeasured_cells_empty() {
+        let m = Machine {
+            cpu_model: "Test CPU, 2 GHz".into(),
+            cores: 2,
+        };
+        let s = BenchSettings {
+            frames: 10,
+            warmup: 2,
+            threads: 2,
+            scenes: vec!["tilted".into()],
+        };
+        let r = BenchRow {
+            point: BenchPoint {
+                method: Method::Pic,
+                solver: "miccg".into(),
+                grid: 32,
+                backend: "cpu".into(),
+            },
+            grid_y: 32,
+            threads: 2,
+            adapter: "-".into(),
+            speed_scene: "tilted".into(),
+            ms_per_frame: 1.5,
+            stage_ms: [0.1; STAGES.len()],
+            substeps_mean: 2.0,
+            liquid_cells_mean: 300.0,
+            volume_drift_pct: [None, Some(-1.5), None],
+            volume_drift_max_abs_pct: Some(1.5),
+            pressure_residual_max: 1e-7,
+            max_divergence: 1e-4,
+            still_max_speed: None,
+            still_bottom_pressure_rel_err: None,
+            self_convergence: [None; 2],
+            reference_grid: 32,
+            energy_end_ratio: 0.9,
+            energy_max_rise_pct: 0.0,
+            failures: vec!["tilted: a \"quoted\" failure".into()],
+        };
+        let header = csv_header();
+        let row = csv_row(&m, &s, &r);
+        // split outside quotes
+        let mut cells = vec![String::new()];
+        let mut quoted = false;
+        for ch in row.chars() {
+            match ch {
+                '"' => quoted = !quoted,
+                ',' if !quoted => cells.push(String::new()),
+                c => cells.last_mut().unwrap().push(c),
+            }
+        }
+        let cols: Vec<&str> = header.split(',').collect();
+        assert_eq!(cells.len(), cols.len(), "{row}");
+        let at = |name: &str| &cells[cols.iter().position(|c| *c == name).unwrap()];
+        assert_eq!(at("cpu_model"), "Test CPU, 2 GHz");
+        assert_eq!(at("volume_drift_hat_pct"), "");
+        assert_eq!(at("volume_drift_tilted_pct").parse::<f64>().unwrap(), -1.5);
+        assert_eq!(at("method"), "pic");
+        assert_eq!(at("failures"), "tilted: a 'quoted' failure");
+    }
+
+    #[test]
     fn sweep_order_puts_the_finest_grid_first() {
         let p = |m, g| BenchPoint {
             method: m,

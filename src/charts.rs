@@ -45,7 +45,7 @@ pub enum ChartError {
 }
 
 /// Width and height of every chart (pixels; the SVG uses the same user units).
-pub const CHART_SIZE: (u32, u32) = (960, 600);
+pub const CHART_SIZE: (u32, u32) = (1200, 620);
 
 /// Colours of series, in order (colour-blind friendly, Okabe–Ito plus extras).
 pub const COLOURS: [RGBColor; 12] = [
@@ -246,7 +246,8 @@ impl Chart for LineChart {
         ) else {
             return no_data(root, &self.title);
         };
-        let mut chart = ChartBuilder::on(root)
+        let (plot, side) = split_legend(root);
+        let mut chart = ChartBuilder::on(&plot)
             .caption(caption(&self.title, skipped), ("sans-serif", 22))
             .margin(14)
             .x_label_area_size(44)
@@ -269,32 +270,31 @@ impl Chart for LineChart {
                 .collect();
             let c = colour(l.colour);
             let style = c.stroke_width(2);
-            let legend =
-                move |(x, y): (i32, i32)| PathElement::new(vec![(x, y), (x + 24, y)], style);
             if l.dashed {
                 chart
                     .draw_series(DashedLineSeries::new(pts, 6, 4, style))
-                    .map_err(draw_err)?
-                    .label(l.label.as_str())
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 8, y)], style) as PathElement<(i32, i32)>
-                    });
+                    .map_err(draw_err)?;
             } else {
                 chart
                     .draw_series(LineSeries::new(pts, style))
-                    .map_err(draw_err)?
-                    .label(l.label.as_str())
-                    .legend(legend);
+                    .map_err(draw_err)?;
             }
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .label_font(("sans-serif", 14))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(draw_err)?;
+        let entries: Vec<(String, Swatch)> = self
+            .lines
+            .iter()
+            .map(|l| {
+                (
+                    l.label.clone(),
+                    Swatch::Line {
+                        colour: colour(l.colour),
+                        dashed: l.dashed,
+                        width: 2,
+                    },
+                )
+            })
+            .collect();
+        draw_legend(&side, &entries)?;
         Ok(())
     }
 }
@@ -413,6 +413,80 @@ fn legend_shape<DB: DrawingBackend>(
     }
 }
 
+/// Width of the legend column right of every plot (pixels).
+pub const LEGEND_WIDTH: u32 = 290;
+
+/// What a legend entry shows.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Swatch {
+    /// A line, solid or dashed.
+    Line {
+        colour: RGBColor,
+        dashed: bool,
+        width: u32,
+    },
+    /// The wide grey band of a Pareto front.
+    Front,
+    /// A marker shape of [`legend_shape`].
+    Shape(usize, RGBColor),
+}
+
+/// Splits off the legend column at the right.
+fn split_legend<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+) -> (DrawingArea<DB, Shift>, DrawingArea<DB, Shift>) {
+    let w = root.dim_in_pixel().0;
+    root.split_horizontally(w.saturating_sub(LEGEND_WIDTH))
+}
+
+/// Draws the entries top-down in the legend column (smaller text when there are many).
+fn draw_legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    entries: &[(String, Swatch)],
+) -> Result<(), String> {
+    let h = area.dim_in_pixel().1 as i32;
+    let step = ((h - 60) / entries.len().max(1) as i32).clamp(12, 22);
+    let size = (step - 6).clamp(10, 15);
+    for (k, (label, sw)) in entries.iter().enumerate() {
+        let y = 56 + k as i32 * step;
+        let x = 8;
+        match *sw {
+            Swatch::Line {
+                colour,
+                dashed,
+                width,
+            } => {
+                let st = colour.stroke_width(width);
+                if dashed {
+                    for s in [0, 10, 20] {
+                        area.draw(&PathElement::new(vec![(x + s, y), (x + s + 6, y)], st))
+                            .map_err(draw_err)?;
+                    }
+                } else {
+                    area.draw(&PathElement::new(vec![(x, y), (x + 26, y)], st))
+                        .map_err(draw_err)?;
+                }
+            }
+            Swatch::Front => {
+                let st = RGBColor(30, 30, 30).mix(0.35).stroke_width(8);
+                area.draw(&PathElement::new(vec![(x, y), (x + 26, y)], st))
+                    .map_err(draw_err)?;
+            }
+            Swatch::Shape(shape, colour) => {
+                area.draw(&legend_shape(shape, (x + 13, y), colour.into()))
+                    .map_err(draw_err)?;
+            }
+        }
+        area.draw(&Text::new(
+            label.clone(),
+            (x + 34, y - size / 2 - 1),
+            ("sans-serif", size).into_font(),
+        ))
+        .map_err(draw_err)?;
+    }
+    Ok(())
+}
+
 /// Distinct values in first-seen order.
 fn distinct<'a>(it: impl Iterator<Item = &'a str>) -> Vec<String> {
     let mut v: Vec<String> = Vec::new();
@@ -437,7 +511,8 @@ impl Chart for TradeoffChart {
         };
         let methods = distinct(self.points.iter().map(|p| p.method.as_str()));
         let solvers = distinct(self.points.iter().map(|p| p.solver.as_str()));
-        let mut chart = ChartBuilder::on(root)
+        let (plot, side) = split_legend(root);
+        let mut chart = ChartBuilder::on(&plot)
             .caption(caption(&self.title, skipped), ("sans-serif", 22))
             .margin(14)
             .x_label_area_size(44)
@@ -466,9 +541,7 @@ impl Chart for TradeoffChart {
         let front_style = RGBColor(30, 30, 30).mix(0.35).stroke_width(8);
         chart
             .draw_series(LineSeries::new(front_pts.clone(), front_style))
-            .map_err(draw_err)?
-            .label("Pareto front (fastest for its error)")
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], front_style));
+            .map_err(draw_err)?;
         chart
             .draw_series(
                 front_pts
@@ -504,32 +577,21 @@ impl Chart for TradeoffChart {
                 ))
                 .map_err(draw_err)?;
         }
-        // legend entries: shapes (methods, in grey) and colours (solvers)
+        // legend: the front, shapes (methods, in grey) and colours (solvers)
+        let mut entries = vec![(
+            "Pareto front (fastest for its error)".to_string(),
+            Swatch::Front,
+        )];
         for (mi, m) in methods.iter().enumerate() {
-            let st: ShapeStyle = RGBColor(70, 70, 70).into();
-            let shape = mi % 4;
-            chart
-                .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
-                .map_err(draw_err)?
-                .label(format!("method {m}"))
-                .legend(move |(x, y)| legend_shape(shape, (x + 10, y), st));
+            entries.push((
+                format!("method {m}"),
+                Swatch::Shape(mi % 4, RGBColor(70, 70, 70)),
+            ));
         }
         for (si, s) in solvers.iter().enumerate() {
-            let st = colour(si).filled();
-            chart
-                .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
-                .map_err(draw_err)?
-                .label(format!("solver {s}"))
-                .legend(move |(x, y)| legend_shape(4, (x + 10, y), st));
+            entries.push((format!("solver {s}"), Swatch::Shape(4, colour(si))));
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .label_font(("sans-serif", 14))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(draw_err)?;
+        draw_legend(&side, &entries)?;
         Ok(())
     }
 }
@@ -566,7 +628,8 @@ impl Chart for StackedBars {
         }
         let n = self.bars.len();
         let names: Vec<String> = self.bars.iter().map(|b| b.0.clone()).collect();
-        let mut chart = ChartBuilder::on(root)
+        let (plot, side) = split_legend(root);
+        let mut chart = ChartBuilder::on(&plot)
             .caption(caption(&self.title, skipped), ("sans-serif", 22))
             .margin(14)
             .x_label_area_size(44)
@@ -588,7 +651,7 @@ impl Chart for StackedBars {
             .label_style(("sans-serif", 14))
             .draw()
             .map_err(draw_err)?;
-        for (k, seg) in self.segments.iter().enumerate() {
+        for k in 0..self.segments.len() {
             let style = colour(k).filled();
             chart
                 .draw_series(self.bars.iter().enumerate().map(|(i, b)| {
@@ -604,18 +667,15 @@ impl Chart for StackedBars {
                     r.set_margin(0, 0, 12, 12);
                     r
                 }))
-                .map_err(draw_err)?
-                .label(seg.as_str())
-                .legend(move |(x, y)| legend_shape(4, (x + 10, y), style));
+                .map_err(draw_err)?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .label_font(("sans-serif", 13))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(draw_err)?;
+        let entries: Vec<(String, Swatch)> = self
+            .segments
+            .iter()
+            .enumerate()
+            .map(|(k, seg)| (seg.clone(), Swatch::Shape(4, colour(k))))
+            .collect();
+        draw_legend(&side, &entries)?;
         Ok(())
     }
 }
@@ -643,7 +703,8 @@ impl Chart for ScalingChart {
         ) else {
             return no_data(root, &self.title);
         };
-        let mut chart = ChartBuilder::on(root)
+        let (plot, side) = split_legend(root);
+        let mut chart = ChartBuilder::on(&plot)
             .caption(caption(&self.title, skipped), ("sans-serif", 22))
             .margin(14)
             .x_label_area_size(44)
@@ -661,6 +722,7 @@ impl Chart for ScalingChart {
             .label_style(("sans-serif", 14))
             .draw()
             .map_err(draw_err)?;
+        let mut entries = Vec::new();
         for (gi, (name, pts)) in self.groups.iter().enumerate() {
             let c = colour(gi);
             let pts: Vec<(f64, f64)> = pts
@@ -689,18 +751,10 @@ impl Chart for ScalingChart {
             let style = c.filled();
             chart
                 .draw_series(pts.iter().map(|&p| Circle::new(lg(p), 5, style)))
-                .map_err(draw_err)?
-                .label(label)
-                .legend(move |(x, y)| legend_shape(0, (x + 10, y), style));
+                .map_err(draw_err)?;
+            entries.push((label, Swatch::Shape(0, c)));
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .label_font(("sans-serif", 14))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(draw_err)?;
+        draw_legend(&side, &entries)?;
         Ok(())
     }
 }

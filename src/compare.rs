@@ -576,7 +576,7 @@ fn write_charts(
                 .max(len.min(2))
         };
         vol.push(Line {
-            label: format!("{} (fluid cells × dx²)", s.label),
+            label: format!("{} (cells × dx²)", s.label),
             points: s.volume[..upto(s.volume.len())]
                 .iter()
                 .enumerate()
@@ -616,7 +616,14 @@ fn write_charts(
     let mut files = Vec::new();
     charts::write_chart(
         &LineChart {
-            title: format!("{}: volume change, {grid}", scene.name),
+            title: if seed.is_empty() {
+                format!("{}: volume change, {grid}", scene.name)
+            } else {
+                format!(
+                    "{}: volume change, {grid}; seed paper (dashed): fluid-cell count × dx²",
+                    scene.name
+                )
+            },
             x_label: "time (s)".into(),
             y_label: "volume change (%)".into(),
             lines: vol,

@@ -72,8 +72,12 @@ fn compare_writes_every_output() {
         .starts_with("tilted,sl,16,16,6,"));
     let svg = std::fs::read_to_string(out.join("volume.svg")).unwrap();
     assert!(
-        svg.contains("seed SL (fluid cells"),
+        svg.contains("seed SL (cells × dx²)"),
         "seed series not in the volume chart"
+    );
+    assert!(
+        svg.contains("fluid-cell count × dx²"),
+        "the seed's volume definition is not said"
     );
     let svg = std::fs::read_to_string(out.join("energy.svg")).unwrap();
     assert!(
