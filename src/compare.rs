@@ -92,40 +92,21 @@ pub struct CompareRow {
     pub failures: Vec<String>,
 }
 
-/// What the frames say went wrong, as short phrases: pressure solves that stopped at
-/// their iteration cap, and non-finite measures (volume, energies, speeds, divergence).
-/// Kept as a list of strings so other detectors can add entries.
+/// What the failure detector ([`crate::failure`]) saw in these frames, one short phrase
+/// per failure: its name, the frames it was seen on, and the first one.
 pub fn failures_seen(frames: &[FrameMetrics]) -> Vec<String> {
-    let mut out = Vec::new();
-    let unconverged: Vec<u64> = frames
-        .iter()
-        .filter(|f| !f.pressure_converged)
-        .map(|f| f.step)
-        .collect();
-    if let Some(first) = unconverged.first() {
-        out.push(format!(
-            "pressure unconverged in {} frames (first: frame {first})",
-            unconverged.len()
-        ));
+    let mut seen: Vec<(&'static str, u64, u64)> = vec![]; // (name, first frame, count)
+    for f in frames {
+        for &n in &f.failures {
+            match seen.iter_mut().find(|s| s.0 == n) {
+                Some(s) => s.2 += 1,
+                None => seen.push((n, f.step, 1)),
+            }
+        }
     }
-    let finite = |f: &FrameMetrics| {
-        let m = &f.m;
-        [
-            m.volume,
-            m.kinetic_energy,
-            m.potential_energy,
-            m.particle_energy,
-            m.max_speed,
-            m.max_divergence,
-            f.pressure_residual,
-        ]
-        .iter()
-        .all(|v| v.is_finite())
-    };
-    if let Some(f) = frames.iter().find(|f| !finite(f)) {
-        out.push(format!("non-finite values from frame {}", f.step));
-    }
-    out
+    seen.iter()
+        .map(|(n, first, count)| format!("{n} in {count} frames (first: frame {first})"))
+        .collect()
 }
 
 impl CompareRow {

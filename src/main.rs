@@ -27,6 +27,9 @@ enum Command {
     /// Sweep method x pressure solver x grid x backend: speed, per-stage times and
     /// measured accuracy into bench.csv, plus speed-vs-accuracy, stage and scaling charts.
     Bench(commands::bench::BenchArgs),
+    /// Where each method fails: sideways acceleration x frame dt on `tilted` and shake
+    /// amplitude x period, fixes off and on; stability.csv and a stability map per method.
+    Stability(commands::stability::StabilityArgs),
 }
 
 fn main() -> ExitCode {
@@ -36,6 +39,7 @@ fn main() -> ExitCode {
         Some(Command::Scenes(a)) => commands::scenes::execute(a),
         Some(Command::Compare(a)) => commands::compare::execute(a),
         Some(Command::Bench(a)) => commands::bench::execute(a),
+        Some(Command::Stability(a)) => commands::stability::execute(a),
         None => commands::run::execute_default(),
     };
     match result {

@@ -347,3 +347,196 @@ mod tests {
         assert_eq!(frames, 91);
     }
 }
+
+/// The stability map of one method: pass/fail grids coloured by volume drift, fixes off
+/// beside fixes on, the `tilted` sweep (sideways acceleration × frame length, the paper's
+/// failure point ringed) above the `shake` sweep (amplitude × period).
+#[derive(Clone, Debug)]
+pub struct StabilityMap {
+    /// Method drawn.
+    pub method: Method,
+    /// All outcomes (others are ignored).
+    pub outcomes: Vec<Outcome>,
+    /// Machine and grid, for the caption.
+    pub note: String,
+}
+
+/// Pass colour for a drift (%): green at 0 to yellow at 5 % and beyond.
+fn pass_colour(drift: f64) -> plotters::style::RGBColor {
+    let t = (drift.abs() / 5.0).clamp(0.0, 1.0);
+    plotters::style::RGBColor(
+        (60.0 + 170.0 * t) as u8,
+        (170.0 + 30.0 * t) as u8,
+        (80.0 - 40.0 * t) as u8,
+    )
+}
+
+/// Fail colour: dark red, lighter for a smaller loss.
+fn fail_colour(drift: f64) -> plotters::style::RGBColor {
+    let t = (drift.abs() / 100.0).clamp(0.0, 1.0);
+    plotters::style::RGBColor(
+        (230.0 - 90.0 * t) as u8,
+        (120.0 - 100.0 * t) as u8,
+        (110.0 - 90.0 * t) as u8,
+    )
+}
+
+impl StabilityMap {
+    fn panel<DB: plotters::prelude::DrawingBackend>(
+        &self,
+        area: &plotters::prelude::DrawingArea<DB, plotters::coord::Shift>,
+        fixes: bool,
+        tilted: bool,
+    ) -> Result<(), String> {
+        use plotters::prelude::*;
+        let pts: Vec<&Outcome> = self
+            .outcomes
+            .iter()
+            .filter(|o| o.point.method == self.method && o.point.fixes == fixes)
+            .filter(|o| matches!(o.point.kind, PointKind::Tilted { .. }) == tilted)
+            .collect();
+        let key = |o: &Outcome| match o.point.kind {
+            PointKind::Tilted { a, dt } => (a, dt),
+            PointKind::Shake { amp, period } => (amp, period),
+        };
+        let mut xs: Vec<f64> = pts.iter().map(|o| key(o).0).collect();
+        let mut ys: Vec<f64> = pts.iter().map(|o| key(o).1).collect();
+        xs.sort_by(f64::total_cmp);
+        xs.dedup();
+        ys.sort_by(f64::total_cmp);
+        ys.dedup();
+        let title = format!(
+            "{} — fixes {}: {}",
+            self.method,
+            if fixes { "on" } else { "off" },
+            if tilted {
+                "tilted, gravity (a, -9.8)"
+            } else {
+                "shake, amplitude x period"
+            }
+        );
+        let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+        if xs.is_empty() || ys.is_empty() {
+            area.draw(&Text::new(
+                format!("{title}: no points"),
+                (10, 10),
+                ("sans-serif", 16).into_font(),
+            ))
+            .map_err(e)?;
+            return Ok(());
+        }
+        let (nx, ny) = (xs.len(), ys.len());
+        let xl = xs.clone();
+        let yl = ys.clone();
+        let mut chart = ChartBuilder::on(area)
+            .caption(title, ("sans-serif", 16))
+            .margin(8)
+            .x_label_area_size(36)
+            .y_label_area_size(56)
+            .build_cartesian_2d(-0.5..nx as f64 - 0.5, -0.5..ny as f64 - 0.5)
+            .map_err(|e| e.to_string())?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_labels(nx)
+            .y_labels(ny)
+            .x_label_formatter(&|v| {
+                let k = v.round();
+                if (v - k).abs() < 1e-6 && k >= 0.0 && (k as usize) < xl.len() {
+                    format!("{}", xl[k as usize])
+                } else {
+                    String::new()
+                }
+            })
+            .y_label_formatter(&|v| {
+                let k = v.round();
+                if (v - k).abs() < 1e-6 && k >= 0.0 && (k as usize) < yl.len() {
+                    format!("{}", yl[k as usize])
+                } else {
+                    String::new()
+                }
+            })
+            .x_desc(if tilted {
+                "a (m/s²)"
+            } else {
+                "amplitude (m/s²)"
+            })
+            .y_desc(if tilted { "frame dt (s)" } else { "period (s)" })
+            .label_style(("sans-serif", 12))
+            .draw()
+            .map_err(|e| e.to_string())?;
+        for o in &pts {
+            let (x, y) = key(o);
+            let i = xs.iter().position(|&v| v == x).unwrap_or(0) as f64;
+            let j = ys.iter().position(|&v| v == y).unwrap_or(0) as f64;
+            let c = if o.pass {
+                pass_colour(o.volume_drift_pct)
+            } else {
+                fail_colour(o.volume_drift_pct)
+            };
+            chart
+                .draw_series(std::iter::once(Rectangle::new(
+                    [(i - 0.48, j - 0.48), (i + 0.48, j + 0.48)],
+                    c.filled(),
+                )))
+                .map_err(|e| e.to_string())?;
+            let label = if o.pass {
+                format!("{:+.1}%", o.volume_drift_pct)
+            } else {
+                let n = o.first_failure.as_ref().map(|f| f.0.as_str()).unwrap_or("");
+                let short = match n {
+                    names::NON_FINITE => "NaN",
+                    names::VOLUME_DRIFT => "drift",
+                    names::CLUMPING => "clump",
+                    names::COINCIDENT => "coinc.",
+                    names::ENERGY => "energy",
+                    _ => "fail",
+                };
+                format!("{short} {:+.0}%", o.volume_drift_pct)
+            };
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    label,
+                    (i - 0.4, j + 0.1),
+                    ("sans-serif", 11).into_font(),
+                )))
+                .map_err(|e| e.to_string())?;
+            if tilted && (x, y) == PAPER_FAILURE {
+                chart
+                    .draw_series(std::iter::once(Rectangle::new(
+                        [(i - 0.5, j - 0.5), (i + 0.5, j + 0.5)],
+                        BLACK.stroke_width(3),
+                    )))
+                    .map_err(|e| e.to_string())?;
+            }
+        }
+        Ok(())
+    }
+}
+
+impl crate::charts::Chart for StabilityMap {
+    fn draw<DB: plotters::prelude::DrawingBackend>(
+        &self,
+        root: &plotters::prelude::DrawingArea<DB, plotters::coord::Shift>,
+    ) -> Result<(), String> {
+        use plotters::prelude::*;
+        let (w, _) = root.dim_in_pixel();
+        let (top, rest) = root.split_vertically(34);
+        top.draw(&Text::new(
+            format!(
+                "Stability map: {} ({}). Green→yellow: passed, |volume change| 0→5 %; red: failed (first failure). Black frame: the paper's failure point (15 m/s², 0.033 s).",
+                self.method, self.note
+            ),
+            (8, 8),
+            ("sans-serif", 13).into_font(),
+        ))
+        .map_err(|e| e.to_string())?;
+        let _ = w;
+        let panels = rest.split_evenly((2, 2));
+        self.panel(&panels[0], false, true)?;
+        self.panel(&panels[1], true, true)?;
+        self.panel(&panels[2], false, false)?;
+        self.panel(&panels[3], true, false)?;
+        Ok(())
+    }
+}

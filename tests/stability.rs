@@ -63,3 +63,60 @@ fn sideways_without_the_fixes_is_reported_as_a_failure() {
         assert!(clump.worst > 100.0, "{m}: worst clump only {}", clump.worst);
     }
 }
+
+/// `wavetank stability --quick` writes stability.csv and a map per method (PNG and SVG),
+/// and the paper's failure point fails with the fixes off and passes with them on.
+#[test]
+fn stability_quick_writes_every_output_and_finds_the_known_failure() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("st");
+    assert_cmd::Command::cargo_bin("wavetank")
+        .unwrap()
+        .args(["stability", "--quick", "-q", "--out"])
+        .arg(&out)
+        .assert()
+        .success();
+    let csv = std::fs::read_to_string(out.join("stability.csv")).unwrap();
+    for m in ["sl", "pic", "flip", "apic"] {
+        for ext in ["png", "svg"] {
+            let f = out.join(format!("stability-{m}.{ext}"));
+            assert!(
+                std::fs::metadata(&f)
+                    .map(|x| x.len() > 1000)
+                    .unwrap_or(false),
+                "{} missing or empty",
+                f.display()
+            );
+        }
+        let row = |fixes: &str| {
+            csv.lines()
+                .find(|l| l.starts_with(&format!("tilted,{m},{fixes},15,0.033,")))
+                .unwrap_or_else(|| panic!("no paper point for {m} fixes {fixes}"))
+                .to_string()
+        };
+        assert!(row("off").contains(",fail,"), "{m}: {}", row("off"));
+        assert!(row("on").contains(",pass,"), "{m}: {}", row("on"));
+    }
+}
+
+/// Bad flags of `wavetank stability` exit with code 2 and name the flag.
+#[test]
+fn stability_rejects_bad_flags() {
+    for (args, want) in [
+        (vec!["--methods", "wave"], "--methods"),
+        (vec!["--grid", "2"], "--grid"),
+        (vec!["--duration", "-1"], "--duration"),
+        (vec!["--backend", "tpu"], "--backend"),
+        (vec!["--threads", "0"], "--threads"),
+    ] {
+        let o = assert_cmd::Command::cargo_bin("wavetank")
+            .unwrap()
+            .arg("stability")
+            .args(&args)
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(want), "{args:?}: {err}");
+    }
+}

@@ -4,6 +4,7 @@ pub mod bench;
 pub mod compare;
 pub mod run;
 pub mod scenes;
+pub mod stability;
 
 /// A command failure: bad input (exit 2) or a failure while running (exit 1).
 #[derive(Debug, thiserror::Error)]

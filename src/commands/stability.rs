@@ -1,0 +1,181 @@
+//! `wavetank stability`: where each method fails, with the fixes off and on (see
+//! [`wavetank::stability`]).
+
+use super::compare::parse_methods;
+use super::CmdError;
+use clap::Args;
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use wavetank::charts::write_chart;
+use wavetank::stability::{run_point, CsvOut, StabilityMap, SweepPlan};
+
+/// Arguments of `wavetank stability`.
+#[derive(Args, Debug)]
+pub struct StabilityArgs {
+    /// Methods, comma separated: sl, pic, flip, apic [default: all].
+    #[arg(long, value_name = "LIST", default_value = "sl,pic,flip,apic")]
+    pub methods: String,
+    /// Backend (today: cpu).
+    #[arg(long, value_name = "NAME", default_value = "cpu")]
+    pub backend: String,
+    /// CI smoke sweep: the paper's failure point (15 m/s², 0.033 s) and a calm point, one
+    /// shake point, 32², 3 s each.
+    #[arg(long)]
+    pub quick: bool,
+    /// Grid cells along x [default: 48; --quick: 32].
+    #[arg(long, value_name = "N")]
+    pub grid: Option<usize>,
+    /// Simulated seconds per point [default: 3].
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
+    pub duration: Option<f64>,
+    /// Worker threads [default: all cores].
+    #[arg(long, value_name = "N")]
+    pub threads: Option<usize>,
+    /// Output directory.
+    #[arg(long, value_name = "DIR", default_value = "out/stability")]
+    pub out: PathBuf,
+    /// No progress output.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// `wavetank stability ...`
+pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
+    let methods = parse_methods("--methods", &a.methods)?;
+    match a.backend.as_str() {
+        "cpu" | "auto" => {}
+        other => return Err(CmdError::Input(format!(
+            "--backend {other}: unknown or not available for stability sweeps (allowed: cpu, auto)"
+        ))),
+    }
+    let threads = match a.threads {
+        Some(0) => {
+            return Err(CmdError::Input(
+                "--threads must be at least 1 (got 0)".into(),
+            ))
+        }
+        Some(t) => t,
+        None => std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1),
+    };
+    let mut plan = if a.quick {
+        SweepPlan::quick(methods.clone(), threads)
+    } else {
+        SweepPlan::full(methods.clone(), threads)
+    };
+    if let Some(n) = a.grid {
+        if !(8..=1024).contains(&n) {
+            return Err(CmdError::Input(format!(
+                "--grid must be between 8 and 1024 cells (got {n})"
+            )));
+        }
+        plan.cells = n;
+    }
+    if let Some(d) = a.duration {
+        if !(d.is_finite() && d > 0.0) {
+            return Err(CmdError::Input(format!(
+                "--duration must be a positive, finite number of seconds (got {d})"
+            )));
+        }
+        plan.duration = d;
+    }
+    wavetank::run::prepare_out_dir(&a.out).map_err(|e| CmdError::Input(e.to_string()))?;
+    let csv_path = a.out.join("stability.csv");
+    let mut csv = CsvOut::create(&csv_path)
+        .map_err(|e| CmdError::Failed(format!("cannot write {}: {e}", csv_path.display())))?;
+    let interrupt = Arc::new(AtomicBool::new(false));
+    {
+        let flag = interrupt.clone();
+        let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
+    }
+    let points = plan.points();
+    let bar = (!a.quiet && std::io::stderr().is_terminal()).then(|| {
+        let b = indicatif::ProgressBar::new(points.len() as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} points  {msg}  eta {eta}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b
+    });
+    let mut outcomes = vec![];
+    let mut interrupted = false;
+    for (k, p) in points.iter().enumerate() {
+        if interrupt.load(Ordering::SeqCst) {
+            interrupted = true;
+            break;
+        }
+        let o = run_point(p, &plan).map_err(|e| CmdError::Failed(e.to_string()))?;
+        csv.write(&o)
+            .map_err(|e| CmdError::Failed(format!("cannot write {}: {e}", csv_path.display())))?;
+        let msg = format!(
+            "{} fixes {} {:?}: {}",
+            p.method,
+            if p.fixes { "on" } else { "off" },
+            p.kind,
+            if o.pass { "pass" } else { "FAIL" }
+        );
+        match &bar {
+            Some(b) => {
+                b.set_position(k as u64 + 1);
+                b.set_message(msg);
+            }
+            None if !a.quiet => eprintln!("point {}/{}: {msg}", k + 1, points.len()),
+            None => {}
+        }
+        outcomes.push(o);
+    }
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    let note = format!(
+        "{}x{} cells, {} s per point, {} threads",
+        plan.cells, plan.cells, plan.duration, threads
+    );
+    let mut files = vec![csv_path.display().to_string()];
+    for &m in &methods {
+        let map = StabilityMap {
+            method: m,
+            outcomes: outcomes.clone(),
+            note: note.clone(),
+        };
+        let stem = a.out.join(format!("stability-{m}"));
+        for f in write_chart(&map, &stem).map_err(|e| CmdError::Failed(e.to_string()))? {
+            files.push(f.display().to_string());
+        }
+    }
+    println!(
+        "{:6} {:5} {:>8} {:>8} {:>8}",
+        "method", "fixes", "points", "passed", "failed"
+    );
+    for &m in &methods {
+        for fixes in [false, true] {
+            let v: Vec<_> = outcomes
+                .iter()
+                .filter(|o| o.point.method == m && o.point.fixes == fixes)
+                .collect();
+            let pass = v.iter().filter(|o| o.pass).count();
+            println!(
+                "{:6} {:5} {:>8} {:>8} {:>8}",
+                m.to_string(),
+                if fixes { "on" } else { "off" },
+                v.len(),
+                pass,
+                v.len() - pass
+            );
+        }
+    }
+    for f in &files {
+        println!("wrote {f}");
+    }
+    if interrupted {
+        eprintln!("interrupted: the finished points are written");
+        return Ok(ExitCode::from(130));
+    }
+    Ok(ExitCode::SUCCESS)
+}
