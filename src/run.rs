@@ -307,7 +307,7 @@ fn report_progress(
         }
         None if opts.progress => {
             let every = (opts.frames / 10).max(1);
-            if k % every == 0 || k == opts.frames {
+            if k.is_multiple_of(every) || k == opts.frames {
                 eprintln!("frame {k}/{}: {msg}", opts.frames);
             }
         }

@@ -314,9 +314,9 @@ pub fn solve_miccg(sys: &Poisson, p: &mut [f64], params: &PressureParams) -> Sol
         ..Default::default()
     };
     // non-liquid entries of the guess must be 0
-    for k in 0..n {
-        if sys.diag[k] == 0.0 {
-            p[k] = 0.0;
+    for (pk, &d) in p.iter_mut().zip(&sys.diag) {
+        if d == 0.0 {
+            *pk = 0.0;
         }
     }
     let bnorm = max_abs(&sys.rhs);
@@ -327,8 +327,8 @@ pub fn solve_miccg(sys: &Poisson, p: &mut [f64], params: &PressureParams) -> Sol
     }
     let mut r = vec![0.0; n];
     sys.apply(p, &mut r);
-    for k in 0..n {
-        r[k] = sys.rhs[k] - r[k];
+    for (rk, &b) in r.iter_mut().zip(&sys.rhs) {
+        *rk = b - *rk;
     }
     let target = params.tolerance * bnorm;
     let mut rnorm = max_abs(&r);
