@@ -266,13 +266,20 @@ pub fn execute(a: BenchArgs) -> Result<ExitCode, CmdError> {
         b.finish_and_clear();
     }
     let files = bench::write_charts(&rows, &a.out).map_err(fail)?;
-    println!(
+    say!(
         "{:<5} {:<10} {:>5} {:>9} {:>11} {:>10} {:>10} {:>10}  failures",
-        "meth", "backend", "grid", "ms/frame", "|dV| max %", "selfconv", "still m/s", "E end/E0"
+        "meth",
+        "backend",
+        "grid",
+        "ms/frame",
+        "|dV| max %",
+        "selfconv",
+        "still m/s",
+        "E end/E0"
     );
     for r in &rows {
         let f = |v: Option<f64>, p: usize| v.map(|x| format!("{x:.p$}")).unwrap_or("-".into());
-        println!(
+        say!(
             "{:<5} {:<10} {:>5} {:>9.2} {:>11} {:>10} {:>10} {:>10.3}  {}",
             r.point.method.as_str(),
             format!("{}/{}", r.point.backend, r.point.solver),
@@ -290,7 +297,7 @@ pub fn execute(a: BenchArgs) -> Result<ExitCode, CmdError> {
         );
     }
     let out = a.out.display();
-    println!(
+    say!(
         "{} rows in {:.1} s; wrote {out}/bench.csv, {}",
         rows.len(),
         start.elapsed().as_secs_f64(),

@@ -192,9 +192,9 @@ pub fn execute(a: CompareArgs) -> Result<ExitCode, CmdError> {
             CompareError::Input(m) => CmdError::Input(m),
             e => CmdError::Failed(e.to_string()),
         })?;
-        println!("{} ({} frames):", scene.name, rep.runs[0].summary.steps);
-        print!("{}", table(&rep.rows));
-        println!(
+        say!("{} ({} frames):", scene.name, rep.runs[0].summary.steps);
+        say_raw!("{}", table(&rep.rows));
+        say!(
             "wrote {}",
             rep.files
                 .iter()
