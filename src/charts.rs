@@ -18,6 +18,7 @@
 //! and the number left out is said in the chart's caption; a chart with nothing to draw
 //! still writes both files, saying "no data".
 
+use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
@@ -247,20 +248,13 @@ impl Chart for LineChart {
             return no_data(root, &self.title);
         };
         let (plot, side) = split_legend(root);
-        let mut chart = ChartBuilder::on(&plot)
-            .caption(caption(&self.title, skipped), ("sans-serif", 22))
-            .margin(14)
-            .x_label_area_size(44)
-            .y_label_area_size(80)
-            .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)
-            .map_err(draw_err)?;
-        chart
-            .configure_mesh()
-            .x_desc(self.x_label.as_str())
-            .y_desc(self.y_label.as_str())
-            .label_style(("sans-serif", 14))
-            .draw()
-            .map_err(draw_err)?;
+        let mut chart = xy_chart(
+            &plot,
+            &caption(&self.title, skipped),
+            (xr, yr),
+            (&self.x_label, &self.y_label),
+            false,
+        )?;
         for l in &self.lines {
             let pts: Vec<(f64, f64)> = l
                 .points
@@ -413,6 +407,44 @@ fn legend_shape<DB: DrawingBackend>(
     }
 }
 
+/// A chart context with f64 axes.
+type XyChart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// A captioned chart over `ranges` with its mesh drawn and the axes labelled `descs`. With
+/// `log` the coordinates are log10 values: the ticks show the values themselves and the
+/// labels get "(log)".
+fn xy_chart<'a, DB: DrawingBackend>(
+    plot: &'a DrawingArea<DB, Shift>,
+    title: &str,
+    ranges: ((f64, f64), (f64, f64)),
+    descs: (&str, &str),
+    log: bool,
+) -> Result<XyChart<'a, DB>, String> {
+    let ((x0, x1), (y0, y1)) = ranges;
+    let mut chart = ChartBuilder::on(plot)
+        .caption(title, ("sans-serif", 22))
+        .margin(14)
+        .x_label_area_size(44)
+        .y_label_area_size(80)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(draw_err)?;
+    let suffix = if log { " (log)" } else { "" };
+    let (xd, yd) = (
+        format!("{}{suffix}", descs.0),
+        format!("{}{suffix}", descs.1),
+    );
+    let mut mesh = chart.configure_mesh();
+    mesh.x_desc(xd).y_desc(yd).label_style(("sans-serif", 14));
+    if log {
+        mesh.x_labels(10)
+            .y_labels(10)
+            .x_label_formatter(&pow_label)
+            .y_label_formatter(&pow_label);
+    }
+    mesh.draw().map_err(draw_err)?;
+    Ok(chart)
+}
+
 /// Width of the legend column right of every plot (pixels).
 pub const LEGEND_WIDTH: u32 = 290;
 
@@ -512,24 +544,13 @@ impl Chart for TradeoffChart {
         let methods = distinct(self.points.iter().map(|p| p.method.as_str()));
         let solvers = distinct(self.points.iter().map(|p| p.solver.as_str()));
         let (plot, side) = split_legend(root);
-        let mut chart = ChartBuilder::on(&plot)
-            .caption(caption(&self.title, skipped), ("sans-serif", 22))
-            .margin(14)
-            .x_label_area_size(44)
-            .y_label_area_size(80)
-            .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)
-            .map_err(draw_err)?;
-        chart
-            .configure_mesh()
-            .x_labels(10)
-            .y_labels(10)
-            .x_label_formatter(&pow_label)
-            .y_label_formatter(&pow_label)
-            .x_desc("ms per frame (log)")
-            .y_desc(format!("{} (log)", self.y_label))
-            .label_style(("sans-serif", 14))
-            .draw()
-            .map_err(draw_err)?;
+        let mut chart = xy_chart(
+            &plot,
+            &caption(&self.title, skipped),
+            (xr, yr),
+            ("ms per frame", &self.y_label),
+            true,
+        )?;
         // Pareto front underneath everything
         let drawn: Vec<(f64, f64)> = xy
             .iter()
@@ -704,24 +725,13 @@ impl Chart for ScalingChart {
             return no_data(root, &self.title);
         };
         let (plot, side) = split_legend(root);
-        let mut chart = ChartBuilder::on(&plot)
-            .caption(caption(&self.title, skipped), ("sans-serif", 22))
-            .margin(14)
-            .x_label_area_size(44)
-            .y_label_area_size(80)
-            .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)
-            .map_err(draw_err)?;
-        chart
-            .configure_mesh()
-            .x_labels(10)
-            .y_labels(10)
-            .x_label_formatter(&pow_label)
-            .y_label_formatter(&pow_label)
-            .x_desc(format!("{} (log)", self.x_label))
-            .y_desc(format!("{} (log)", self.y_label))
-            .label_style(("sans-serif", 14))
-            .draw()
-            .map_err(draw_err)?;
+        let mut chart = xy_chart(
+            &plot,
+            &caption(&self.title, skipped),
+            (xr, yr),
+            (&self.x_label, &self.y_label),
+            true,
+        )?;
         let mut entries = Vec::new();
         for (gi, (name, pts)) in self.groups.iter().enumerate() {
             let c = colour(gi);
