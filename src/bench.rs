@@ -813,6 +813,36 @@ mod tests {
     }
 
     #[test]
+    fn an_interrupted_configuration_gives_no_row_and_the_csv_keeps_its_header() {
+        let p = BenchPoint {
+            method: Method::Pic,
+            solver: "miccg".into(),
+            grid: 16,
+            backend: "cpu".into(),
+        };
+        let s = BenchSettings {
+            frames: 3,
+            warmup: 1,
+            threads: 1,
+            scenes: vec!["tilted".into()],
+        };
+        let stop = AtomicBool::new(true);
+        let mut refs = References::new();
+        assert!(run_point(&p, &s, &mut refs, &stop).unwrap().is_none());
+        let go = AtomicBool::new(false);
+        let row = run_point(&p, &s, &mut refs, &go).unwrap().unwrap();
+        assert!(row.ms_per_frame > 0.0 && row.volume_drift_pct[1].is_some());
+        assert!(row.volume_drift_pct[0].is_none(), "hat was not run");
+        let d = tempfile::tempdir().unwrap();
+        let path = d.path().join("bench.csv");
+        let mut csv = BenchCsv::create(&path).unwrap();
+        assert_eq!(std::fs::read_to_string(&path).unwrap().lines().count(), 1);
+        csv.write(&Machine::detect(), &s, &row).unwrap();
+        // flushed at once: readable while the writer is still open
+        assert_eq!(std::fs::read_to_string(&path).unwrap().lines().count(), 2);
+    }
+
+    #[test]
     fn sweep_order_puts_the_finest_grid_first() {
         let p = |m, g| BenchPoint {
             method: m,

@@ -670,6 +670,31 @@ mod tests {
     }
 
     #[test]
+    fn an_interrupted_comparison_still_writes_every_file() {
+        let scene = Scene::builtin("block").unwrap().with_cells_x(16).unwrap();
+        let mut cfg = SimConfig::from_scene(&scene);
+        cfg.threads = 1;
+        let d = tempfile::tempdir().unwrap();
+        let opts = CompareOptions {
+            out_dir: d.path().to_path_buf(),
+            frames: 50,
+            gif_every: 1,
+            sheet_instants: 3,
+            seed_data: None,
+            progress: false,
+        };
+        let stop = AtomicBool::new(true);
+        let rep = compare(&scene, &cfg, &[Method::Pic, Method::Sl], &opts, &stop).unwrap();
+        assert!(rep.interrupted);
+        assert_eq!(rep.runs[0].frames.len(), 1, "only frame 0 was done");
+        for f in &rep.files {
+            assert!(d.path().join(f).is_file(), "missing {f}");
+        }
+        assert!(rep.files.iter().any(|f| f == "compare.csv"));
+        assert!(rep.files.iter().any(|f| f == "energy.svg"));
+    }
+
+    #[test]
     fn seed_series_parse_and_label() {
         let d = tempfile::tempdir().unwrap();
         std::fs::write(
