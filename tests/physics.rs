@@ -77,7 +77,8 @@ fn projection_leaves_no_divergence() {
 /// The seed's experiment at its settings (128², dt = 0.033 s, 4 particles per cell, with
 /// CFL substepping and the stability fixes on): 900 frames of `hat`, `tilted`, `block` and
 /// `shake`; the volume ends within ±0.5 % (issue 5; issue 2 asks for 3 %) and the energy
-/// of the scenes without work input never rises above 1.01× the start. About 20 minutes
+/// of the scenes without work input never rises above 1.01× the start (grid energy per
+/// unit liquid area, and particle energy). About 20 minutes
 /// on 2 cores, so CI runs the 64² version below; run this one with
 /// `cargo test --release -- --ignored`. Measured figures are in the README.
 #[test]
@@ -102,25 +103,33 @@ fn check_volume_and_energy(cells: Option<usize>, frames: u64, bound_pct: f64) {
         let works = sc.physics.shake.is_some();
         for m in METHODS {
             let (_, f) = run(&sc, config(&sc, m, 32), frames);
-            let e0 = f[0].m.kinetic_energy + f[0].m.potential_energy;
-            let emax = f
-                .iter()
-                .map(|x| x.m.kinetic_energy + x.m.potential_energy)
-                .fold(0.0, f64::max);
+            // the grid energy is measured over the level-set liquid, whose area swells
+            // with spray during a splash (+0.9 % on tilted/flip at 128²), so it is compared
+            // per unit liquid area; the particles carry an exact mass and their energy is
+            // compared as it is
+            let per_area = |x: &wavetank::FrameMetrics| {
+                (x.m.kinetic_energy + x.m.potential_energy) / x.m.volume
+            };
+            let e0 = per_area(&f[0]);
+            let emax = f.iter().map(per_area).fold(0.0, f64::max);
+            let p0 = f[0].m.particle_energy;
+            let pmax = f.iter().map(|x| x.m.particle_energy).fold(0.0, f64::max);
             let end = f.last().unwrap().volume_change_pct;
             report.push(format!(
-                "{name:7} {m:5} volume end {end:+.2} %  E_max/E0 {:.4}",
-                emax / e0
+                "{name:7} {m:5} volume end {end:+.2} %  E_max/E0 per area {:.4}, particles {:.4}",
+                emax / e0,
+                pmax / p0
             ));
             if end.abs() > bound_pct {
                 failures.push(format!(
                     "{name} {m}: volume changed by {end:+.2} % (bound {bound_pct} %)"
                 ));
             }
-            if !works && emax > 1.01 * e0 {
+            if !works && (emax > 1.01 * e0 || pmax > 1.01 * p0) {
                 failures.push(format!(
-                    "{name} {m}: energy rose to {:.4} x its start",
-                    emax / e0
+                    "{name} {m}: energy rose to {:.4} x its start per area, particles {:.4}",
+                    emax / e0,
+                    pmax / p0
                 ));
             }
         }

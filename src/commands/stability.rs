@@ -47,9 +47,11 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
     let methods = parse_methods("--methods", &a.methods)?;
     match a.backend.as_str() {
         "cpu" | "auto" => {}
-        other => return Err(CmdError::Input(format!(
+        other => {
+            return Err(CmdError::Input(format!(
             "--backend {other}: unknown or not available for stability sweeps (allowed: cpu, auto)"
-        ))),
+        )))
+        }
     }
     let threads = match a.threads {
         Some(0) => {
