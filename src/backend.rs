@@ -87,4 +87,9 @@ pub trait Backend: Send {
     fn max_speed(&self) -> f32;
     /// The frame's reductions.
     fn measure(&mut self, params: &MeasureParams) -> Measures;
+    /// A failure that ended the backend's work (e.g. a lost GPU device), if any: stages
+    /// after it do nothing, and a run stops with this message.
+    fn fault(&self) -> Option<String> {
+        None
+    }
 }

@@ -21,6 +21,7 @@
 
 pub mod backend;
 pub mod cpu;
+pub mod gpu;
 pub mod grid;
 pub mod metrics;
 pub mod render;

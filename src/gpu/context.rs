@@ -1,0 +1,355 @@
+//! Adapter choice, device creation and the limits that bound the grid size.
+//!
+//! Hardware adapters (discrete, integrated, virtual GPUs) are preferred; a software
+//! rasteriser (Mesa's lavapipe/llvmpipe, `DeviceType::Cpu`) is used only when asked for,
+//! with `--adapter lavapipe` or `WAVETANK_ADAPTER=lavapipe`, because it is slower than the
+//! native CPU backend. The device is requested with `wgpu::Limits::default()` so a run that
+//! works on one adapter works on every WebGPU-conformant one; timestamp queries are enabled
+//! when the adapter has them (optional).
+
+use std::sync::{Arc, Mutex};
+
+/// Environment variable that selects an adapter like `--adapter`.
+pub const ADAPTER_ENV: &str = "WAVETANK_ADAPTER";
+
+/// Workgroup edge of the 2D grid kernels (threads per axis).
+pub const GRID_WG: u32 = 8;
+/// Threads per workgroup of the 1D kernels (particles, reductions).
+pub const LINEAR_WG: u32 = 64;
+
+/// Which adapter to use.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum AdapterChoice {
+    /// The first hardware adapter (discrete before integrated before virtual); never software.
+    Hardware,
+    /// Mesa's software Vulkan (lavapipe / llvmpipe) or any `DeviceType::Cpu` adapter.
+    Software,
+    /// The first adapter whose name contains this text (case-insensitive).
+    Named(String),
+}
+
+impl AdapterChoice {
+    /// Parses `--adapter` / `WAVETANK_ADAPTER`: `hardware` | `gpu` | `lavapipe` | `software`
+    /// | `cpu` | any other text (a name filter).
+    pub fn parse(s: &str) -> AdapterChoice {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "" | "hardware" | "gpu" | "auto" => AdapterChoice::Hardware,
+            "lavapipe" | "llvmpipe" | "software" | "cpu" => AdapterChoice::Software,
+            other => AdapterChoice::Named(other.to_string()),
+        }
+    }
+
+    /// The explicit choice if given, else `WAVETANK_ADAPTER`, else hardware.
+    pub fn resolve(explicit: Option<&str>) -> AdapterChoice {
+        match explicit {
+            Some(s) => AdapterChoice::parse(s),
+            None => match std::env::var(ADAPTER_ENV) {
+                Ok(s) => AdapterChoice::parse(&s),
+                Err(_) => AdapterChoice::Hardware,
+            },
+        }
+    }
+}
+
+/// Why no GPU context could be made.
+#[derive(Debug, thiserror::Error)]
+pub enum GpuError {
+    /// No adapter matched the choice.
+    #[error("no {wanted} GPU adapter found; adapters present: {found}")]
+    NoAdapter {
+        /// What was asked for.
+        wanted: String,
+        /// The adapters present, or "none".
+        found: String,
+    },
+    /// The adapter refused the device.
+    #[error("adapter {adapter} refused a device with default limits: {msg}")]
+    Device {
+        /// Adapter name.
+        adapter: String,
+        /// The error.
+        msg: String,
+    },
+    /// The grid or particle count does not fit the device limits.
+    #[error("{what} needs {need} bytes in one storage buffer, over the limit max_storage_buffer_binding_size = {limit} bytes; the largest square grid that fits is {largest}x{largest}")]
+    TooLarge {
+        /// Which buffer.
+        what: String,
+        /// Bytes needed.
+        need: u64,
+        /// The limit.
+        limit: u64,
+        /// Largest square grid.
+        largest: usize,
+    },
+    /// The grid needs more workgroups than the device allows.
+    #[error("a {nx}x{ny} grid needs {groups} workgroups along one axis, over max_compute_workgroups_per_dimension = {limit}; the largest square grid that fits is {largest}x{largest}")]
+    TooManyWorkgroups {
+        /// Cells along x.
+        nx: usize,
+        /// Cells along y.
+        ny: usize,
+        /// Workgroups needed.
+        groups: u64,
+        /// The limit.
+        limit: u32,
+        /// Largest square grid.
+        largest: usize,
+    },
+    /// A validation error, out-of-memory or a lost device while running.
+    #[error("GPU failure: {0}")]
+    Fault(String),
+}
+
+/// One adapter as `wavetank info` shows it.
+#[derive(Clone, Debug)]
+pub struct AdapterSummary {
+    /// Adapter name.
+    pub name: String,
+    /// Graphics API backend (Vulkan, Metal, ...).
+    pub backend: String,
+    /// Discrete, integrated, virtual, CPU (software) or other.
+    pub device_type: String,
+    /// Driver name and version.
+    pub driver: String,
+    /// Whether it is a software rasteriser.
+    pub software: bool,
+    /// Whether it has timestamp queries.
+    pub timestamps: bool,
+    /// Its `max_storage_buffer_binding_size` (bytes).
+    pub adapter_max_binding: u64,
+    /// Its `max_compute_workgroups_per_dimension`.
+    pub adapter_max_workgroups: u32,
+}
+
+/// Whether an adapter is a software rasteriser.
+pub fn is_software(info: &wgpu::AdapterInfo) -> bool {
+    let n = info.name.to_ascii_lowercase();
+    info.device_type == wgpu::DeviceType::Cpu || n.contains("llvmpipe") || n.contains("lavapipe")
+}
+
+fn summary(a: &wgpu::Adapter) -> AdapterSummary {
+    let info = a.get_info();
+    let lim = a.limits();
+    AdapterSummary {
+        name: info.name.clone(),
+        backend: format!("{:?}", info.backend),
+        device_type: format!("{:?}", info.device_type),
+        driver: format!("{} {}", info.driver, info.driver_info).trim().to_string(),
+        software: is_software(&info),
+        timestamps: a.features().contains(wgpu::Features::TIMESTAMP_QUERY),
+        adapter_max_binding: lim.max_storage_buffer_binding_size as u64,
+        adapter_max_workgroups: lim.max_compute_workgroups_per_dimension,
+    }
+}
+
+fn instance() -> wgpu::Instance {
+    wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env())
+}
+
+/// Every adapter wgpu finds, in its order.
+pub fn enumerate() -> Vec<AdapterSummary> {
+    let inst = instance();
+    pollster::block_on(inst.enumerate_adapters(wgpu::Backends::all()))
+        .iter()
+        .map(summary)
+        .collect()
+}
+
+/// Whether a hardware adapter is present (for `--backend auto`).
+pub fn hardware_present() -> bool {
+    enumerate().iter().any(|a| !a.software && a.device_type != "Other")
+}
+
+/// Bytes of the largest storage buffer a `nx × ny` grid needs (the u faces, f32).
+pub fn grid_binding_bytes(nx: usize, ny: usize) -> u64 {
+    ((nx + 1) * ny.max(1)) as u64 * 4
+}
+
+/// Largest square grid whose buffers and dispatches fit `limits`.
+pub fn largest_square(limits: &wgpu::Limits) -> usize {
+    let bind = limits.max_storage_buffer_binding_size as u64;
+    let wg = limits.max_compute_workgroups_per_dimension as u64 * GRID_WG as u64;
+    // (n+1)·n·4 ≤ bind  ⇒ n ≈ sqrt(bind/4)
+    let mut n = ((bind / 4) as f64).sqrt() as u64;
+    while n > 1 && (n + 1) * n * 4 > bind {
+        n -= 1;
+    }
+    n.min(wg.saturating_sub(1)) as usize
+}
+
+/// Checks that a grid and a particle count fit the device limits before any allocation.
+pub fn check_fits(
+    limits: &wgpu::Limits,
+    nx: usize,
+    ny: usize,
+    particles: usize,
+) -> Result<(), GpuError> {
+    let bind = limits.max_storage_buffer_binding_size as u64;
+    let largest = largest_square(limits);
+    let need = grid_binding_bytes(nx, ny);
+    if need > bind {
+        return Err(GpuError::TooLarge {
+            what: format!("the u-face field of a {nx}x{ny} grid"),
+            need,
+            limit: bind,
+            largest,
+        });
+    }
+    // particle APIC matrices are vec4<f32> per particle: 16 bytes
+    let pneed = particles as u64 * 16;
+    if pneed > bind {
+        return Err(GpuError::TooLarge {
+            what: format!("{particles} particles (APIC matrices, 16 bytes each)"),
+            need: pneed,
+            limit: bind,
+            largest,
+        });
+    }
+    let groups = (nx.max(ny) as u64 + 1).div_ceil(GRID_WG as u64);
+    let limit = limits.max_compute_workgroups_per_dimension;
+    if groups > limit as u64 {
+        return Err(GpuError::TooManyWorkgroups {
+            nx,
+            ny,
+            groups,
+            limit,
+            largest,
+        });
+    }
+    Ok(())
+}
+
+/// A device, its queue, and the first fault reported by wgpu (validation error, out of
+/// memory, device lost), which the backend turns into a clear error.
+pub struct GpuContext {
+    /// The device.
+    pub device: wgpu::Device,
+    /// Its queue.
+    pub queue: wgpu::Queue,
+    /// The chosen adapter.
+    pub adapter: AdapterSummary,
+    /// Whether timestamp queries were enabled.
+    pub timestamps: bool,
+    fault: Arc<Mutex<Option<String>>>,
+}
+
+impl GpuContext {
+    /// Picks an adapter by `choice` and requests a device with default limits.
+    pub fn new(choice: &AdapterChoice) -> Result<GpuContext, GpuError> {
+        let inst = instance();
+        let adapters = pollster::block_on(inst.enumerate_adapters(wgpu::Backends::all()));
+        let rank = |t: wgpu::DeviceType| match t {
+            wgpu::DeviceType::DiscreteGpu => 0,
+            wgpu::DeviceType::IntegratedGpu => 1,
+            wgpu::DeviceType::VirtualGpu => 2,
+            _ => 3,
+        };
+        let mut candidates: Vec<&wgpu::Adapter> = adapters
+            .iter()
+            .filter(|a| {
+                let info = a.get_info();
+                match choice {
+                    AdapterChoice::Hardware => {
+                        !is_software(&info) && info.device_type != wgpu::DeviceType::Other
+                    }
+                    AdapterChoice::Software => is_software(&info),
+                    AdapterChoice::Named(n) => info.name.to_ascii_lowercase().contains(n),
+                }
+            })
+            .collect();
+        // prefer Vulkan/Metal/DX12 over GL for the same device type
+        candidates.sort_by_key(|a| {
+            let i = a.get_info();
+            (rank(i.device_type), i.backend == wgpu::Backend::Gl)
+        });
+        let Some(adapter) = candidates.first() else {
+            let found: Vec<String> = adapters
+                .iter()
+                .map(|a| {
+                    let i = a.get_info();
+                    format!("{} ({:?}, {:?})", i.name, i.backend, i.device_type)
+                })
+                .collect();
+            let wanted = match choice {
+                AdapterChoice::Hardware => "hardware".to_string(),
+                AdapterChoice::Software => "software (lavapipe)".to_string(),
+                AdapterChoice::Named(n) => format!("'{n}'"),
+            };
+            return Err(GpuError::NoAdapter {
+                wanted,
+                found: if found.is_empty() {
+                    "none (is a Vulkan driver installed? for software: apt-get install mesa-vulkan-drivers libvulkan1)".into()
+                } else {
+                    found.join("; ")
+                },
+            });
+        };
+        let summary = summary(adapter);
+        let timestamps = adapter.features().contains(wgpu::Features::TIMESTAMP_QUERY);
+        let features = if timestamps {
+            wgpu::Features::TIMESTAMP_QUERY
+        } else {
+            wgpu::Features::empty()
+        };
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("wavetank"),
+            required_features: features,
+            required_limits: wgpu::Limits::default(),
+            ..Default::default()
+        }))
+        .map_err(|e| GpuError::Device {
+            adapter: summary.name.clone(),
+            msg: e.to_string(),
+        })?;
+        let fault = Arc::new(Mutex::new(None::<String>));
+        {
+            let f = fault.clone();
+            device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+                let mut slot = f.lock().unwrap_or_else(|p| p.into_inner());
+                if slot.is_none() {
+                    *slot = Some(e.to_string());
+                }
+            }));
+        }
+        {
+            let f = fault.clone();
+            device.set_device_lost_callback(move |reason, msg| {
+                let mut slot = f.lock().unwrap_or_else(|p| p.into_inner());
+                if slot.is_none() && reason != wgpu::DeviceLostReason::Destroyed {
+                    *slot = Some(format!("device lost ({reason:?}): {msg}"));
+                }
+            });
+        }
+        Ok(GpuContext {
+            device,
+            queue,
+            adapter: summary,
+            timestamps,
+            fault,
+        })
+    }
+
+    /// The first fault wgpu reported, if any.
+    pub fn fault(&self) -> Option<String> {
+        self.fault.lock().unwrap_or_else(|p| p.into_inner()).clone()
+    }
+
+    /// Records a fault found by the backend itself (e.g. a failed map).
+    pub fn set_fault(&self, msg: String) {
+        let mut slot = self.fault.lock().unwrap_or_else(|p| p.into_inner());
+        if slot.is_none() {
+            *slot = Some(msg);
+        }
+    }
+
+    /// Waits for all submitted work (bounded: a hang becomes a fault after 60 s).
+    pub fn wait(&self) {
+        if let Err(e) = self.device.poll(wgpu::PollType::Wait {
+            submission_index: None,
+            timeout: Some(std::time::Duration::from_secs(60)),
+        }) {
+            self.set_fault(format!("waiting for the device failed: {e}"));
+        }
+    }
+}

@@ -1,0 +1,831 @@
+//! The WGSL backend: every stage of [`crate::sim`] as compute dispatches over state that
+//! stays resident on the device (fields, level set, kinds, particles, solver vectors).
+//!
+//! * Kernels mirror the CPU oracle (`src/cpu/*`) operation for operation in f32, so a
+//!   cross-check compares like with like (`tests/gpu_vs_cpu.rs`).
+//! * Particles are binned by cell with a counting sort whose per-cell segments are then put
+//!   in particle order — the stable sort of `cpu/bins.rs`, deterministic whatever order the
+//!   atomics ran in. Particle→grid and the level set are *gathers* over those bins (no float
+//!   atomics), in the CPU's summation order.
+//! * Pressure: the same ghost-fluid matrix, solved by Jacobi-preconditioned CG with device
+//!   reductions; α and β are computed on the device, the host reads the small scalar
+//!   buffer once per batch of [`CG_BATCH`] iterations to stop.
+//! * Each stage is one command encoder and one submit, then a wait, so the wall-clock
+//!   stage timings of [`crate::sim::Simulation`] are the device's. Readbacks: the active
+//!   region after binning (16 bytes, to size the redistancing), the CG scalars per batch,
+//!   `max_speed` (4 bytes) per frame, and what `measure` reduces on the host (see
+//!   [`reduce`]).
+//!
+//! Faults (validation errors, a lost device, a failed map) are recorded and reported by
+//! [`Backend::fault`]; after one, stages do nothing and the run ends with the message.
+
+pub mod buffers;
+pub mod context;
+pub mod kernels;
+pub mod reduce;
+
+use crate::backend::{Backend, MeasureParams, Measures};
+use crate::cpu::level_set::{self, LevelSetParams};
+use crate::cpu::pressure::{PressureParams, SolveStats};
+use crate::cpu::transfer::G2p;
+use crate::grid::{Field2, GridSize, MacVel, Region};
+use crate::state::{Particles, State};
+use buffers::{fold, groups256, Buffers, CTL_ACTIVE, CTL_LIQ, CTL_MAXBITS};
+pub use context::{AdapterChoice, GpuContext, GpuError};
+use kernels::{Kernel, Kernels, Params};
+use std::sync::{Arc, Mutex};
+use wgpu::util::DeviceExt;
+
+/// CG iterations encoded per submit before the host looks at the convergence flag.
+pub const CG_BATCH: usize = 32;
+
+/// The GPU backend.
+pub struct GpuBackend {
+    ctx: GpuContext,
+    k: Kernels,
+    b: Buffers,
+    grid: GridSize,
+    np: usize,
+    has_vel: bool,
+    has_aff: bool,
+    has_solid: bool,
+    time: f64,
+    level_set: LevelSetParams,
+    /// Host copy of the active region (read back after binning).
+    active: Region,
+    /// Whether FLIP's snapshot exists (as `CpuBackend::old_vel.is_some()`).
+    old_saved: bool,
+}
+
+fn ktag(k: &Kernel) -> &str {
+    &k.label
+}
+
+impl GpuBackend {
+    /// A backend on the adapter `choice` selects, holding `state`.
+    pub fn new(state: &State, choice: &AdapterChoice) -> Result<GpuBackend, GpuError> {
+        let ctx = GpuContext::new(choice)?;
+        Self::with_context(ctx, state)
+    }
+
+    /// A backend on an existing context.
+    pub fn with_context(ctx: GpuContext, state: &State) -> Result<GpuBackend, GpuError> {
+        let g = state.grid;
+        context::check_fits(
+            &wgpu::Limits::default(),
+            g.nx,
+            g.ny,
+            state.particles.len(),
+        )?;
+        let k = Kernels::new(&ctx.device);
+        ctx.wait();
+        if let Some(f) = ctx.fault() {
+            return Err(GpuError::Fault(format!("creating the pipelines: {f}")));
+        }
+        let b = Buffers::new(&ctx.device, state, &[]);
+        let mut be = GpuBackend {
+            ctx,
+            k,
+            b,
+            grid: g,
+            np: 0,
+            has_vel: false,
+            has_aff: false,
+            has_solid: false,
+            time: 0.0,
+            level_set: LevelSetParams::default(),
+            active: Region::full(&g),
+            old_saved: false,
+        };
+        be.upload(state);
+        be.ctx.wait();
+        if let Some(f) = be.ctx.fault() {
+            return Err(GpuError::Fault(format!("uploading the state: {f}")));
+        }
+        Ok(be)
+    }
+
+    /// The adapter in use.
+    pub fn adapter(&self) -> &context::AdapterSummary {
+        &self.ctx.adapter
+    }
+
+    fn far(&self) -> f32 {
+        (self.grid.nx + self.grid.ny) as f32 * self.grid.dx
+    }
+
+    fn params(&self) -> Params {
+        let g = self.grid;
+        Params {
+            nx: g.nx as u32,
+            ny: g.ny as u32,
+            n: self.np as u32,
+            dx: g.dx,
+            inv_dx: 1.0 / g.dx,
+            ..Default::default()
+        }
+    }
+
+    fn grid_groups(&self) -> (u32, u32) {
+        (
+            (self.grid.nx as u32 + 1).div_ceil(kernels_wg()),
+            (self.grid.ny as u32 + 1).div_ceil(kernels_wg()),
+        )
+    }
+
+    fn lin_groups(n: usize) -> (u32, u32) {
+        fold((n.div_ceil(context::LINEAR_WG as usize)).max(1) as u32)
+    }
+
+    fn cell_groups(&self) -> (u32, u32) {
+        groups256(self.grid.cells())
+    }
+
+    /// Records one dispatch of `k` with `p` and the family's storage buffers `bufs`.
+    fn run(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
+        k: &Kernel,
+        p: Params,
+        bufs: &[&wgpu::Buffer],
+        groups: (u32, u32),
+    ) {
+        if bufs.len() != k.storage {
+            self.ctx.set_fault(format!(
+                "internal: {} bound with {} buffers, layout has {}",
+                ktag(k),
+                bufs.len(),
+                k.storage
+            ));
+            return;
+        }
+        let dev = &self.ctx.device;
+        let ub = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("params"),
+            contents: bytemuck::bytes_of(&p),
+            usage: wgpu::BufferUsages::UNIFORM,
+        });
+        let mut entries = vec![
+            wgpu::BindGroupEntry {
+                binding: 0,
+                resource: ub.as_entire_binding(),
+            },
+            wgpu::BindGroupEntry {
+                binding: 1,
+                resource: self.b.ctl.as_entire_binding(),
+            },
+        ];
+        for (n, b) in bufs.iter().enumerate() {
+            entries.push(wgpu::BindGroupEntry {
+                binding: 2 + n as u32,
+                resource: b.as_entire_binding(),
+            });
+        }
+        let bg = dev.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some(&k.label),
+            layout: &k.layout,
+            entries: &entries,
+        });
+        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some(&k.label),
+            timestamp_writes: None,
+        });
+        pass.set_pipeline(&k.pipeline);
+        pass.set_bind_group(0, &bg, &[]);
+        pass.dispatch_workgroups(groups.0, groups.1, 1);
+    }
+
+    fn encoder(&self) -> wgpu::CommandEncoder {
+        self.ctx
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None })
+    }
+
+    fn submit(&self, enc: wgpu::CommandEncoder) {
+        self.ctx.queue.submit(Some(enc.finish()));
+        self.ctx.wait();
+    }
+
+    fn faulted(&self) -> bool {
+        self.ctx.fault().is_some()
+    }
+
+    /// Reads `bytes` bytes of `buf` from `offset` (blocking; zeros after a fault).
+    fn read_bytes(&self, buf: &wgpu::Buffer, offset: u64, bytes: u64) -> Vec<u8> {
+        let bytes4 = bytes.div_ceil(4) * 4;
+        if bytes4 == 0 || self.faulted() {
+            return vec![0; bytes as usize];
+        }
+        let staging = self.ctx.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback"),
+            size: bytes4,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut enc = self.encoder();
+        enc.copy_buffer_to_buffer(buf, offset, &staging, 0, bytes4);
+        self.ctx.queue.submit(Some(enc.finish()));
+        let done: Arc<Mutex<Option<Result<(), wgpu::BufferAsyncError>>>> =
+            Arc::new(Mutex::new(None));
+        {
+            let d = done.clone();
+            staging.map_async(wgpu::MapMode::Read, .., move |r| {
+                *d.lock().unwrap_or_else(|p| p.into_inner()) = Some(r);
+            });
+        }
+        self.ctx.wait();
+        let status = done.lock().unwrap_or_else(|p| p.into_inner()).take();
+        match status {
+            Some(Ok(())) => match staging.get_mapped_range(..) {
+                Ok(view) => {
+                    let mut out = view.to_vec();
+                    drop(view);
+                    staging.unmap();
+                    out.truncate(bytes as usize);
+                    out
+                }
+                Err(e) => {
+                    self.ctx.set_fault(format!("reading back a buffer: {e}"));
+                    vec![0; bytes as usize]
+                }
+            },
+            Some(Err(e)) => {
+                self.ctx.set_fault(format!("mapping a buffer failed: {e}"));
+                vec![0; bytes as usize]
+            }
+            None => {
+                self.ctx
+                    .set_fault("mapping a buffer did not complete (device hung or lost)".into());
+                vec![0; bytes as usize]
+            }
+        }
+    }
+
+    fn read_f32(&self, buf: &wgpu::Buffer, n: usize) -> Vec<f32> {
+        bytemuck::pod_collect_to_vec(&self.read_bytes(buf, 0, n as u64 * 4))
+    }
+
+    fn read_u32(&self, buf: &wgpu::Buffer, n: usize) -> Vec<u32> {
+        bytemuck::pod_collect_to_vec(&self.read_bytes(buf, 0, n as u64 * 4))
+    }
+
+    fn read_ctl(&self) -> Vec<u32> {
+        self.read_u32(&self.b.ctl, buffers::CTL_WORDS)
+    }
+
+    fn region_at(ctl: &[u32], o: usize) -> Region {
+        Region {
+            i0: ctl[o] as usize,
+            i1: ctl[o + 1] as usize,
+            j0: ctl[o + 2] as usize,
+            j1: ctl[o + 3] as usize,
+        }
+    }
+
+    /// The bins' per-cell particle counts (host copy).
+    pub fn cell_counts(&self) -> Vec<u32> {
+        let s = self.read_u32(&self.b.start, self.grid.cells() + 1);
+        s.windows(2).map(|w| w[1] - w[0]).collect()
+    }
+
+    /// The divergence target of the last solve (1/s), a host copy.
+    pub fn div_target(&self) -> Field2<f32> {
+        let g = self.grid;
+        Field2 {
+            w: g.nx,
+            h: g.ny,
+            data: self.read_f32(&self.b.div_target, g.cells()),
+        }
+    }
+
+    /// The face validity masks (host copy).
+    pub fn valid_masks(&self) -> (Vec<u32>, Vec<u32>) {
+        let g = self.grid;
+        (
+            self.read_u32(&self.b.valid_u, (g.nx + 1) * g.ny),
+            self.read_u32(&self.b.valid_v, g.nx * (g.ny + 1)),
+        )
+    }
+
+    /// (active region, liquid region) as the device holds them.
+    pub fn regions(&self) -> (Region, Region) {
+        let c = self.read_ctl();
+        (Self::region_at(&c, CTL_ACTIVE), Self::region_at(&c, CTL_LIQ))
+    }
+
+    fn comp(&self, c: usize) -> (&wgpu::Buffer, &wgpu::Buffer, &wgpu::Buffer) {
+        if c == 0 {
+            (&self.b.u, &self.b.valid_u, &self.b.base_u)
+        } else {
+            (&self.b.v, &self.b.valid_v, &self.b.base_v)
+        }
+    }
+
+    fn swap_vel_tmp(&mut self, c: usize) {
+        if c == 0 {
+            std::mem::swap(&mut self.b.u, &mut self.b.u_tmp);
+        } else {
+            std::mem::swap(&mut self.b.v, &mut self.b.v_tmp);
+        }
+    }
+
+    fn swap_valid_tmp(&mut self, c: usize) {
+        if c == 0 {
+            std::mem::swap(&mut self.b.valid_u, &mut self.b.valid_u_tmp);
+        } else {
+            std::mem::swap(&mut self.b.valid_v, &mut self.b.valid_v_tmp);
+        }
+    }
+}
+
+fn kernels_wg() -> u32 {
+    context::GRID_WG
+}
+
+impl Backend for GpuBackend {
+    fn name(&self) -> String {
+        format!(
+            "gpu ({}, {}{}; measure reduced on the host)",
+            self.ctx.adapter.name,
+            self.ctx.adapter.backend,
+            if self.ctx.adapter.software {
+                ", software"
+            } else {
+                ""
+            }
+        )
+    }
+
+    fn upload(&mut self, state: &State) {
+        let g = state.grid;
+        self.grid = g;
+        self.np = state.particles.len();
+        self.has_vel = state.particles.has_velocity();
+        self.has_aff = state.particles.has_affine();
+        self.has_solid = state.has_solid_cells();
+        self.time = state.time;
+        // static: the solids' signed distance, on the host as CpuBackend::prepare_static
+        let solid_phi = if self.has_solid {
+            let mut sp = Field2::new(g.nx, g.ny, 0.0f32);
+            for k in 0..g.cells() {
+                sp.data[k] = if state.solid.data[k] {
+                    -0.5 * g.dx
+                } else {
+                    0.5 * g.dx
+                };
+            }
+            level_set::fast_sweep(&g, Region::full(&g), self.far(), &mut sp);
+            sp.data
+        } else {
+            vec![]
+        };
+        self.b = Buffers::new(&self.ctx.device, state, &solid_phi);
+        self.active = Region::full(&g);
+        self.old_saved = false;
+    }
+
+    fn download(&self) -> State {
+        let g = self.grid;
+        let nc = g.cells();
+        let mut st = State::empty(g);
+        st.time = self.time;
+        st.phi.data = self.read_f32(&self.b.phi, nc);
+        st.kinds.data = self
+            .read_u32(&self.b.kinds, nc)
+            .into_iter()
+            .map(buffers::kind_of)
+            .collect();
+        st.pressure.data = self.read_f32(&self.b.pressure, nc);
+        st.solid.data = self
+            .read_u32(&self.b.solid, nc)
+            .into_iter()
+            .map(|s| s != 0)
+            .collect();
+        st.vel = MacVel::zeros(&g);
+        st.vel.u.data = self.read_f32(&self.b.u, (g.nx + 1) * g.ny);
+        st.vel.v.data = self.read_f32(&self.b.v, g.nx * (g.ny + 1));
+        let n = self.np;
+        let pos = self.read_f32(&self.b.pos, 2 * n);
+        let mut p = Particles {
+            x: pos.iter().step_by(2).copied().collect(),
+            y: pos.iter().skip(1).step_by(2).copied().collect(),
+            ..Default::default()
+        };
+        if self.has_vel {
+            let v = self.read_f32(&self.b.vel, 2 * n);
+            p.vx = v.iter().step_by(2).copied().collect();
+            p.vy = v.iter().skip(1).step_by(2).copied().collect();
+        }
+        if self.has_aff {
+            let a = self.read_f32(&self.b.aff, 4 * n);
+            for c in 0..4 {
+                p.c[c] = a.iter().skip(c).step_by(4).copied().collect();
+            }
+        }
+        st.particles = p;
+        st
+    }
+
+    fn build_level_set(&mut self, band: usize) {
+        if self.faulted() {
+            return;
+        }
+        let mut enc = self.encoder();
+        enc.clear_buffer(&self.b.count, 0, None);
+        let mut p = self.params();
+        p.u0 = band as u32;
+        let lin = Self::lin_groups(self.np);
+        {
+            let b = &self.b;
+            let bins = [&b.pos, &b.pcell, &b.count, &b.start, &b.order];
+            self.run(&mut enc, &self.k.bbox_reset, p, &bins, (1, 1));
+            self.run(&mut enc, &self.k.count, p, &bins, lin);
+            self.run(&mut enc, &self.k.scan, p, &bins, (1, 1));
+            self.run(&mut enc, &self.k.scatter, p, &bins, lin);
+            self.run(&mut enc, &self.k.sort_cells, p, &bins, self.grid_groups());
+            self.run(&mut enc, &self.k.region_final, p, &bins, (1, 1));
+        }
+        if self.np > 0 {
+            let mut pp = p;
+            pp.mode = 2;
+            self.run(
+                &mut enc,
+                &self.k.permute,
+                pp,
+                &[&self.b.order, &self.b.pos, &self.b.pos_tmp],
+                lin,
+            );
+            if self.has_vel {
+                self.run(
+                    &mut enc,
+                    &self.k.permute,
+                    pp,
+                    &[&self.b.order, &self.b.vel, &self.b.vel_tmp],
+                    lin,
+                );
+            }
+            if self.has_aff {
+                pp.mode = 4;
+                self.run(
+                    &mut enc,
+                    &self.k.permute,
+                    pp,
+                    &[&self.b.order, &self.b.aff, &self.b.aff_tmp],
+                    lin,
+                );
+            }
+            std::mem::swap(&mut self.b.pos, &mut self.b.pos_tmp);
+            if self.has_vel {
+                std::mem::swap(&mut self.b.vel, &mut self.b.vel_tmp);
+            }
+            if self.has_aff {
+                std::mem::swap(&mut self.b.aff, &mut self.b.aff_tmp);
+            }
+        }
+        let far = self.far();
+        let ls = self.level_set;
+        let dx = self.grid.dx;
+        let rk = ls.kernel_radius * dx;
+        let mut q = self.params();
+        q.f0 = far;
+        let gg = self.grid_groups();
+        {
+            let b = &self.b;
+            let lsb = [&b.pos, &b.start, &b.phi, &b.kinds, &b.solid];
+            self.run(&mut enc, &self.k.reset_prev, q, &lsb, gg);
+            q.f0 = rk;
+            q.f1 = 1.0 / (rk * rk);
+            q.f2 = ls.particle_radius * dx;
+            q.f3 = self.grid.width();
+            q.f4 = self.grid.height();
+            q.u0 = ls.kernel_radius.ceil() as u32;
+            self.run(&mut enc, &self.k.phi_particles, q, &lsb, gg);
+        }
+        self.submit(enc);
+        let ctl = self.read_ctl();
+        self.active = Self::region_at(&ctl, CTL_ACTIVE);
+        let a = self.active;
+        if a.cells() == 0 {
+            return;
+        }
+        // redistancing: init, (w + h) Jacobi sweeps (enough for the upwind update to travel
+        // across the region), write back
+        let mut enc = self.encoder();
+        let mut r = self.params();
+        r.f0 = far;
+        self.run(
+            &mut enc,
+            &self.k.rd_init,
+            r,
+            &[&self.b.phi, &self.b.d0, &self.b.d1, &self.b.flags],
+            gg,
+        );
+        std::mem::swap(&mut self.b.d0, &mut self.b.d1);
+        let sweeps = (a.i1 - a.i0) + (a.j1 - a.j0);
+        for _ in 0..sweeps {
+            self.run(
+                &mut enc,
+                &self.k.rd_sweep,
+                r,
+                &[&self.b.phi, &self.b.d0, &self.b.d1, &self.b.flags],
+                gg,
+            );
+            std::mem::swap(&mut self.b.d0, &mut self.b.d1);
+        }
+        self.run(
+            &mut enc,
+            &self.k.rd_finish,
+            r,
+            &[&self.b.phi, &self.b.d0, &self.b.d1, &self.b.flags],
+            gg,
+        );
+        self.submit(enc);
+    }
+
+    fn classify_cells(&mut self) {
+        if self.faulted() {
+            return;
+        }
+        let mut enc = self.encoder();
+        let p = self.params();
+        let b = &self.b;
+        let cb = [&b.phi, &b.solid, &b.kinds];
+        self.run(&mut enc, &self.k.liq_reset, p, &cb, (1, 1));
+        self.run(&mut enc, &self.k.classify, p, &cb, self.grid_groups());
+        self.run(&mut enc, &self.k.liq_final, p, &cb, (1, 1));
+        self.submit(enc);
+    }
+
+    fn advect_velocity(&mut self, dt: f32) {
+        if self.faulted() {
+            return;
+        }
+        let mut enc = self.encoder();
+        let mut p = self.params();
+        p.dt = dt;
+        for c in 0..2 {
+            p.mode = c as u32;
+            let b = &self.b;
+            let (dst, base) = if c == 0 {
+                (&b.u_tmp, &b.base_u)
+            } else {
+                (&b.v_tmp, &b.base_v)
+            };
+            self.run(
+                &mut enc,
+                &self.k.advect,
+                p,
+                &[&b.u, &b.v, dst, base],
+                self.grid_groups(),
+            );
+        }
+        self.swap_vel_tmp(0);
+        self.swap_vel_tmp(1);
+        self.submit(enc);
+    }
+
+    fn particles_to_grid(&mut self, affine: bool) {
+        if self.faulted() || !self.has_vel {
+            return;
+        }
+        let mut enc = self.encoder();
+        let mut p = self.params();
+        p.u0 = (affine && self.has_aff) as u32;
+        for c in 0..2 {
+            p.mode = c as u32;
+            let (f, m, base) = self.comp(c);
+            let b = &self.b;
+            self.run(
+                &mut enc,
+                &self.k.p2g,
+                p,
+                &[&b.pos, &b.vel, &b.aff, &b.start, f, m, base],
+                self.grid_groups(),
+            );
+        }
+        self.submit(enc);
+    }
+
+    fn save_old_velocity(&mut self) {
+        if self.faulted() {
+            return;
+        }
+        let mut enc = self.encoder();
+        enc.copy_buffer_to_buffer(&self.b.u, 0, &self.b.u_old, 0, None);
+        enc.copy_buffer_to_buffer(&self.b.v, 0, &self.b.v_old, 0, None);
+        self.submit(enc);
+        self.old_saved = true;
+    }
+
+    fn apply_forces(&mut self, accel: [f32; 2], dt: f32) {
+        if self.faulted() {
+            return;
+        }
+        let mut enc = self.encoder();
+        let mut p = self.params();
+        for c in 0..2 {
+            p.mode = c as u32;
+            p.f0 = accel[c] * dt;
+            let (f, m, base) = self.comp(c);
+            let spare = if c == 0 { &self.b.u_tmp } else { &self.b.v_tmp };
+            self.run(
+                &mut enc,
+                &self.k.forces,
+                p,
+                &[f, m, spare, base],
+                self.grid_groups(),
+            );
+        }
+        self.submit(enc);
+    }
+
+    fn solve_pressure(&mut self, dt: f32, rho: f32, params: &PressureParams) -> SolveStats {
+        reduce::solve_pressure(self, dt, rho, params)
+    }
+
+    fn project(&mut self, dt: f32, rho: f32) {
+        if self.faulted() {
+            return;
+        }
+        let mut enc = self.encoder();
+        let mut p = self.params();
+        p.f0 = dt / (rho * self.grid.dx);
+        for c in 0..2 {
+            p.mode = c as u32;
+            let (f, m, base) = self.comp(c);
+            let b = &self.b;
+            self.run(
+                &mut enc,
+                &self.k.project,
+                p,
+                &[f, m, base, &b.kinds, &b.phi, &b.pressure],
+                self.grid_groups(),
+            );
+        }
+        let b = &self.b;
+        let db = [&b.u, &b.v, &b.kinds, &b.div_target];
+        self.run(&mut enc, &self.k.div_reset, p, &db, (1, 1));
+        self.run(&mut enc, &self.k.divmax, p, &db, self.grid_groups());
+        self.submit(enc);
+    }
+
+    fn extrapolate_velocity(&mut self, layers: usize) {
+        if self.faulted() {
+            return;
+        }
+        let mut enc = self.encoder();
+        let mut p = self.params();
+        for c in 0..2 {
+            p.mode = c as u32;
+            for _ in 0..layers {
+                let b = &self.b;
+                let (src, vsrc, dst, vdst) = if c == 0 {
+                    (&b.u, &b.valid_u, &b.u_tmp, &b.valid_u_tmp)
+                } else {
+                    (&b.v, &b.valid_v, &b.v_tmp, &b.valid_v_tmp)
+                };
+                self.run(
+                    &mut enc,
+                    &self.k.extrap_layer,
+                    p,
+                    &[dst, vdst, src, vsrc],
+                    self.grid_groups(),
+                );
+                self.swap_vel_tmp(c);
+                self.swap_valid_tmp(c);
+            }
+            let b = &self.b;
+            let (f, m, spare_f, spare_m) = if c == 0 {
+                (&b.u, &b.valid_u, &b.u_tmp, &b.valid_u_tmp)
+            } else {
+                (&b.v, &b.valid_v, &b.v_tmp, &b.valid_v_tmp)
+            };
+            self.run(
+                &mut enc,
+                &self.k.zero_unknown,
+                p,
+                &[f, m, spare_f, spare_m],
+                self.grid_groups(),
+            );
+        }
+        self.submit(enc);
+    }
+
+    fn grid_to_particles(&mut self, mode: G2p) {
+        if self.faulted() || !self.has_vel || self.np == 0 {
+            return;
+        }
+        let mut enc = self.encoder();
+        let mut p = self.params();
+        let b = &self.b;
+        let lin = Self::lin_groups(self.np);
+        match mode {
+            G2p::Blend(r) => {
+                let use_old = r > 0.0 && self.old_saved;
+                p.f0 = r;
+                p.u0 = use_old as u32;
+                let (uo, vo) = if use_old {
+                    (&b.u_old, &b.v_old)
+                } else {
+                    (&b.u, &b.v)
+                };
+                self.run(
+                    &mut enc,
+                    &self.k.g2p_blend,
+                    p,
+                    &[&b.pos, &b.vel, &b.aff, &b.u, &b.v, uo, vo],
+                    lin,
+                );
+            }
+            G2p::Apic => {
+                if !self.has_aff {
+                    self.ctx.set_fault(
+                        "APIC grid-to-particle transfer on particles without affine matrices"
+                            .into(),
+                    );
+                    return;
+                }
+                self.run(
+                    &mut enc,
+                    &self.k.g2p_apic,
+                    p,
+                    &[&b.pos, &b.vel, &b.aff, &b.u, &b.v, &b.u, &b.v],
+                    lin,
+                );
+            }
+        }
+        self.submit(enc);
+    }
+
+    fn advect_particles(&mut self, dt: f32) {
+        if self.faulted() || self.np == 0 {
+            return;
+        }
+        let mut enc = self.encoder();
+        let mut p = self.params();
+        p.dt = dt;
+        p.u0 = self.has_solid as u32;
+        let b = &self.b;
+        self.run(
+            &mut enc,
+            &self.k.padvect,
+            p,
+            &[&b.pos, &b.u, &b.v, &b.solid_phi],
+            Self::lin_groups(self.np),
+        );
+        self.submit(enc);
+    }
+
+    fn particle_count(&self) -> usize {
+        self.np
+    }
+
+    fn max_speed(&self) -> f32 {
+        if self.faulted() {
+            return 0.0;
+        }
+        let mut enc = self.encoder();
+        let mut p = self.params();
+        let b = &self.b;
+        let gg = self.grid_groups();
+        self.run(
+            &mut enc,
+            &self.k.max_reset,
+            p,
+            &[&b.u_tmp, &b.valid_u_tmp, &b.u, &b.base_u],
+            (1, 1),
+        );
+        if self.has_vel && self.np > 0 {
+            p.n = 2 * self.np as u32;
+            self.run(
+                &mut enc,
+                &self.k.max_abs_values,
+                p,
+                &[&b.u_tmp, &b.valid_u_tmp, &b.vel, &b.base_u],
+                Self::lin_groups(2 * self.np),
+            );
+        }
+        p.n = self.np as u32;
+        for c in 0..2 {
+            p.mode = c as u32;
+            let (f, _, base) = self.comp(c);
+            self.run(
+                &mut enc,
+                &self.k.max_abs,
+                p,
+                &[&b.u_tmp, &b.valid_u_tmp, f, base],
+                gg,
+            );
+        }
+        self.submit(enc);
+        f32::from_bits(self.read_ctl()[CTL_MAXBITS])
+    }
+
+    fn measure(&mut self, mp: &MeasureParams) -> Measures {
+        reduce::measure(self, mp)
+    }
+
+    fn fault(&self) -> Option<String> {
+        self.ctx.fault()
+    }
+}
