@@ -27,7 +27,7 @@ fn is_liquid(i: u32, j: u32) -> bool { return KIND[cidx(i, j)] == LIQUID; }
 fn is_solid(i: u32, j: u32) -> bool { return KIND[cidx(i, j)] == SOLID; }
 
 // Density-correction target of an interior liquid cell (cpu/mod.rs density_excess).
-fn target(i: u32, j: u32) -> f32 {
+fn density_target(i: u32, j: u32) -> f32 {
     if (P.f1 <= 0.0) { return 0.0; }
     if (i == 0u || j == 0u || i + 1u >= P.nx || j + 1u >= P.ny) { return 0.0; }
     var n = 0u;
@@ -52,7 +52,7 @@ fn assemble(@builtin(global_invocation_id) id: vec3<u32>) {
         SYS[k] = vec4<f32>(0.0);
         return;
     }
-    let t = target(i, j);
+    let t = density_target(i, j);
     DIVT[k] = t;
     if (!is_liquid(i, j)) {
         SYS[k] = vec4<f32>(0.0);

@@ -1,0 +1,199 @@
+//! GPU against the CPU oracle, stage by stage: the same state goes to both backends, then
+//! the stages of a substep run on both in the simulation's order and every field is compared
+//! after each stage (max |gpu − cpu| relative to the field's max |cpu|).
+//!
+//! Needs a wgpu adapter (hardware, else lavapipe). Without one the tests print one line and
+//! pass, unless `WAVETANK_REQUIRE_GPU=1` (set by `.ci/run`), where a missing adapter fails.
+
+use wavetank::backend::Backend;
+use wavetank::cpu::pressure::PressureParams;
+use wavetank::cpu::transfer::G2p;
+use wavetank::cpu::CpuBackend;
+use wavetank::gpu::{AdapterChoice, GpuBackend, GpuContext};
+use wavetank::state::State;
+use wavetank::{Method, Scene, SimConfig, Simulation};
+
+fn context() -> Option<GpuContext> {
+    for choice in [AdapterChoice::Hardware, AdapterChoice::Software] {
+        if let Ok(c) = GpuContext::new(&choice) {
+            return Some(c);
+        }
+    }
+    if std::env::var("WAVETANK_REQUIRE_GPU").is_ok_and(|v| v == "1") {
+        panic!("WAVETANK_REQUIRE_GPU=1 but no GPU adapter (hardware or lavapipe) was found");
+    }
+    eprintln!("skipping GPU tests: no wgpu adapter (install mesa-vulkan-drivers for lavapipe)");
+    None
+}
+
+/// Relative max difference of two f32 slices (vs the max |cpu|, at least `floor`).
+fn rel(cpu: &[f32], gpu: &[f32], floor: f32) -> (f32, f32) {
+    assert_eq!(cpu.len(), gpu.len());
+    let mut m = 0.0f32;
+    let mut d = 0.0f32;
+    for (a, b) in cpu.iter().zip(gpu) {
+        m = m.max(a.abs());
+        d = d.max((a - b).abs());
+    }
+    (d, d / m.max(floor))
+}
+
+struct Check {
+    rows: Vec<(String, f32, f32, f32)>,
+    /// Pressure scale (Pa) below which differences are measured against it: ρ·g·dx.
+    p_floor: f32,
+}
+
+impl Check {
+    fn field(&mut self, stage: &str, what: &str, c: &[f32], g: &[f32], floor: f32, tol: f32) {
+        let (abs, r) = rel(c, g, floor);
+        self.rows.push((format!("{stage}: {what}"), abs, r, tol));
+    }
+    fn state(&mut self, stage: &str, c: &State, g: &State, tol: f32) {
+        self.field(stage, "u", &c.vel.u.data, &g.vel.u.data, 1e-3, tol);
+        self.field(stage, "v", &c.vel.v.data, &g.vel.v.data, 1e-3, tol);
+        self.field(stage, "phi", &c.phi.data, &g.phi.data, 1e-3, tol);
+        self.field(stage, "p", &c.pressure.data, &g.pressure.data, self.p_floor, tol);
+        self.field(stage, "x", &c.particles.x, &g.particles.x, 1e-3, tol);
+        self.field(stage, "y", &c.particles.y, &g.particles.y, 1e-3, tol);
+        self.field(stage, "vx", &c.particles.vx, &g.particles.vx, 1e-3, tol);
+        self.field(stage, "vy", &c.particles.vy, &g.particles.vy, 1e-3, tol);
+        for k in 0..4 {
+            self.field(
+                stage,
+                &format!("c{k}"),
+                &c.particles.c[k],
+                &g.particles.c[k],
+                1e-3,
+                tol,
+            );
+        }
+        let kinds_differ = c
+            .kinds
+            .data
+            .iter()
+            .zip(&g.kinds.data)
+            .filter(|(a, b)| a != b)
+            .count();
+        self.rows.push((
+            format!("{stage}: kinds (cells differing)"),
+            kinds_differ as f32,
+            kinds_differ as f32,
+            0.5,
+        ));
+    }
+    fn finish(self, title: &str) {
+        eprintln!("{title}");
+        eprintln!("{:<44} {:>11} {:>11} {:>8}", "stage: field", "max abs", "max rel", "tol");
+        let mut bad = vec![];
+        for (name, a, r, tol) in &self.rows {
+            let ok = *r <= *tol;
+            eprintln!(
+                "{name:<44} {a:>11.3e} {r:>11.3e} {tol:>8.0e} {}",
+                if ok { "" } else { "FAIL" }
+            );
+            if !ok {
+                bad.push(name.clone());
+            }
+        }
+        assert!(bad.is_empty(), "{title}: over tolerance: {bad:?}");
+    }
+}
+
+/// A state a few CPU frames into `scene` (so velocities and pressure are not trivial).
+fn warm_state(scene: &Scene, method: Method, frames: usize) -> State {
+    let mut cfg = SimConfig::from_scene(scene);
+    cfg.method = method;
+    cfg.threads = 2;
+    cfg.max_substeps = 2;
+    let mut sim = Simulation::new(scene, cfg).expect("sim");
+    for _ in 0..frames {
+        sim.step_frame();
+    }
+    sim.state()
+}
+
+fn cross_check(ctx: GpuContext, scene_name: &str, cells: usize, method: Method) {
+    let scene = Scene::builtin(scene_name)
+        .unwrap()
+        .with_cells_x(cells)
+        .unwrap();
+    let st = warm_state(&scene, method, 3);
+    let mut cpu = CpuBackend::new(&st, 2);
+    let mut gpu = GpuBackend::with_context(ctx, &st).expect("gpu backend");
+    let mut chk = Check {
+        rows: vec![],
+        p_floor: scene.physics.density as f32 * 9.81 * st.grid.dx,
+    };
+    let tol = 1e-4;
+    let (dt, rho) = (0.004f32, scene.physics.density as f32);
+    let layers = 4;
+    let band = layers + 2;
+    macro_rules! stage {
+        ($name:expr, $tol:expr, |$b:ident| $body:expr) => {{
+            {
+                let $b = &mut cpu;
+                $body;
+            }
+            {
+                let $b = &mut gpu;
+                $body;
+            }
+            assert_eq!(gpu.fault(), None, "GPU fault in {}", $name);
+            chk.state($name, &cpu.download(), &gpu.download(), $tol);
+        }};
+    }
+    stage!("build_level_set", tol, |b| b.build_level_set(band));
+    stage!("classify_cells", tol, |b| b.classify_cells());
+    if method == Method::Sl {
+        stage!("advect_velocity", tol, |b| b.advect_velocity(dt));
+    } else {
+        stage!("particles_to_grid", tol, |b| b
+            .particles_to_grid(method == Method::Apic));
+        stage!("extrapolate_velocity", tol, |b| b.extrapolate_velocity(layers));
+        if method == Method::Flip {
+            stage!("save_old_velocity", tol, |b| b.save_old_velocity());
+        }
+    }
+    let a = scene.acceleration_at(0.0);
+    stage!("apply_forces", tol, |b| b
+        .apply_forces([a[0] as f32, a[1] as f32], dt));
+    let params = PressureParams {
+        density_correction: 0.1,
+        particles_per_cell: scene.particles.per_cell as f64,
+        tolerance: 1e-6,
+        ..PressureParams::default()
+    };
+    let sc = cpu.solve_pressure(dt, rho, &params);
+    let sg = gpu.solve_pressure(dt, rho, &params);
+    eprintln!("pressure: cpu {sc:?}\n          gpu {sg:?}");
+    chk.state("solve_pressure", &cpu.download(), &gpu.download(), 1e-3);
+    stage!("project", 1e-3, |b| b.project(dt, rho));
+    stage!("extrapolate_velocity", 1e-3, |b| b.extrapolate_velocity(layers));
+    let mode = match method {
+        Method::Sl => None,
+        Method::Pic => Some(G2p::Blend(0.0)),
+        Method::Flip => Some(G2p::Blend(0.95)),
+        Method::Apic => Some(G2p::Apic),
+    };
+    if let Some(m) = mode {
+        stage!("grid_to_particles", 1e-3, |b| b.grid_to_particles(m));
+    }
+    stage!("advect_particles", 1e-3, |b| b.advect_particles(dt));
+    let (ms, mg) = (cpu.max_speed(), gpu.max_speed());
+    chk.field("max_speed", "value", &[ms], &[mg], 1e-3, 1e-3);
+    chk.finish(&format!("{scene_name} {cells} {method}"));
+}
+
+#[test]
+fn stages_match_the_cpu_on_small_scenes() {
+    for (scene, cells, method) in [
+        ("dam-break", 32, Method::Flip),
+        ("hat", 32, Method::Apic),
+        ("block", 32, Method::Pic),
+        ("tilted", 32, Method::Sl),
+    ] {
+        let Some(ctx) = context() else { return };
+        cross_check(ctx, scene, cells, method);
+    }
+}
