@@ -21,6 +21,8 @@ enum Command {
     Run(commands::run::RunArgs),
     /// List the built-in scenes (or print one as TOML with --show NAME).
     Scenes(commands::scenes::ScenesArgs),
+    /// List the GPU adapters wgpu finds: backend, type, driver, features, grid limits.
+    Info(commands::info::InfoArgs),
 }
 
 fn main() -> ExitCode {
@@ -28,6 +30,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Some(Command::Run(a)) => commands::run::execute(a),
         Some(Command::Scenes(a)) => commands::scenes::execute(a),
+        Some(Command::Info(a)) => commands::info::execute(a),
         None => commands::run::execute_default(),
     };
     match result {

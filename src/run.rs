@@ -32,6 +32,17 @@ pub struct RunOptions {
 /// Why a run could not write its output.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
+    /// The backend failed mid-run (e.g. a lost GPU device); the frames before it are
+    /// written.
+    #[error("the {backend} backend failed after frame {frame}: {msg} (the output up to that frame is written)")]
+    Backend {
+        /// Backend name.
+        backend: String,
+        /// Last frame written.
+        frame: u64,
+        /// The failure.
+        msg: String,
+    },
     /// A file or directory could not be written.
     #[error("cannot write {path}: {msg}")]
     Output {
@@ -215,12 +226,21 @@ pub fn run(
     }
     let bar = progress_bar(opts);
     let mut interrupted = false;
+    let mut fault = None;
     for k in 1..=opts.frames {
         if interrupt.load(Ordering::SeqCst) {
             interrupted = true;
             break;
         }
         let f = sim.step_frame();
+        if let Some(msg) = sim.fault() {
+            fault = Some(RunError::Backend {
+                backend: sim.backend_name(),
+                frame: k - 1,
+                msg,
+            });
+            break;
+        }
         if opts.timings {
             csv.write(&f, start.elapsed().as_secs_f64() * 1e3)
         } else {
@@ -255,6 +275,9 @@ pub fn run(
     summary
         .write(&sum_path)
         .map_err(|e| out_err(&sum_path, e))?;
+    if let Some(e) = fault {
+        return Err(e);
+    }
     Ok(RunReport { summary, frames })
 }
 

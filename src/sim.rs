@@ -250,6 +250,17 @@ impl Simulation {
 
     /// Starts from a given state (tests, cross-checks).
     pub fn from_state(scene: &Scene, cfg: SimConfig, st: State) -> Result<Simulation, SimError> {
+        Self::from_state_on(scene, cfg, st, None)
+    }
+
+    /// Starts from a given state on `backend` (which must already hold `st`), or on the
+    /// CPU backend when `None`.
+    pub fn from_state_on(
+        scene: &Scene,
+        cfg: SimConfig,
+        st: State,
+        backend: Option<Box<dyn Backend>>,
+    ) -> Result<Simulation, SimError> {
         let threads = cfg.threads.max(1);
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -267,8 +278,10 @@ impl Simulation {
             gravity: scene.physics.gravity,
             particle_mass: rho * liquid_cells as f64 * (grid.dx as f64).powi(2) / n as f64,
         };
-        let backend: Box<dyn Backend> =
-            pool.install(|| Box::new(CpuBackend::new(&st, threads)) as Box<dyn Backend>);
+        let backend: Box<dyn Backend> = match backend {
+            Some(b) => b,
+            None => pool.install(|| Box::new(CpuBackend::new(&st, threads)) as Box<dyn Backend>),
+        };
         let mut sim = Simulation {
             scene: scene.clone(),
             cfg,
@@ -322,6 +335,10 @@ impl Simulation {
     /// Backend name.
     pub fn backend_name(&self) -> String {
         self.backend.name()
+    }
+    /// The failure that stopped the backend (e.g. a lost GPU device), if any.
+    pub fn fault(&self) -> Option<String> {
+        self.backend.fault()
     }
     /// A host copy of the state.
     pub fn state(&self) -> State {

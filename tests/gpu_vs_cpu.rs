@@ -53,7 +53,14 @@ impl Check {
         self.field(stage, "u", &c.vel.u.data, &g.vel.u.data, 1e-3, tol);
         self.field(stage, "v", &c.vel.v.data, &g.vel.v.data, 1e-3, tol);
         self.field(stage, "phi", &c.phi.data, &g.phi.data, 1e-3, tol);
-        self.field(stage, "p", &c.pressure.data, &g.pressure.data, self.p_floor, tol);
+        self.field(
+            stage,
+            "p",
+            &c.pressure.data,
+            &g.pressure.data,
+            self.p_floor,
+            tol,
+        );
         self.field(stage, "x", &c.particles.x, &g.particles.x, 1e-3, tol);
         self.field(stage, "y", &c.particles.y, &g.particles.y, 1e-3, tol);
         self.field(stage, "vx", &c.particles.vx, &g.particles.vx, 1e-3, tol);
@@ -84,7 +91,10 @@ impl Check {
     }
     fn finish(self, title: &str) {
         eprintln!("{title}");
-        eprintln!("{:<44} {:>11} {:>11} {:>8}", "stage: field", "max abs", "max rel", "tol");
+        eprintln!(
+            "{:<44} {:>11} {:>11} {:>8}",
+            "stage: field", "max abs", "max rel", "tol"
+        );
         let mut bad = vec![];
         for (name, a, r, tol) in &self.rows {
             let ok = *r <= *tol;
@@ -150,7 +160,8 @@ fn cross_check(ctx: GpuContext, scene_name: &str, cells: usize, method: Method) 
     } else {
         stage!("particles_to_grid", tol, |b| b
             .particles_to_grid(method == Method::Apic));
-        stage!("extrapolate_velocity", tol, |b| b.extrapolate_velocity(layers));
+        stage!("extrapolate_velocity", tol, |b| b
+            .extrapolate_velocity(layers));
         if method == Method::Flip {
             stage!("save_old_velocity", tol, |b| b.save_old_velocity());
         }
@@ -169,7 +180,8 @@ fn cross_check(ctx: GpuContext, scene_name: &str, cells: usize, method: Method) 
     eprintln!("pressure: cpu {sc:?}\n          gpu {sg:?}");
     chk.state("solve_pressure", &cpu.download(), &gpu.download(), 1e-3);
     stage!("project", 1e-3, |b| b.project(dt, rho));
-    stage!("extrapolate_velocity", 1e-3, |b| b.extrapolate_velocity(layers));
+    stage!("extrapolate_velocity", 1e-3, |b| b
+        .extrapolate_velocity(layers));
     let mode = match method {
         Method::Sl => None,
         Method::Pic => Some(G2p::Blend(0.0)),

@@ -36,10 +36,7 @@ fn every_shader_validates_with_naga() {
                 "{name}: bindings {bindings:?}, host layout expects {expected:?}"
             ));
         }
-        assert!(
-            !module.entry_points.is_empty(),
-            "{name} has no entry point"
-        );
+        assert!(!module.entry_points.is_empty(), "{name} has no entry point");
     }
     assert!(failures.is_empty(), "{}", failures.join("\n\n"));
 }

@@ -12,10 +12,12 @@ use wavetank::{Method, Scene, SimConfig, Simulation};
 /// Where the simulation runs.
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq)]
 pub enum BackendChoice {
-    /// The best available backend (today: the CPU reference).
+    /// A hardware GPU adapter when there is one, else the CPU reference.
     Auto,
     /// The CPU reference backend (rayon threads + SIMD).
     Cpu,
+    /// The WGSL backend (wgpu); see `--adapter` and `wavetank info`.
+    Gpu,
 }
 
 /// Arguments of `wavetank run`.
@@ -33,6 +35,10 @@ pub struct RunArgs {
     /// Backend.
     #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
     pub backend: BackendChoice,
+    /// GPU adapter for `--backend gpu`: hardware (default) | lavapipe | a name filter
+    /// [env: WAVETANK_ADAPTER].
+    #[arg(long, value_name = "ADAPTER")]
+    pub adapter: Option<String>,
     /// Grid cells along x (the physical box is kept; dx = width / N).
     #[arg(long, value_name = "N")]
     pub grid: Option<usize>,
@@ -172,10 +178,42 @@ pub fn resolve(a: &RunArgs) -> Result<(Scene, SimConfig, u64), CmdError> {
     Ok((scene, cfg, frames))
 }
 
+/// The simulation on the backend asked for: `gpu` on the adapter `--adapter` /
+/// `WAVETANK_ADAPTER` names (hardware by default), `auto` on a hardware GPU if there is
+/// one, else the CPU.
+pub fn make_simulation(
+    scene: &Scene,
+    cfg: SimConfig,
+    backend: BackendChoice,
+    adapter: Option<&str>,
+) -> Result<Simulation, CmdError> {
+    use wavetank::gpu::{context, AdapterChoice, GpuBackend};
+    let use_gpu = match backend {
+        BackendChoice::Cpu => false,
+        BackendChoice::Gpu => true,
+        BackendChoice::Auto => {
+            adapter.is_some()
+                || std::env::var_os(context::ADAPTER_ENV).is_some()
+                || context::hardware_present()
+        }
+    };
+    if !use_gpu {
+        return Simulation::new(scene, cfg).map_err(|e| CmdError::Failed(e.to_string()));
+    }
+    let choice = AdapterChoice::resolve(adapter);
+    let st = wavetank::sim::initial_state(scene, cfg.method, cfg.seed);
+    let gpu = GpuBackend::new(&st, &choice).map_err(|e| match e {
+        wavetank::gpu::GpuError::TooLarge { .. }
+        | wavetank::gpu::GpuError::TooManyWorkgroups { .. } => CmdError::Input(e.to_string()),
+        e => CmdError::Failed(format!("--backend gpu: {e}")),
+    })?;
+    Simulation::from_state_on(scene, cfg, st, Some(Box::new(gpu)))
+        .map_err(|e| CmdError::Failed(e.to_string()))
+}
+
 /// `wavetank run ...`
 pub fn execute(a: RunArgs) -> Result<ExitCode, CmdError> {
     let (scene, cfg, frames) = resolve(&a)?;
-    let _ = a.backend; // auto and cpu both select the CPU reference backend today
     let opts = RunOptions {
         out_dir: a.out.clone(),
         frames,
@@ -195,7 +233,7 @@ pub fn execute(a: RunArgs) -> Result<ExitCode, CmdError> {
         let flag = interrupt.clone();
         let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
     }
-    let mut sim = Simulation::new(&scene, cfg).map_err(|e| CmdError::Failed(e.to_string()))?;
+    let mut sim = make_simulation(&scene, cfg, a.backend, a.adapter.as_deref())?;
     if !a.quiet {
         eprintln!(
             "wavetank: {} ({}x{}, dx = {} m), {}, {} frames of {} s, {}",

@@ -135,7 +135,9 @@ fn summary(a: &wgpu::Adapter) -> AdapterSummary {
         name: info.name.clone(),
         backend: format!("{:?}", info.backend),
         device_type: format!("{:?}", info.device_type),
-        driver: format!("{} {}", info.driver, info.driver_info).trim().to_string(),
+        driver: format!("{} {}", info.driver, info.driver_info)
+            .trim()
+            .to_string(),
         software: is_software(&info),
         timestamps: a.features().contains(wgpu::Features::TIMESTAMP_QUERY),
         adapter_max_binding: lim.max_storage_buffer_binding_size as u64,
@@ -158,7 +160,9 @@ pub fn enumerate() -> Vec<AdapterSummary> {
 
 /// Whether a hardware adapter is present (for `--backend auto`).
 pub fn hardware_present() -> bool {
-    enumerate().iter().any(|a| !a.software && a.device_type != "Other")
+    enumerate()
+        .iter()
+        .any(|a| !a.software && a.device_type != "Other")
 }
 
 /// Bytes of the largest storage buffer a `nx × ny` grid needs (the u faces, f32).

@@ -71,12 +71,7 @@ impl GpuBackend {
     /// A backend on an existing context.
     pub fn with_context(ctx: GpuContext, state: &State) -> Result<GpuBackend, GpuError> {
         let g = state.grid;
-        context::check_fits(
-            &wgpu::Limits::default(),
-            g.nx,
-            g.ny,
-            state.particles.len(),
-        )?;
+        context::check_fits(&wgpu::Limits::default(), g.nx, g.ny, state.particles.len())?;
         let k = Kernels::new(&ctx.device);
         ctx.wait();
         if let Some(f) = ctx.fault() {
@@ -310,7 +305,10 @@ impl GpuBackend {
     /// (active region, liquid region) as the device holds them.
     pub fn regions(&self) -> (Region, Region) {
         let c = self.read_ctl();
-        (Self::region_at(&c, CTL_ACTIVE), Self::region_at(&c, CTL_LIQ))
+        (
+            Self::region_at(&c, CTL_ACTIVE),
+            Self::region_at(&c, CTL_LIQ),
+        )
     }
 
     fn comp(&self, c: usize) -> (&wgpu::Buffer, &wgpu::Buffer, &wgpu::Buffer) {

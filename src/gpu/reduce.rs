@@ -63,7 +63,15 @@ pub fn solve_pressure(
     q.u1 = b.partials;
     q.u2 = params.max_iterations as u32;
     let cg = be.cell_groups();
-    let warm = [&b.sys, &b.cg_x, &b.cg_r, &b.cg_s, &b.pressure, &b.part, &b.scal];
+    let warm = [
+        &b.sys,
+        &b.cg_x,
+        &b.cg_r,
+        &b.cg_s,
+        &b.pressure,
+        &b.part,
+        &b.scal,
+    ];
     let vecs = [&b.sys, &b.cg_x, &b.cg_r, &b.cg_s, &b.cg_t, &b.part, &b.scal];
     be.run(&mut enc, &be.k.cg_warm, q, &warm, cg);
     be.run(&mut enc, &be.k.cg_residual, q, &vecs, cg);
@@ -147,8 +155,7 @@ pub fn measure(be: &mut GpuBackend, mp: &MeasureParams) -> Measures {
     for j in wu.2..wu.3 {
         for i in wu.0..wu.1 {
             let f = 0.5
-                * (if i > 0 { fr(i - 1, j) } else { 0.0 }
-                    + if i < g.nx { fr(i, j) } else { 0.0 });
+                * (if i > 0 { fr(i - 1, j) } else { 0.0 } + if i < g.nx { fr(i, j) } else { 0.0 });
             let u = st.vel.u.at(i, j) as f64;
             ke += f * u * u;
         }
@@ -156,8 +163,7 @@ pub fn measure(be: &mut GpuBackend, mp: &MeasureParams) -> Measures {
     for j in wv.2..wv.3 {
         for i in wv.0..wv.1 {
             let f = 0.5
-                * (if j > 0 { fr(i, j - 1) } else { 0.0 }
-                    + if j < g.ny { fr(i, j) } else { 0.0 });
+                * (if j > 0 { fr(i, j - 1) } else { 0.0 } + if j < g.ny { fr(i, j) } else { 0.0 });
             let v = st.vel.v.at(i, j) as f64;
             ke += f * v * v;
         }
@@ -171,8 +177,8 @@ pub fn measure(be: &mut GpuBackend, mp: &MeasureParams) -> Measures {
         } else {
             transfer::grid_velocity(&st.vel, inv_dx, p.x[k], p.y[k])
         };
-        pe_p += 0.5 * (u as f64 * u as f64 + v as f64 * v as f64)
-            + pot(p.x[k] as f64, p.y[k] as f64);
+        pe_p +=
+            0.5 * (u as f64 * u as f64 + v as f64 * v as f64) + pot(p.x[k] as f64, p.y[k] as f64);
     }
     let (mean_s, max_s, _, mean_p, n_liq) =
         measure::liquid_stats(&g, &st.kinds, &st.vel, &st.pressure, &div_target, lr);
