@@ -209,3 +209,74 @@ fn stages_match_the_cpu_on_small_scenes() {
         cross_check(ctx, scene, cells, method);
     }
 }
+
+fn run_frames(
+    scene: &Scene,
+    method: Method,
+    frames: usize,
+    gpu: Option<GpuContext>,
+) -> Vec<wavetank::FrameMetrics> {
+    let mut cfg = SimConfig::from_scene(scene);
+    cfg.method = method;
+    cfg.threads = 2;
+    cfg.max_substeps = 4;
+    let st = wavetank::sim::initial_state(scene, method, cfg.seed);
+    let backend: Option<Box<dyn Backend>> = gpu.map(|ctx| {
+        Box::new(GpuBackend::with_context(ctx, &st).expect("gpu backend")) as Box<dyn Backend>
+    });
+    let mut sim = Simulation::from_state_on(scene, cfg, st, backend).expect("sim");
+    let mut out = vec![sim.measure_now()];
+    for _ in 0..frames {
+        out.push(sim.step_frame());
+        assert_eq!(sim.fault(), None);
+    }
+    out
+}
+
+/// Whole runs: 20 frames at 24 cells on both backends agree in volume and energy within
+/// 1 % of the initial value. The runs are chaotic, so agreement is checked on integrals:
+/// `block` with `sl` is bit-identical for 7 frames, then rounding-level differences grow
+/// after the splash (measured: 0.6 % volume, 1.8 % energy apart by frame 30).
+#[test]
+fn whole_runs_agree_with_the_cpu_in_volume_and_energy() {
+    for (name, method) in [
+        ("dam-break", Method::Flip),
+        ("tilted", Method::Apic),
+        ("hat", Method::Pic),
+        ("block", Method::Sl),
+    ] {
+        let Some(ctx) = context() else { return };
+        let scene = Scene::builtin(name).unwrap().with_cells_x(24).unwrap();
+        let c = run_frames(&scene, method, 20, None);
+        let g = run_frames(&scene, method, 20, Some(ctx));
+        let e = |f: &wavetank::FrameMetrics| f.m.kinetic_energy + f.m.potential_energy;
+        let (v0, e0) = (c[0].m.volume, e(&c[0]));
+        let mut worst_v = 0.0f64;
+        let mut worst_e = 0.0f64;
+        for (a, b) in c.iter().zip(&g) {
+            worst_v = worst_v.max((a.m.volume - b.m.volume).abs() / v0);
+            worst_e = worst_e.max((e(a) - e(b)).abs() / e0);
+        }
+        eprintln!(
+            "{name} {method}: max |volume gpu − cpu| {:.3} %, max |energy gpu − cpu| {:.3} % of the initial",
+            100.0 * worst_v,
+            100.0 * worst_e
+        );
+        assert!(worst_v < 0.01 && worst_e < 0.01, "{name} {method}");
+    }
+}
+
+/// Two GPU runs with the same seed give identical metrics (no float atomics, fixed
+/// reduction trees, a deterministic particle sort).
+#[test]
+fn gpu_runs_are_deterministic() {
+    let Some(ctx) = context() else { return };
+    let scene = Scene::builtin("dam-break").unwrap().with_cells_x(24).unwrap();
+    let a = run_frames(&scene, Method::Flip, 10, Some(ctx));
+    let Some(ctx) = context() else { return };
+    let b = run_frames(&scene, Method::Flip, 10, Some(ctx));
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(x.m, y.m, "frame {}", x.step);
+        assert_eq!(x.pressure_iterations, y.pressure_iterations);
+    }
+}
