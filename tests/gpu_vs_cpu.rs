@@ -204,6 +204,8 @@ fn stages_match_the_cpu_on_small_scenes() {
         ("hat", 32, Method::Apic),
         ("block", 32, Method::Pic),
         ("tilted", 32, Method::Sl),
+        ("dam-break", 64, Method::Apic),
+        ("tilted", 64, Method::Flip),
     ] {
         let Some(ctx) = context() else { return };
         cross_check(ctx, scene, cells, method);

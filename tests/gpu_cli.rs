@@ -1,0 +1,56 @@
+//! The GPU paths of the command line: `info`, a run on lavapipe, and the error for an
+//! adapter that is not there.
+
+use assert_cmd::Command;
+use predicates::prelude::*;
+
+fn lavapipe_present() -> bool {
+    let present = wavetank::gpu::GpuContext::new(&wavetank::gpu::AdapterChoice::Software).is_ok();
+    if !present {
+        if std::env::var("WAVETANK_REQUIRE_GPU").is_ok_and(|v| v == "1") {
+            panic!("WAVETANK_REQUIRE_GPU=1 but lavapipe is not available");
+        }
+        eprintln!("skipping: no lavapipe adapter (apt-get install mesa-vulkan-drivers)");
+    }
+    present
+}
+
+#[test]
+fn info_lists_the_grid_limits() {
+    Command::cargo_bin("wavetank")
+        .unwrap()
+        .arg("info")
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("largest square grid"));
+}
+
+#[test]
+fn run_on_lavapipe_writes_metrics() {
+    if !lavapipe_present() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    Command::cargo_bin("wavetank")
+        .unwrap()
+        .args(["run", "tilted", "--backend", "gpu", "--adapter", "lavapipe"])
+        .args(["--grid", "16", "--steps", "3", "--no-frames", "-q", "--out"])
+        .arg(dir.path())
+        .assert()
+        .success();
+    let summary = std::fs::read_to_string(dir.path().join("summary.json")).unwrap();
+    assert!(summary.contains("gpu ("), "{summary}");
+}
+
+#[test]
+fn a_missing_adapter_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    Command::cargo_bin("wavetank")
+        .unwrap()
+        .args(["run", "tilted", "--backend", "gpu", "--adapter", "no-such-card"])
+        .args(["--grid", "16", "--steps", "1", "--no-frames", "-q", "--out"])
+        .arg(dir.path())
+        .assert()
+        .code(1)
+        .stderr(predicate::str::contains("no 'no-such-card' GPU adapter found; adapters present:"));
+}
