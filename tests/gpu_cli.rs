@@ -47,10 +47,19 @@ fn a_missing_adapter_is_a_clear_error() {
     let dir = tempfile::tempdir().unwrap();
     Command::cargo_bin("wavetank")
         .unwrap()
-        .args(["run", "tilted", "--backend", "gpu", "--adapter", "no-such-card"])
+        .args([
+            "run",
+            "tilted",
+            "--backend",
+            "gpu",
+            "--adapter",
+            "no-such-card",
+        ])
         .args(["--grid", "16", "--steps", "1", "--no-frames", "-q", "--out"])
         .arg(dir.path())
         .assert()
         .code(1)
-        .stderr(predicate::str::contains("no 'no-such-card' GPU adapter found; adapters present:"));
+        .stderr(predicate::str::contains(
+            "no 'no-such-card' GPU adapter found; adapters present:",
+        ));
 }

@@ -273,7 +273,10 @@ fn whole_runs_agree_with_the_cpu_in_volume_and_energy() {
 #[test]
 fn gpu_runs_are_deterministic() {
     let Some(ctx) = context() else { return };
-    let scene = Scene::builtin("dam-break").unwrap().with_cells_x(24).unwrap();
+    let scene = Scene::builtin("dam-break")
+        .unwrap()
+        .with_cells_x(24)
+        .unwrap();
     let a = run_frames(&scene, Method::Flip, 10, Some(ctx));
     let Some(ctx) = context() else { return };
     let b = run_frames(&scene, Method::Flip, 10, Some(ctx));

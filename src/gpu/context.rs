@@ -140,7 +140,7 @@ fn summary(a: &wgpu::Adapter) -> AdapterSummary {
             .to_string(),
         software: is_software(&info),
         timestamps: a.features().contains(wgpu::Features::TIMESTAMP_QUERY),
-        adapter_max_binding: lim.max_storage_buffer_binding_size as u64,
+        adapter_max_binding: lim.max_storage_buffer_binding_size,
         adapter_max_workgroups: lim.max_compute_workgroups_per_dimension,
     }
 }
@@ -172,7 +172,7 @@ pub fn grid_binding_bytes(nx: usize, ny: usize) -> u64 {
 
 /// Largest square grid whose buffers and dispatches fit `limits`.
 pub fn largest_square(limits: &wgpu::Limits) -> usize {
-    let bind = limits.max_storage_buffer_binding_size as u64;
+    let bind = limits.max_storage_buffer_binding_size;
     let wg = limits.max_compute_workgroups_per_dimension as u64 * GRID_WG as u64;
     // (n+1)·n·4 ≤ bind  ⇒ n ≈ sqrt(bind/4)
     let mut n = ((bind / 4) as f64).sqrt() as u64;
@@ -189,7 +189,7 @@ pub fn check_fits(
     ny: usize,
     particles: usize,
 ) -> Result<(), GpuError> {
-    let bind = limits.max_storage_buffer_binding_size as u64;
+    let bind = limits.max_storage_buffer_binding_size;
     let largest = largest_square(limits);
     let need = grid_binding_bytes(nx, ny);
     if need > bind {

@@ -136,15 +136,9 @@ impl GpuBackend {
         groups256(self.grid.cells())
     }
 
-    /// Records one dispatch of `k` with `p` and the family's storage buffers `bufs`.
-    fn run(
-        &self,
-        enc: &mut wgpu::CommandEncoder,
-        k: &Kernel,
-        p: Params,
-        bufs: &[&wgpu::Buffer],
-        groups: (u32, u32),
-    ) {
+    /// A bind group for `k` with params `p` and the family's storage buffers `bufs`
+    /// (usable by every kernel of the same family).
+    fn bind(&self, k: &Kernel, p: Params, bufs: &[&wgpu::Buffer]) -> Option<wgpu::BindGroup> {
         if bufs.len() != k.storage {
             self.ctx.set_fault(format!(
                 "internal: {} bound with {} buffers, layout has {}",
@@ -152,7 +146,7 @@ impl GpuBackend {
                 bufs.len(),
                 k.storage
             ));
-            return;
+            return None;
         }
         let dev = &self.ctx.device;
         let ub = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
@@ -176,18 +170,43 @@ impl GpuBackend {
                 resource: b.as_entire_binding(),
             });
         }
-        let bg = dev.create_bind_group(&wgpu::BindGroupDescriptor {
+        Some(dev.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some(&k.label),
             layout: &k.layout,
             entries: &entries,
-        });
+        }))
+    }
+
+    /// Records `items` (kernel, bind group, workgroups) as one compute pass; wgpu orders
+    /// the dispatches and inserts the barriers between them.
+    fn record(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
+        items: &[(&Kernel, &wgpu::BindGroup, (u32, u32))],
+    ) {
         let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: Some(&k.label),
+            label: None,
             timestamp_writes: None,
         });
-        pass.set_pipeline(&k.pipeline);
-        pass.set_bind_group(0, &bg, &[]);
-        pass.dispatch_workgroups(groups.0, groups.1, 1);
+        for (k, bg, g) in items {
+            pass.set_pipeline(&k.pipeline);
+            pass.set_bind_group(0, *bg, &[]);
+            pass.dispatch_workgroups(g.0, g.1, 1);
+        }
+    }
+
+    /// Records one dispatch of `k` with `p` and the family's storage buffers `bufs`.
+    fn run(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
+        k: &Kernel,
+        p: Params,
+        bufs: &[&wgpu::Buffer],
+        groups: (u32, u32),
+    ) {
+        if let Some(bg) = self.bind(k, p, bufs) {
+            self.record(enc, &[(k, &bg, groups)]);
+        }
     }
 
     fn encoder(&self) -> wgpu::CommandEncoder {
@@ -520,14 +539,18 @@ impl Backend for GpuBackend {
         );
         std::mem::swap(&mut self.b.d0, &mut self.b.d1);
         let sweeps = (a.i1 - a.i0) + (a.j1 - a.j0);
-        for _ in 0..sweeps {
-            self.run(
-                &mut enc,
-                &self.k.rd_sweep,
-                r,
-                &[&self.b.phi, &self.b.d0, &self.b.d1, &self.b.flags],
-                gg,
-            );
+        let b = &self.b;
+        let (Some(fwd), Some(back)) = (
+            self.bind(&self.k.rd_sweep, r, &[&b.phi, &b.d0, &b.d1, &b.flags]),
+            self.bind(&self.k.rd_sweep, r, &[&b.phi, &b.d1, &b.d0, &b.flags]),
+        ) else {
+            return;
+        };
+        let items: Vec<_> = (0..sweeps)
+            .map(|s| (&self.k.rd_sweep, if s % 2 == 0 { &fwd } else { &back }, gg))
+            .collect();
+        self.record(&mut enc, &items);
+        if sweeps % 2 == 1 {
             std::mem::swap(&mut self.b.d0, &mut self.b.d1);
         }
         self.run(
@@ -621,9 +644,9 @@ impl Backend for GpuBackend {
         }
         let mut enc = self.encoder();
         let mut p = self.params();
-        for c in 0..2 {
+        for (c, a) in accel.iter().enumerate() {
             p.mode = c as u32;
-            p.f0 = accel[c] * dt;
+            p.f0 = a * dt;
             let (f, m, base) = self.comp(c);
             let spare = if c == 0 { &self.b.u_tmp } else { &self.b.v_tmp };
             self.run(
@@ -675,20 +698,32 @@ impl Backend for GpuBackend {
         let mut p = self.params();
         for c in 0..2 {
             p.mode = c as u32;
-            for _ in 0..layers {
+            let gg = self.grid_groups();
+            {
                 let b = &self.b;
-                let (src, vsrc, dst, vdst) = if c == 0 {
+                let (f, m, t, tm) = if c == 0 {
                     (&b.u, &b.valid_u, &b.u_tmp, &b.valid_u_tmp)
                 } else {
                     (&b.v, &b.valid_v, &b.v_tmp, &b.valid_v_tmp)
                 };
-                self.run(
-                    &mut enc,
-                    &self.k.extrap_layer,
-                    p,
-                    &[dst, vdst, src, vsrc],
-                    self.grid_groups(),
-                );
+                let (Some(fwd), Some(back)) = (
+                    self.bind(&self.k.extrap_layer, p, &[t, tm, f, m]),
+                    self.bind(&self.k.extrap_layer, p, &[f, m, t, tm]),
+                ) else {
+                    return;
+                };
+                let items: Vec<_> = (0..layers)
+                    .map(|l| {
+                        (
+                            &self.k.extrap_layer,
+                            if l % 2 == 0 { &fwd } else { &back },
+                            gg,
+                        )
+                    })
+                    .collect();
+                self.record(&mut enc, &items);
+            }
+            if layers % 2 == 1 {
                 self.swap_vel_tmp(c);
                 self.swap_valid_tmp(c);
             }
@@ -703,7 +738,7 @@ impl Backend for GpuBackend {
                 &self.k.zero_unknown,
                 p,
                 &[f, m, spare_f, spare_m],
-                self.grid_groups(),
+                gg,
             );
         }
         self.submit(enc);

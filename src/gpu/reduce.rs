@@ -79,16 +79,23 @@ pub fn solve_pressure(
     be.run(&mut enc, &be.k.cg_first_dir, q, &vecs, cg);
     be.submit(enc);
     let mut scal = be.read_f32(&b.scal, 16);
+    let Some(bg) = be.bind(&be.k.cg_matvec, q, &vecs) else {
+        return SolveStats::default();
+    };
+    let one = [
+        (&be.k.cg_matvec, &bg, cg),
+        (&be.k.cg_finish_alpha, &bg, (1, 1)),
+        (&be.k.cg_update, &bg, cg),
+        (&be.k.cg_finish_beta, &bg, (1, 1)),
+        (&be.k.cg_update_dir, &bg, cg),
+    ];
+    let batch: Vec<_> = (0..super::CG_BATCH)
+        .flat_map(|_| one.iter().copied())
+        .collect();
     let mut done = 0usize;
     while scal[S_STATE] == 0.0 && done < params.max_iterations && !be.faulted() {
         let mut enc = be.encoder();
-        for _ in 0..super::CG_BATCH {
-            be.run(&mut enc, &be.k.cg_matvec, q, &vecs, cg);
-            be.run(&mut enc, &be.k.cg_finish_alpha, q, &vecs, (1, 1));
-            be.run(&mut enc, &be.k.cg_update, q, &vecs, cg);
-            be.run(&mut enc, &be.k.cg_finish_beta, q, &vecs, (1, 1));
-            be.run(&mut enc, &be.k.cg_update_dir, q, &vecs, cg);
-        }
+        be.record(&mut enc, &batch);
         be.submit(enc);
         done += super::CG_BATCH;
         scal = be.read_f32(&b.scal, 16);
