@@ -194,6 +194,95 @@ fn cross_check(ctx: GpuContext, scene_name: &str, cells: usize, method: Method) 
     stage!("advect_particles", 1e-3, |b| b.advect_particles(dt));
     let (ms, mg) = (cpu.max_speed(), gpu.max_speed());
     chk.field("max_speed", "value", &[ms], &[mg], 1e-3, 1e-3);
+    stage!("build_level_set", tol, |b| b.build_level_set(band));
+    stage!("classify_cells", tol, |b| b.classify_cells());
+    let mp = wavetank::backend::MeasureParams {
+        rho: scene.physics.density,
+        gravity: scene.physics.gravity,
+        particle_mass: 1e-3,
+    };
+    let (mc, mg) = (cpu.measure(&mp), gpu.measure(&mp));
+    let mh = gpu.measure_on_host(&mp);
+    let pairs = [
+        ("volume", mc.volume, mg.volume, mh.volume),
+        (
+            "kinetic_energy",
+            mc.kinetic_energy,
+            mg.kinetic_energy,
+            mh.kinetic_energy,
+        ),
+        (
+            "potential_energy",
+            mc.potential_energy,
+            mg.potential_energy,
+            mh.potential_energy,
+        ),
+        (
+            "particle_energy",
+            mc.particle_energy,
+            mg.particle_energy,
+            mh.particle_energy,
+        ),
+        (
+            "mean_pressure",
+            mc.mean_pressure,
+            mg.mean_pressure,
+            mh.mean_pressure,
+        ),
+        ("mean_speed", mc.mean_speed, mg.mean_speed, mh.mean_speed),
+        ("max_speed", mc.max_speed, mg.max_speed, mh.max_speed),
+        (
+            "max_divergence",
+            mc.max_divergence,
+            mg.max_divergence,
+            mh.max_divergence,
+        ),
+        ("front_x", mc.front_x, mg.front_x, mh.front_x),
+        (
+            "surface_left",
+            mc.surface_left,
+            mg.surface_left,
+            mh.surface_left,
+        ),
+        (
+            "surface_right",
+            mc.surface_right,
+            mg.surface_right,
+            mh.surface_right,
+        ),
+    ];
+    for (name, c, g, h) in pairs {
+        // the divergence after projection is a residual-level quantity: compare in 1/s
+        let scale = match name {
+            "max_divergence" => 1.0,
+            "mean_pressure" => c.abs().max(chk.p_floor as f64),
+            _ => c.abs().max(1e-6),
+        };
+        chk.rows.push((
+            format!("measure (device): {name}"),
+            (g - c).abs() as f32,
+            ((g - c).abs() / scale) as f32,
+            if name == "max_divergence" { 1e-2 } else { 1e-4 },
+        ));
+        chk.rows.push((
+            format!("measure (host): {name}"),
+            (h - c).abs() as f32,
+            ((h - c).abs() / scale) as f32,
+            if name == "max_divergence" { 1e-2 } else { 1e-4 },
+        ));
+    }
+    for (name, c, g) in [
+        ("liquid_cells", mc.liquid_cells, mg.liquid_cells),
+        (
+            "max_particles_per_cell",
+            mc.max_particles_per_cell,
+            mg.max_particles_per_cell,
+        ),
+    ] {
+        let d = (c as f32 - g as f32).abs();
+        chk.rows
+            .push((format!("measure (device): {name}"), d, d, 0.5));
+    }
     chk.finish(&format!("{scene_name} {cells} {method}"));
 }
 

@@ -60,7 +60,7 @@ pub fn execute(_a: InfoArgs) -> Result<ExitCode, CmdError> {
     };
     println!("{auto}");
     println!(
-        "GPU backend: every stage on the device; the frame's measures (volume, energies, probes) are reduced on the host from one download per frame"
+        "GPU backend: every stage of a step and the frame's measures run on the device (no host fallback)"
     );
     Ok(ExitCode::SUCCESS)
 }

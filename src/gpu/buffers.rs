@@ -66,6 +66,8 @@ pub struct Buffers {
     pub aff_tmp: wgpu::Buffer,
     pub pcell: wgpu::Buffer,
     pub order: wgpu::Buffer,
+    /// The measures' outputs (4 vec4) and partials.
+    pub meas: wgpu::Buffer,
     /// Partial-sum slots of the 256-wide reductions.
     pub partials: u32,
 }
@@ -206,6 +208,15 @@ impl Buffers {
             aff_tmp: zeroed(device, "aff_tmp", aff.len() * f),
             pcell: zeroed(device, "pcell", np * f),
             order: zeroed(device, "order", np * f),
+            meas: {
+                let cells = ((g.nx + 1).div_ceil(8) * (g.ny + 1).div_ceil(8)) as u32;
+                let (px, py) = groups256(np);
+                zeroed(
+                    device,
+                    "measures",
+                    (4 + 2 * cells.max(px * py) as usize) * 16,
+                )
+            },
             partials,
         }
     }

@@ -82,6 +82,16 @@ pub const FAMILIES: &[(&str, &str, Spec)] = &[
         &[true, true, true, true, true, false, false],
     ),
     (
+        "measure",
+        include_str!("../../shaders/measure.wgsl"),
+        &[true, true, true, true, true, true, false],
+    ),
+    (
+        "measure_p",
+        include_str!("../../shaders/measure_p.wgsl"),
+        &[true, true, true, true, false],
+    ),
+    (
         "cg",
         include_str!("../../shaders/cg.wgsl"),
         &[true, false, false, false, false, false, false],
@@ -288,4 +298,8 @@ kernels! {
     cg_update_dir: "cg"::"update_dir",
     cg_write_p: "cg"::"write_p",
     cg_pres_region: "cg"::"pres_region",
+    m_cells: "measure"::"cells",
+    m_finish: "measure"::"finish",
+    mp_particles: "measure_p"::"particles",
+    mp_finish: "measure_p"::"finish",
 }

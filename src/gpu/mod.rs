@@ -13,8 +13,7 @@
 //! * Each stage is one command encoder and one submit, then a wait, so the wall-clock
 //!   stage timings of [`crate::sim::Simulation`] are the device's. Readbacks: the active
 //!   region after binning (16 bytes, to size the redistancing), the CG scalars per batch,
-//!   `max_speed` (4 bytes) per frame, and what `measure` reduces on the host (see
-//!   [`reduce`]).
+//!   `max_speed` (4 bytes) and the measures (64 bytes) per frame (see [`reduce`]).
 //!
 //! Faults (validation errors, a lost device, a failed map) are recorded and reported by
 //! [`Backend::fault`]; after one, stages do nothing and the run ends with the message.
@@ -98,6 +97,12 @@ impl GpuBackend {
             return Err(GpuError::Fault(format!("uploading the state: {f}")));
         }
         Ok(be)
+    }
+
+    /// The frame's measures computed on the host with the CPU's f64 formulas over a
+    /// download (the reference for the device reduction).
+    pub fn measure_on_host(&self, mp: &MeasureParams) -> Measures {
+        reduce::measure_on_host(self, mp)
     }
 
     /// The adapter in use.
@@ -362,7 +367,7 @@ fn kernels_wg() -> u32 {
 impl Backend for GpuBackend {
     fn name(&self) -> String {
         format!(
-            "gpu ({}, {}{}; measure reduced on the host)",
+            "gpu ({}, {}{})",
             self.ctx.adapter.name,
             self.ctx.adapter.backend,
             if self.ctx.adapter.software {

@@ -117,9 +117,61 @@ pub fn solve_pressure(
     }
 }
 
-/// The frame's measures: the CPU's formulas over a download of the device state, plus the
-/// device's post-projection divergence maximum.
+/// The frame's measures, reduced on the device (`shaders/measure.wgsl`,
+/// `shaders/measure_p.wgsl`): one 64-byte readback.
 pub fn measure(be: &mut GpuBackend, mp: &MeasureParams) -> Measures {
+    if be.faulted() {
+        return Measures::default();
+    }
+    let g = be.grid;
+    let (w, h) = (g.width() as f64, g.height() as f64);
+    let gv = mp.gravity;
+    let mut p = be.params();
+    p.f0 = gv[0] as f32;
+    p.f1 = gv[1] as f32;
+    p.f2 = if gv[0] > 0.0 { w as f32 } else { 0.0 };
+    p.f3 = if gv[1] > 0.0 { h as f32 } else { 0.0 };
+    let gg = be.grid_groups();
+    p.u1 = gg.0 * gg.1;
+    let mut enc = be.encoder();
+    let b = &be.b;
+    let mb = [&b.phi, &b.u, &b.v, &b.kinds, &b.pressure, &b.start, &b.meas];
+    be.run(&mut enc, &be.k.m_cells, p, &mb, gg);
+    be.run(&mut enc, &be.k.m_finish, p, &mb, (1, 1));
+    let pg = super::buffers::groups256(be.np);
+    let mut q = p;
+    q.u0 = be.has_vel as u32;
+    q.u1 = pg.0 * pg.1;
+    let pb = [&b.pos, &b.vel, &b.u, &b.v, &b.meas];
+    be.run(&mut enc, &be.k.mp_particles, q, &pb, pg);
+    be.run(&mut enc, &be.k.mp_finish, q, &pb, (1, 1));
+    be.submit(enc);
+    let o = be.read_f32(&b.meas, 16);
+    let ctl = be.read_ctl();
+    let projected_divergence = f32::from_bits(ctl[CTL_MAXBITS + 1]) as f64;
+    let cell_area = (g.dx as f64).powi(2);
+    let n_liq = o[6] as usize;
+    let nn = n_liq.max(1) as f64;
+    Measures {
+        volume: o[0] as f64 * cell_area,
+        kinetic_energy: 0.5 * mp.rho * o[2] as f64 * cell_area,
+        potential_energy: mp.rho * o[1] as f64 * cell_area,
+        particle_energy: mp.particle_mass * o[12] as f64,
+        mean_pressure: o[5] as f64 / nn,
+        mean_speed: o[3] as f64 / nn,
+        max_speed: o[4] as f64,
+        max_divergence: projected_divergence,
+        front_x: o[8] as f64,
+        surface_left: o[9] as f64,
+        surface_right: o[10] as f64,
+        max_particles_per_cell: o[7] as usize,
+        liquid_cells: n_liq,
+    }
+}
+
+/// The frame's measures with the CPU's formulas (f64 sums) over a download of the device
+/// state: the reference the device reduction is tested against.
+pub fn measure_on_host(be: &GpuBackend, mp: &MeasureParams) -> Measures {
     let st = be.download();
     let g = st.grid;
     let ctl = be.read_ctl();
