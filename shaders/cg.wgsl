@@ -241,3 +241,63 @@ fn pres_region() {
         atomicStore(&CTL[CTL_PRES + q], atomicLoad(&CTL[CTL_LIQ + q]));
     }
 }
+
+// MGPCG: after the V-cycle has written z = M⁻¹r into T: partials (r·z, max|r|).
+@compute @workgroup_size(256)
+fn dot_rz(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>,
+          @builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    if (SCAL[6] != 0.0) { return; }
+    let k = cell_id(gid, nwg);
+    var v = vec4<f32>(0.0);
+    if (k < P.nx * P.ny) {
+        let r = R[k];
+        v = vec4<f32>(r * T[k], abs(r), 0.0, 0.0);
+    }
+    red[lid.x] = v;
+    reduce_to_part(lid.x, group_id(wid, nwg));
+}
+
+// MGPCG, initial: ρ = r·z from the dot_rz partials, S = z.
+@compute @workgroup_size(256)
+fn finish_rz0(@builtin(local_invocation_id) lid: vec3<u32>) {
+    if (SCAL[6] != 0.0) { return; }
+    reduce_parts(lid.x);
+    if (lid.x == 0u) { SCAL[0] = red[0].x; }
+}
+
+@compute @workgroup_size(256)
+fn first_dir_z(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    if (SCAL[6] != 0.0) { return; }
+    let k = cell_id(gid, nwg);
+    if (k >= P.nx * P.ny) { return; }
+    S[k] = T[k];
+}
+
+// MGPCG: S = z + βS (z in T).
+@compute @workgroup_size(256)
+fn update_dir_z(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    if (SCAL[6] != 0.0) { return; }
+    let k = cell_id(gid, nwg);
+    if (k >= P.nx * P.ny) { return; }
+    S[k] = T[k] + SCAL[3] * S[k];
+}
+
+// Plain Jacobi sweep (`--pressure jacobi:N`): S = X + (b − A X)/diag.
+@compute @workgroup_size(256)
+fn jacobi(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let k = cell_id(gid, nwg);
+    if (k >= P.nx * P.ny) { return; }
+    let sy = SYS[k];
+    if (sy.x > 0.0) {
+        S[k] = X[k] + (sy.w - apply_a_x(k)) / sy.x;
+    } else {
+        S[k] = 0.0;
+    }
+}
+
+@compute @workgroup_size(256)
+fn copy_sx(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let k = cell_id(gid, nwg);
+    if (k >= P.nx * P.ny) { return; }
+    X[k] = S[k];
+}

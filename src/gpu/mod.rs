@@ -38,8 +38,50 @@ use wgpu::util::DeviceExt;
 /// CG iterations encoded per submit before the host looks at the convergence flag.
 pub const CG_BATCH: usize = 32;
 
+/// The pressure solver of the GPU backend.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GpuSolver {
+    /// CG preconditioned by one multigrid V-cycle (McAdams et al. 2010); the default.
+    Mgpcg,
+    /// CG preconditioned by the diagonal (Jacobi).
+    Jpcg,
+    /// `N` plain Jacobi sweeps from the warm start (approximate, fast per step).
+    Jacobi(usize),
+}
+
+impl std::str::FromStr for GpuSolver {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "mgpcg" => Ok(GpuSolver::Mgpcg),
+            "jpcg" => Ok(GpuSolver::Jpcg),
+            _ => match s.strip_prefix("jacobi:").map(str::parse::<usize>) {
+                Some(Ok(n)) if n > 0 => Ok(GpuSolver::Jacobi(n)),
+                _ => Err(format!(
+                    "unknown GPU pressure solver '{s}' (expected mgpcg, jpcg or jacobi:N with N >= 1)"
+                )),
+            },
+        }
+    }
+}
+
+/// One multigrid level's buffers (level 0 aliases the solver's own).
+pub(crate) struct MgLevel {
+    nx: usize,
+    ny: usize,
+    kind: wgpu::Buffer,
+    sys: wgpu::Buffer,
+    b: wgpu::Buffer,
+    x: wgpu::Buffer,
+    xt: wgpu::Buffer,
+}
+
 /// The GPU backend.
 pub struct GpuBackend {
+    solver: GpuSolver,
+    mg: Vec<MgLevel>,
+    /// Spare read-write buffers for unused binding slots.
+    spare: [wgpu::Buffer; 3],
     ctx: GpuContext,
     k: Kernels,
     b: Buffers,
@@ -77,7 +119,15 @@ impl GpuBackend {
             return Err(GpuError::Fault(format!("creating the pipelines: {f}")));
         }
         let b = Buffers::new(&ctx.device, state, &[]);
+        let spare = [
+            buffers::zeroed(&ctx.device, "spare0", 16),
+            buffers::zeroed(&ctx.device, "spare1", 16),
+            buffers::zeroed(&ctx.device, "spare2", 16),
+        ];
         let mut be = GpuBackend {
+            solver: GpuSolver::Mgpcg,
+            mg: vec![],
+            spare,
             ctx,
             k,
             b,
@@ -103,6 +153,50 @@ impl GpuBackend {
     /// download (the reference for the device reduction).
     pub fn measure_on_host(&self, mp: &MeasureParams) -> Measures {
         reduce::measure_on_host(self, mp)
+    }
+
+    /// Selects the pressure solver (default [`GpuSolver::Mgpcg`]).
+    pub fn set_solver(&mut self, s: GpuSolver) {
+        self.solver = s;
+    }
+
+    /// The pressure solver in use.
+    pub fn solver(&self) -> GpuSolver {
+        self.solver
+    }
+
+    fn build_levels(&mut self) {
+        let g = self.grid;
+        let dev = &self.ctx.device;
+        let b = &self.b;
+        let mut levels = vec![MgLevel {
+            nx: g.nx,
+            ny: g.ny,
+            kind: b.kinds.clone(),
+            sys: b.sys.clone(),
+            b: b.cg_r.clone(),
+            x: b.cg_t.clone(),
+            xt: buffers::zeroed(dev, "mg_xt0", g.cells() * 4),
+        }];
+        // coarsen while both axes have more than 4 cells
+        while levels.len() < 16 {
+            let l = levels.last().expect("level 0");
+            if l.nx <= 4 || l.ny <= 4 {
+                break;
+            }
+            let (nx, ny) = (l.nx.div_ceil(2), l.ny.div_ceil(2));
+            let n = nx * ny;
+            levels.push(MgLevel {
+                nx,
+                ny,
+                kind: buffers::zeroed(dev, "mg_kind", n * 4),
+                sys: buffers::zeroed(dev, "mg_sys", n * 16),
+                b: buffers::zeroed(dev, "mg_b", n * 4),
+                x: buffers::zeroed(dev, "mg_x", n * 4),
+                xt: buffers::zeroed(dev, "mg_xt", n * 4),
+            });
+        }
+        self.mg = levels;
     }
 
     /// The adapter in use.
@@ -367,13 +461,18 @@ fn kernels_wg() -> u32 {
 impl Backend for GpuBackend {
     fn name(&self) -> String {
         format!(
-            "gpu ({}, {}{})",
+            "gpu ({}, {}{}, pressure {})",
             self.ctx.adapter.name,
             self.ctx.adapter.backend,
             if self.ctx.adapter.software {
                 ", software"
             } else {
                 ""
+            },
+            match self.solver {
+                GpuSolver::Mgpcg => "mgpcg".to_string(),
+                GpuSolver::Jpcg => "jpcg".to_string(),
+                GpuSolver::Jacobi(n) => format!("jacobi:{n}"),
             }
         )
     }
@@ -402,6 +501,7 @@ impl Backend for GpuBackend {
             vec![]
         };
         self.b = Buffers::new(&self.ctx.device, state, &solid_phi);
+        self.build_levels();
         self.active = Region::full(&g);
         self.old_saved = false;
     }

@@ -8,7 +8,8 @@
 //! (`cpu/measure.rs`) — one readback per frame, reported in the backend's name.
 
 use super::buffers::CTL_MAXBITS;
-use super::GpuBackend;
+use super::kernels::{Kernel, Params};
+use super::{GpuBackend, GpuSolver, MgLevel};
 use crate::backend::{Backend, MeasureParams, Measures};
 use crate::cpu::measure;
 use crate::cpu::pressure::{PressureParams, SolveStats};
@@ -23,7 +24,173 @@ const S_RNORM: usize = 5;
 const S_UNKNOWNS: usize = 8;
 const S_ZERO: usize = 9;
 
-/// Assembles the ghost-fluid system and solves it by Jacobi-preconditioned CG on the device.
+/// Damping of the multigrid's Jacobi smoother.
+pub const MG_OMEGA: f32 = 2.0 / 3.0;
+/// Smoothing sweeps before and after the coarse correction.
+pub const MG_SWEEPS: usize = 2;
+/// Jacobi sweeps on the coarsest level (at most 4 cells along one axis).
+pub const MG_COARSE_SWEEPS: usize = 16;
+/// MGPCG iterations per submit (a V-cycle is many dispatches).
+pub const MG_BATCH: usize = 8;
+
+type Item<'a> = (&'a Kernel, &'a wgpu::BindGroup, (u32, u32));
+
+/// Bind groups of one V-cycle, in order, plus the per-solve coarsening.
+struct VCycle {
+    setup: Vec<(usize, wgpu::BindGroup, (u32, u32))>,
+    cycle: Vec<(usize, wgpu::BindGroup, (u32, u32))>,
+}
+
+/// Kernel codes of the V-cycle lists.
+const K_COARSEN: usize = 0;
+const K_OPERATOR: usize = 1;
+const K_FIRST: usize = 2;
+const K_SWEEP: usize = 3;
+const K_RESTRICT: usize = 4;
+const K_PROLONG: usize = 5;
+
+fn mg_kernel(be: &GpuBackend, code: usize) -> &Kernel {
+    match code {
+        K_COARSEN => &be.k.mg_coarsen,
+        K_OPERATOR => &be.k.mg_operator,
+        K_FIRST => &be.k.mg_smooth_zero,
+        K_SWEEP => &be.k.mg_smooth,
+        K_RESTRICT => &be.k.mg_restrict,
+        _ => &be.k.mg_prolong,
+    }
+}
+
+fn groups8(nx: usize, ny: usize) -> (u32, u32) {
+    ((nx as u32).div_ceil(8), (ny as u32).div_ceil(8))
+}
+
+/// The V-cycle z = M⁻¹ r with r in `cg_r` and z written to `cg_t` (shaders/mg.wgsl).
+fn vcycle(be: &GpuBackend) -> Option<VCycle> {
+    let lv = &be.mg;
+    let [d0, d1, d2] = &be.spare;
+    let mut p = be.params();
+    p.f0 = MG_OMEGA;
+    let mut setup = vec![];
+    let mut cycle = vec![];
+    let bind =
+        |code: usize, p: Params, bufs: [&wgpu::Buffer; 7]| be.bind(mg_kernel(be, code), p, &bufs);
+    let dims = |p: &mut Params, l: &MgLevel| {
+        p.nx = l.nx as u32;
+        p.ny = l.ny as u32;
+    };
+    for w in lv.windows(2) {
+        let (f, c) = (&w[0], &w[1]);
+        let mut q = p;
+        dims(&mut q, c);
+        q.u0 = f.nx as u32;
+        q.u1 = f.ny as u32;
+        let g = groups8(c.nx, c.ny);
+        setup.push((
+            K_COARSEN,
+            bind(K_COARSEN, q, [&f.sys, &f.b, &f.x, d0, &f.kind, &c.kind, d1])?,
+            g,
+        ));
+        setup.push((
+            K_OPERATOR,
+            bind(
+                K_OPERATOR,
+                q,
+                [&f.sys, &f.b, &f.x, d0, &f.kind, &c.kind, &c.sys],
+            )?,
+            g,
+        ));
+    }
+    let last = lv.len() - 1;
+    // down: smooth, restrict
+    for l in 0..last {
+        let (f, c) = (&lv[l], &lv[l + 1]);
+        let mut q = p;
+        dims(&mut q, f);
+        let g = groups8(f.nx, f.ny);
+        cycle.push((
+            K_FIRST,
+            bind(K_FIRST, q, [&f.sys, &f.b, &f.b, &f.xt, &f.kind, d1, d2])?,
+            g,
+        ));
+        cycle.push((
+            K_SWEEP,
+            bind(K_SWEEP, q, [&f.sys, &f.b, &f.xt, &f.x, &f.kind, d1, d2])?,
+            g,
+        ));
+        let mut r = p;
+        dims(&mut r, c);
+        r.u0 = f.nx as u32;
+        r.u1 = f.ny as u32;
+        cycle.push((
+            K_RESTRICT,
+            bind(K_RESTRICT, r, [&f.sys, &f.b, &f.x, &c.b, &f.kind, d1, d2])?,
+            groups8(c.nx, c.ny),
+        ));
+    }
+    // coarsest: Jacobi sweeps from zero, ending in x
+    {
+        let c = &lv[last];
+        let mut q = p;
+        dims(&mut q, c);
+        let g = groups8(c.nx, c.ny);
+        cycle.push((
+            K_FIRST,
+            bind(K_FIRST, q, [&c.sys, &c.b, &c.b, &c.xt, &c.kind, d1, d2])?,
+            g,
+        ));
+        let to_x = bind(K_SWEEP, q, [&c.sys, &c.b, &c.xt, &c.x, &c.kind, d1, d2])?;
+        let to_xt = bind(K_SWEEP, q, [&c.sys, &c.b, &c.x, &c.xt, &c.kind, d1, d2])?;
+        let n = if last == 0 {
+            MG_SWEEPS
+        } else {
+            MG_COARSE_SWEEPS
+        };
+        // n − 1 further sweeps, odd count so the last lands in x
+        let extra = if n % 2 == 0 { n - 1 } else { n };
+        for s in 0..extra {
+            let bg = if s % 2 == 0 { &to_x } else { &to_xt };
+            cycle.push((K_SWEEP, bg.clone(), g));
+        }
+    }
+    // up: prolong-add, smooth
+    for l in (0..last).rev() {
+        let (f, c) = (&lv[l], &lv[l + 1]);
+        let mut q = p;
+        dims(&mut q, f);
+        q.u0 = c.nx as u32;
+        let g = groups8(f.nx, f.ny);
+        cycle.push((
+            K_PROLONG,
+            bind(K_PROLONG, q, [&f.sys, &f.b, &c.x, &f.x, &f.kind, d1, d2])?,
+            g,
+        ));
+        let mut q = p;
+        dims(&mut q, f);
+        cycle.push((
+            K_SWEEP,
+            bind(K_SWEEP, q, [&f.sys, &f.b, &f.x, &f.xt, &f.kind, d1, d2])?,
+            g,
+        ));
+        cycle.push((
+            K_SWEEP,
+            bind(K_SWEEP, q, [&f.sys, &f.b, &f.xt, &f.x, &f.kind, d1, d2])?,
+            g,
+        ));
+    }
+    Some(VCycle { setup, cycle })
+}
+
+fn items<'a>(
+    be: &'a GpuBackend,
+    list: &'a [(usize, wgpu::BindGroup, (u32, u32))],
+) -> Vec<Item<'a>> {
+    list.iter()
+        .map(|(c, bg, g)| (mg_kernel(be, *c), bg, *g))
+        .collect()
+}
+
+/// Assembles the ghost-fluid system and solves it on the device with the backend's
+/// [`GpuSolver`]: MGPCG, Jacobi-PCG, or N plain Jacobi sweeps.
 pub fn solve_pressure(
     be: &mut GpuBackend,
     dt: f32,
@@ -74,46 +241,125 @@ pub fn solve_pressure(
     ];
     let vecs = [&b.sys, &b.cg_x, &b.cg_r, &b.cg_s, &b.cg_t, &b.part, &b.scal];
     be.run(&mut enc, &be.k.cg_warm, q, &warm, cg);
-    be.run(&mut enc, &be.k.cg_residual, q, &vecs, cg);
-    be.run(&mut enc, &be.k.cg_finish0, q, &vecs, (1, 1));
-    be.run(&mut enc, &be.k.cg_first_dir, q, &vecs, cg);
-    be.submit(enc);
-    let mut scal = be.read_f32(&b.scal, 16);
     let Some(bg) = be.bind(&be.k.cg_matvec, q, &vecs) else {
         return SolveStats::default();
     };
-    let one = [
-        (&be.k.cg_matvec, &bg, cg),
-        (&be.k.cg_finish_alpha, &bg, (1, 1)),
-        (&be.k.cg_update, &bg, cg),
-        (&be.k.cg_finish_beta, &bg, (1, 1)),
-        (&be.k.cg_update_dir, &bg, cg),
-    ];
-    let batch: Vec<_> = (0..super::CG_BATCH)
-        .flat_map(|_| one.iter().copied())
-        .collect();
-    let mut done = 0usize;
-    while scal[S_STATE] == 0.0 && done < params.max_iterations && !be.faulted() {
-        let mut enc = be.encoder();
-        be.record(&mut enc, &batch);
-        be.submit(enc);
-        done += super::CG_BATCH;
-        scal = be.read_f32(&b.scal, 16);
+    let k = &be.k;
+    let solver = be.solver;
+    let mut sweeps_done = 0usize;
+    match solver {
+        GpuSolver::Jacobi(n) => {
+            let one = [(&k.cg_jacobi, &bg, cg), (&k.cg_copy_sx, &bg, cg)];
+            let list: Vec<Item> = (0..n).flat_map(|_| one.iter().copied()).collect();
+            be.record(&mut enc, &list);
+            be.record(
+                &mut enc,
+                &[(&k.cg_residual, &bg, cg), (&k.cg_finish0, &bg, (1, 1))],
+            );
+            be.submit(enc);
+            sweeps_done = n;
+        }
+        GpuSolver::Jpcg => {
+            be.record(
+                &mut enc,
+                &[
+                    (&k.cg_residual, &bg, cg),
+                    (&k.cg_finish0, &bg, (1, 1)),
+                    (&k.cg_first_dir, &bg, cg),
+                ],
+            );
+            be.submit(enc);
+            let one = [
+                (&k.cg_matvec, &bg, cg),
+                (&k.cg_finish_alpha, &bg, (1, 1)),
+                (&k.cg_update, &bg, cg),
+                (&k.cg_finish_beta, &bg, (1, 1)),
+                (&k.cg_update_dir, &bg, cg),
+            ];
+            let batch: Vec<Item> = (0..super::CG_BATCH)
+                .flat_map(|_| one.iter().copied())
+                .collect();
+            iterate(be, &batch, super::CG_BATCH, params.max_iterations);
+        }
+        GpuSolver::Mgpcg => {
+            let Some(vc) = vcycle(be) else {
+                return SolveStats::default();
+            };
+            let setup = items(be, &vc.setup);
+            let cyc = items(be, &vc.cycle);
+            let mut first: Vec<Item> =
+                vec![(&k.cg_residual, &bg, cg), (&k.cg_finish0, &bg, (1, 1))];
+            first.extend(setup.iter().copied());
+            first.extend(cyc.iter().copied());
+            first.extend([
+                (&k.cg_dot_rz, &bg, cg),
+                (&k.cg_finish_rz0, &bg, (1, 1)),
+                (&k.cg_first_dir_z, &bg, cg),
+            ]);
+            be.record(&mut enc, &first);
+            be.submit(enc);
+            let mut one: Vec<Item> = vec![
+                (&k.cg_matvec, &bg, cg),
+                (&k.cg_finish_alpha, &bg, (1, 1)),
+                (&k.cg_update, &bg, cg),
+            ];
+            one.extend(cyc.iter().copied());
+            one.extend([
+                (&k.cg_dot_rz, &bg, cg),
+                (&k.cg_finish_beta, &bg, (1, 1)),
+                (&k.cg_update_dir_z, &bg, cg),
+            ]);
+            let batch: Vec<Item> = (0..MG_BATCH).flat_map(|_| one.iter().copied()).collect();
+            iterate(be, &batch, MG_BATCH, params.max_iterations);
+        }
     }
+    let scal = be.read_f32(&be.b.scal, 16);
+    let b = &be.b;
+    let warm = [
+        &b.sys,
+        &b.cg_x,
+        &b.cg_r,
+        &b.cg_s,
+        &b.pressure,
+        &b.part,
+        &b.scal,
+    ];
     let mut enc = be.encoder();
     be.run(&mut enc, &be.k.cg_write_p, q, &warm, cg);
     be.run(&mut enc, &be.k.cg_pres_region, q, &warm, (1, 1));
     be.submit(enc);
     let zero = scal[S_ZERO] != 0.0;
-    SolveStats {
-        iterations: scal[S_ITER] as usize,
-        residual: if zero || scal[S_BNORM] == 0.0 {
-            0.0
-        } else {
-            scal[S_RNORM] as f64 / scal[S_BNORM] as f64
+    let residual = if zero || scal[S_BNORM] == 0.0 {
+        0.0
+    } else {
+        scal[S_RNORM] as f64 / scal[S_BNORM] as f64
+    };
+    match solver {
+        GpuSolver::Jacobi(_) => SolveStats {
+            iterations: sweeps_done,
+            residual,
+            converged: zero || residual <= params.tolerance,
+            unknowns: scal[S_UNKNOWNS] as usize,
         },
-        converged: scal[S_STATE] == 1.0,
-        unknowns: scal[S_UNKNOWNS] as usize,
+        _ => SolveStats {
+            iterations: scal[S_ITER] as usize,
+            residual,
+            converged: scal[S_STATE] == 1.0,
+            unknowns: scal[S_UNKNOWNS] as usize,
+        },
+    }
+}
+
+/// Submits `batch` (worth `per` iterations) until the device says the solve stopped.
+fn iterate(be: &GpuBackend, batch: &[Item], per: usize, max_iterations: usize) {
+    let mut scal = be.read_f32(&be.b.scal, 16);
+    let mut done = 0usize;
+    while scal[S_STATE] == 0.0 && done < max_iterations && !be.faulted() {
+        let mut enc = be.encoder();
+        be.record(&mut enc, batch);
+        be.submit(enc);
+        done += per;
+        scal = be.read_f32(&be.b.scal, 16);
     }
 }
 
