@@ -63,3 +63,50 @@ fn a_missing_adapter_is_a_clear_error() {
             "no 'no-such-card' GPU adapter found; adapters present:",
         ));
 }
+
+#[test]
+fn gpu_only_solvers_are_refused_on_the_cpu() {
+    let dir = tempfile::tempdir().unwrap();
+    Command::cargo_bin("wavetank")
+        .unwrap()
+        .args([
+            "run",
+            "tilted",
+            "--backend",
+            "cpu",
+            "--pressure",
+            "jacobi:10",
+        ])
+        .args(["--grid", "16", "--steps", "1", "--no-frames", "-q", "--out"])
+        .arg(dir.path())
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains(
+            "--pressure jacobi:10 needs --backend gpu",
+        ));
+}
+
+#[test]
+fn jacobi_sweeps_run_on_lavapipe() {
+    if !lavapipe_present() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    Command::cargo_bin("wavetank")
+        .unwrap()
+        .args([
+            "run",
+            "dam-break",
+            "--backend",
+            "gpu",
+            "--adapter",
+            "lavapipe",
+        ])
+        .args(["--pressure", "jacobi:30", "--grid", "16", "--steps", "2"])
+        .args(["--no-frames", "-q", "--out"])
+        .arg(dir.path())
+        .assert()
+        .success();
+    let summary = std::fs::read_to_string(dir.path().join("summary.json")).unwrap();
+    assert!(summary.contains("pressure jacobi:30"), "{summary}");
+}

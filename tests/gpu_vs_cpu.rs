@@ -374,3 +374,57 @@ fn gpu_runs_are_deterministic() {
         assert_eq!(x.pressure_iterations, y.pressure_iterations);
     }
 }
+
+/// Every GPU solver from the same assembled state: MGPCG and Jacobi-PCG reach the requested
+/// residual and agree with the CPU's MICCG to it; `jacobi:N` reduces the residual with N.
+#[test]
+fn gpu_pressure_solvers_reach_the_tolerance_and_agree_with_miccg() {
+    use wavetank::gpu::GpuSolver;
+    let scene = Scene::builtin("dam-break")
+        .unwrap()
+        .with_cells_x(48)
+        .unwrap();
+    let st = warm_state(&scene, Method::Flip, 3);
+    let rho = scene.physics.density as f32;
+    let dt = 0.004f32;
+    let params = PressureParams {
+        tolerance: 1e-6,
+        ..PressureParams::default()
+    };
+    let mut cpu = CpuBackend::new(&st, 2);
+    cpu.build_level_set(6);
+    cpu.classify_cells();
+    cpu.apply_forces([0.0, -9.81], dt);
+    let sc = cpu.solve_pressure(dt, rho, &params);
+    let pc = cpu.download().pressure.data;
+    let pmax = pc.iter().fold(0.0f32, |m, x| m.max(x.abs()));
+    let mut jacobi_res = vec![];
+    for solver in [
+        GpuSolver::Mgpcg,
+        GpuSolver::Jpcg,
+        GpuSolver::Jacobi(20),
+        GpuSolver::Jacobi(200),
+    ] {
+        let Some(ctx) = context() else { return };
+        let mut gpu = GpuBackend::with_context(ctx, &st).unwrap();
+        gpu.set_solver(solver);
+        gpu.build_level_set(6);
+        gpu.classify_cells();
+        gpu.apply_forces([0.0, -9.81], dt);
+        let sg = gpu.solve_pressure(dt, rho, &params);
+        let pg = gpu.download().pressure.data;
+        let (_, r) = rel(&pc, &pg, pmax);
+        eprintln!("{solver:?}: {sg:?}, max |p − p_miccg| / max p = {r:.2e} (MICCG: {sc:?})");
+        match solver {
+            GpuSolver::Jacobi(_) => jacobi_res.push(sg.residual),
+            _ => {
+                assert!(sg.converged && sg.residual <= 1e-6, "{solver:?}: {sg:?}");
+                assert!(r < 1e-4, "{solver:?} differs from MICCG by {r}");
+            }
+        }
+    }
+    assert!(
+        jacobi_res[1] < jacobi_res[0],
+        "jacobi residuals {jacobi_res:?}"
+    );
+}

@@ -39,6 +39,10 @@ pub struct RunArgs {
     /// [env: WAVETANK_ADAPTER].
     #[arg(long, value_name = "ADAPTER")]
     pub adapter: Option<String>,
+    /// Pressure solver: miccg (CPU) | mgpcg (GPU default) | jpcg (GPU, Jacobi-PCG) |
+    /// jacobi:N (GPU, N plain Jacobi sweeps, approximate).
+    #[arg(long, value_name = "SOLVER")]
+    pub pressure: Option<String>,
     /// Grid cells along x (the physical box is kept; dx = width / N).
     #[arg(long, value_name = "N")]
     pub grid: Option<usize>,
@@ -186,8 +190,9 @@ pub fn make_simulation(
     cfg: SimConfig,
     backend: BackendChoice,
     adapter: Option<&str>,
+    pressure: Option<&str>,
 ) -> Result<Simulation, CmdError> {
-    use wavetank::gpu::{context, AdapterChoice, GpuBackend};
+    use wavetank::gpu::{context, AdapterChoice, GpuBackend, GpuSolver};
     let use_gpu = match backend {
         BackendChoice::Cpu => false,
         BackendChoice::Gpu => true,
@@ -198,15 +203,34 @@ pub fn make_simulation(
         }
     };
     if !use_gpu {
-        return Simulation::new(scene, cfg).map_err(|e| CmdError::Failed(e.to_string()));
+        return match pressure {
+            None | Some("miccg") => {
+                Simulation::new(scene, cfg).map_err(|e| CmdError::Failed(e.to_string()))
+            }
+            Some(p) => Err(CmdError::Input(format!(
+                "--pressure {p} needs --backend gpu (the CPU backend solves with miccg)"
+            ))),
+        };
     }
+    let solver = match pressure {
+        None => GpuSolver::Mgpcg,
+        Some("miccg") => {
+            return Err(CmdError::Input(
+                "--pressure miccg is CPU-only (its factorisation is sequential); the GPU backend offers mgpcg, jpcg, jacobi:N".into(),
+            ))
+        }
+        Some(p) => p
+            .parse::<GpuSolver>()
+            .map_err(|e| CmdError::Input(format!("--pressure: {e}")))?,
+    };
     let choice = AdapterChoice::resolve(adapter);
     let st = wavetank::sim::initial_state(scene, cfg.method, cfg.seed);
-    let gpu = GpuBackend::new(&st, &choice).map_err(|e| match e {
+    let mut gpu = GpuBackend::new(&st, &choice).map_err(|e| match e {
         wavetank::gpu::GpuError::TooLarge { .. }
         | wavetank::gpu::GpuError::TooManyWorkgroups { .. } => CmdError::Input(e.to_string()),
         e => CmdError::Failed(format!("--backend gpu: {e}")),
     })?;
+    gpu.set_solver(solver);
     Simulation::from_state_on(scene, cfg, st, Some(Box::new(gpu)))
         .map_err(|e| CmdError::Failed(e.to_string()))
 }
@@ -233,7 +257,13 @@ pub fn execute(a: RunArgs) -> Result<ExitCode, CmdError> {
         let flag = interrupt.clone();
         let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
     }
-    let mut sim = make_simulation(&scene, cfg, a.backend, a.adapter.as_deref())?;
+    let mut sim = make_simulation(
+        &scene,
+        cfg,
+        a.backend,
+        a.adapter.as_deref(),
+        a.pressure.as_deref(),
+    )?;
     if !a.quiet {
         eprintln!(
             "wavetank: {} ({}x{}, dx = {} m), {}, {} frames of {} s, {}",
