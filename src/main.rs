@@ -23,6 +23,8 @@ enum Command {
     Scenes(commands::scenes::ScenesArgs),
     /// List the GPU adapters wgpu finds: backend, type, driver, features, grid limits.
     Info(commands::info::InfoArgs),
+    /// Run every stage on the CPU and the GPU from the same state and compare; then whole runs.
+    Check(commands::check::CheckArgs),
 }
 
 fn main() -> ExitCode {
@@ -31,6 +33,7 @@ fn main() -> ExitCode {
         Some(Command::Run(a)) => commands::run::execute(a),
         Some(Command::Scenes(a)) => commands::scenes::execute(a),
         Some(Command::Info(a)) => commands::info::execute(a),
+        Some(Command::Check(a)) => commands::check::execute(a),
         None => commands::run::execute_default(),
     };
     match result {

@@ -110,3 +110,18 @@ fn jacobi_sweeps_run_on_lavapipe() {
     let summary = std::fs::read_to_string(dir.path().join("summary.json")).unwrap();
     assert!(summary.contains("pressure jacobi:30"), "{summary}");
 }
+
+#[test]
+fn check_passes_on_lavapipe() {
+    if !lavapipe_present() {
+        return;
+    }
+    Command::cargo_bin("wavetank")
+        .unwrap()
+        .args(["check", "hat", "--method", "apic", "--adapter", "lavapipe"])
+        .args(["--grid", "24", "--steps", "3"])
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("solve_pressure"))
+        .stdout(predicate::str::contains("FAIL").not());
+}

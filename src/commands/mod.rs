@@ -1,5 +1,6 @@
 //! One file per subcommand; each is thin and calls the library.
 
+pub mod check;
 pub mod info;
 pub mod run;
 pub mod scenes;

@@ -19,6 +19,7 @@
 //! [`Backend::fault`]; after one, stages do nothing and the run ends with the message.
 
 pub mod buffers;
+pub mod check;
 pub mod context;
 pub mod kernels;
 pub mod reduce;

@@ -1,0 +1,369 @@
+//! GPU against the CPU oracle (`wavetank check` and `tests/gpu_vs_cpu.rs`).
+//!
+//! * [`check_stages`]: the same state on both backends, then the stages of one substep in
+//!   the simulation's order; after each stage every field is compared as
+//!   `max |gpu − cpu| / max |cpu|` (pressure: relative to at least ρ·g·dx, so a free-fall
+//!   state with p ≈ 0 is not divided by ~0). Differences accumulate along the chain.
+//! * [`check_runs`]: whole runs on both backends; the largest difference of volume and of
+//!   grid energy over the frames, relative to the initial values.
+
+use super::{GpuBackend, GpuContext, GpuError, GpuSolver};
+use crate::backend::{Backend, MeasureParams};
+use crate::cpu::pressure::{PressureParams, SolveStats};
+use crate::cpu::transfer::G2p;
+use crate::cpu::CpuBackend;
+use crate::scene::{MethodName as Method, Scene};
+use crate::sim::{FrameMetrics, SimConfig, Simulation};
+use crate::state::State;
+
+/// Tolerance of the stages before the pressure solve (f32 rounding of the same arithmetic).
+pub const TOL_EXACT: f64 = 1e-4;
+/// Tolerance after the solve (the solvers differ within their residual, 1e-6).
+pub const TOL_SOLVE: f64 = 1e-3;
+
+/// One compared field after one stage.
+#[derive(Clone, Debug)]
+pub struct Row {
+    /// Stage just run.
+    pub stage: String,
+    /// Field compared.
+    pub field: String,
+    /// max |gpu − cpu| (field units; cells for kinds).
+    pub max_abs: f64,
+    /// `max_abs` relative to the field's scale.
+    pub max_rel: f64,
+    /// Tolerance on `max_rel`.
+    pub tol: f64,
+}
+
+impl Row {
+    /// Whether the row is within its tolerance.
+    pub fn pass(&self) -> bool {
+        self.max_rel <= self.tol
+    }
+}
+
+/// Result of [`check_stages`].
+#[derive(Clone, Debug)]
+pub struct StageCheck {
+    /// Every (stage, field) comparison.
+    pub rows: Vec<Row>,
+    /// The CPU's MICCG solve.
+    pub cpu_solve: SolveStats,
+    /// The GPU's solve.
+    pub gpu_solve: SolveStats,
+}
+
+impl StageCheck {
+    /// The worst row of each stage, in order, among the fields the stage changed (a
+    /// difference carried unchanged from an earlier stage is not shown again).
+    pub fn worst_per_stage(&self) -> Vec<Row> {
+        let mut out: Vec<Row> = vec![];
+        let mut last: Vec<(String, f64)> = vec![];
+        for r in &self.rows {
+            let carried = last.iter().any(|(f, a)| *f == r.field && *a == r.max_abs);
+            last.retain(|(f, _)| *f != r.field);
+            last.push((r.field.clone(), r.max_abs));
+            if carried && r.pass() {
+                if !out.iter().any(|o| o.stage == r.stage) {
+                    let mut z = r.clone();
+                    z.field = "(no new difference)".into();
+                    z.max_abs = 0.0;
+                    z.max_rel = 0.0;
+                    out.push(z);
+                }
+                continue;
+            }
+            match out.iter_mut().find(|o| o.stage == r.stage) {
+                Some(o) if o.field == "(no new difference)" => *o = r.clone(),
+                Some(o) if r.max_rel / r.tol > o.max_rel / o.tol => *o = r.clone(),
+                Some(_) => {}
+                None => out.push(r.clone()),
+            }
+        }
+        out
+    }
+    /// Rows over their tolerance.
+    pub fn failures(&self) -> Vec<&Row> {
+        self.rows.iter().filter(|r| !r.pass()).collect()
+    }
+}
+
+fn rel(cpu: &[f32], gpu: &[f32], floor: f64) -> (f64, f64) {
+    let mut m = 0.0f64;
+    let mut d = 0.0f64;
+    for (a, b) in cpu.iter().zip(gpu) {
+        m = m.max(a.abs() as f64);
+        d = d.max((*a as f64 - *b as f64).abs());
+    }
+    if cpu.len() != gpu.len() {
+        d = f64::INFINITY;
+    }
+    (d, d / m.max(floor))
+}
+
+struct Rows {
+    rows: Vec<Row>,
+    p_floor: f64,
+}
+
+impl Rows {
+    fn push(&mut self, stage: &str, field: &str, abs: f64, rel: f64, tol: f64) {
+        self.rows.push(Row {
+            stage: stage.into(),
+            field: field.into(),
+            max_abs: abs,
+            max_rel: rel,
+            tol,
+        });
+    }
+    fn field(&mut self, stage: &str, what: &str, c: &[f32], g: &[f32], floor: f64, tol: f64) {
+        let (a, r) = rel(c, g, floor);
+        self.push(stage, what, a, r, tol);
+    }
+    fn state(&mut self, stage: &str, c: &State, g: &State, tol: f64) {
+        let pf = self.p_floor;
+        self.field(stage, "u", &c.vel.u.data, &g.vel.u.data, 1e-3, tol);
+        self.field(stage, "v", &c.vel.v.data, &g.vel.v.data, 1e-3, tol);
+        self.field(stage, "phi", &c.phi.data, &g.phi.data, 1e-3, tol);
+        self.field(stage, "p", &c.pressure.data, &g.pressure.data, pf, tol);
+        let (cp, gp) = (&c.particles, &g.particles);
+        self.field(stage, "x", &cp.x, &gp.x, 1e-3, tol);
+        self.field(stage, "y", &cp.y, &gp.y, 1e-3, tol);
+        self.field(stage, "vx", &cp.vx, &gp.vx, 1e-3, tol);
+        self.field(stage, "vy", &cp.vy, &gp.vy, 1e-3, tol);
+        for k in 0..4 {
+            self.field(stage, &format!("c{k}"), &cp.c[k], &gp.c[k], 1e-3, tol);
+        }
+        let n = c
+            .kinds
+            .data
+            .iter()
+            .zip(&g.kinds.data)
+            .filter(|(a, b)| a != b)
+            .count() as f64;
+        self.push(stage, "kinds (cells)", n, n, 0.5);
+    }
+}
+
+/// A state `frames` CPU frames into `scene` (so velocities and pressure are not trivial).
+pub fn warm_state(scene: &Scene, method: Method, frames: usize) -> State {
+    let mut cfg = SimConfig::from_scene(scene);
+    cfg.method = method;
+    cfg.max_substeps = 2;
+    match Simulation::new(scene, cfg) {
+        Ok(mut sim) => {
+            for _ in 0..frames {
+                sim.step_frame();
+            }
+            sim.state()
+        }
+        Err(_) => crate::sim::initial_state(scene, method, scene.particles.seed),
+    }
+}
+
+/// Runs one substep's stages on both backends from `st` and compares after each.
+pub fn check_stages(
+    scene: &Scene,
+    method: Method,
+    st: &State,
+    ctx: GpuContext,
+    solver: GpuSolver,
+) -> Result<StageCheck, GpuError> {
+    let mut cpu = CpuBackend::new(st, 2);
+    let mut gpu = GpuBackend::with_context(ctx, st)?;
+    gpu.set_solver(solver);
+    let rho = scene.physics.density as f32;
+    let mut rows = Rows {
+        rows: vec![],
+        p_floor: rho as f64 * 9.81 * st.grid.dx as f64,
+    };
+    let dt = 0.004f32;
+    let layers = 4;
+    let band = layers + 2;
+    let fault = |g: &GpuBackend| g.fault().map(GpuError::Fault);
+    macro_rules! stage {
+        ($name:expr, $tol:expr, |$b:ident| $body:expr) => {{
+            {
+                let $b = &mut cpu;
+                $body;
+            }
+            {
+                let $b = &mut gpu;
+                $body;
+            }
+            if let Some(e) = fault(&gpu) {
+                return Err(e);
+            }
+            rows.state($name, &cpu.download(), &gpu.download(), $tol);
+        }};
+    }
+    stage!("build_level_set", TOL_EXACT, |b| b.build_level_set(band));
+    stage!("classify_cells", TOL_EXACT, |b| b.classify_cells());
+    if method == Method::Sl {
+        stage!("advect_velocity", TOL_EXACT, |b| b.advect_velocity(dt));
+    } else {
+        stage!("particles_to_grid", TOL_EXACT, |b| b
+            .particles_to_grid(method == Method::Apic));
+        stage!("extrapolate_velocity", TOL_EXACT, |b| b
+            .extrapolate_velocity(layers));
+        if method == Method::Flip {
+            stage!("save_old_velocity", TOL_EXACT, |b| b.save_old_velocity());
+        }
+    }
+    let a = scene.acceleration_at(0.0);
+    stage!("apply_forces", TOL_EXACT, |b| b
+        .apply_forces([a[0] as f32, a[1] as f32], dt));
+    let params = PressureParams {
+        density_correction: 0.1,
+        particles_per_cell: scene.particles.per_cell as f64,
+        tolerance: 1e-6,
+        ..PressureParams::default()
+    };
+    let cpu_solve = cpu.solve_pressure(dt, rho, &params);
+    let gpu_solve = gpu.solve_pressure(dt, rho, &params);
+    if let Some(e) = fault(&gpu) {
+        return Err(e);
+    }
+    let tol_p = if matches!(solver, GpuSolver::Jacobi(_)) {
+        f64::INFINITY
+    } else {
+        TOL_SOLVE
+    };
+    rows.state("solve_pressure", &cpu.download(), &gpu.download(), tol_p);
+    stage!("project", tol_p, |b| b.project(dt, rho));
+    stage!("extrapolate_velocity (2)", tol_p, |b| b
+        .extrapolate_velocity(layers));
+    let mode = match method {
+        Method::Sl => None,
+        Method::Pic => Some(G2p::Blend(0.0)),
+        Method::Flip => Some(G2p::Blend(0.95)),
+        Method::Apic => Some(G2p::Apic),
+    };
+    if let Some(m) = mode {
+        stage!("grid_to_particles", tol_p, |b| b.grid_to_particles(m));
+    }
+    stage!("advect_particles", tol_p, |b| b.advect_particles(dt));
+    let (ms, mg) = (cpu.max_speed(), gpu.max_speed());
+    rows.field("max_speed", "value", &[ms], &[mg], 1e-3, tol_p);
+    stage!("build_level_set (2)", tol_p, |b| b.build_level_set(band));
+    stage!("classify_cells (2)", tol_p, |b| b.classify_cells());
+    let mp = MeasureParams {
+        rho: scene.physics.density,
+        gravity: scene.physics.gravity,
+        particle_mass: 1e-3,
+    };
+    let (mc, mg) = (cpu.measure(&mp), gpu.measure(&mp));
+    if let Some(e) = fault(&gpu) {
+        return Err(e);
+    }
+    let tol_m = if tol_p.is_finite() { TOL_EXACT } else { tol_p };
+    for (name, c, g) in [
+        ("volume", mc.volume, mg.volume),
+        ("kinetic_energy", mc.kinetic_energy, mg.kinetic_energy),
+        ("potential_energy", mc.potential_energy, mg.potential_energy),
+        ("particle_energy", mc.particle_energy, mg.particle_energy),
+        ("mean_pressure", mc.mean_pressure, mg.mean_pressure),
+        ("mean_speed", mc.mean_speed, mg.mean_speed),
+        ("max_speed", mc.max_speed, mg.max_speed),
+        ("front_x", mc.front_x, mg.front_x),
+        ("surface_left", mc.surface_left, mg.surface_left),
+        ("surface_right", mc.surface_right, mg.surface_right),
+    ] {
+        let scale = if name == "mean_pressure" {
+            c.abs().max(rows.p_floor)
+        } else {
+            c.abs().max(1e-6)
+        };
+        rows.push("measure", name, (g - c).abs(), (g - c).abs() / scale, tol_m);
+    }
+    // the post-projection divergence is a residual-level quantity: compared in 1/s
+    let d = (mg.max_divergence - mc.max_divergence).abs();
+    rows.push("measure", "max_divergence (1/s)", d, d, 1e-2);
+    for (name, c, g) in [
+        ("liquid_cells", mc.liquid_cells, mg.liquid_cells),
+        (
+            "max_particles_per_cell",
+            mc.max_particles_per_cell,
+            mg.max_particles_per_cell,
+        ),
+    ] {
+        let d = (c as f64 - g as f64).abs();
+        rows.push("measure", name, d, d, 0.5);
+    }
+    Ok(StageCheck {
+        rows: rows.rows,
+        cpu_solve,
+        gpu_solve,
+    })
+}
+
+/// Result of [`check_runs`].
+#[derive(Clone, Debug)]
+pub struct RunCheck {
+    /// Frames compared (after frame 0).
+    pub frames: usize,
+    /// max over frames of |volume gpu − cpu| / initial volume (%).
+    pub volume_pct: f64,
+    /// max over frames of |grid energy gpu − cpu| / initial grid energy (%).
+    pub energy_pct: f64,
+    /// Volume change at the last frame, CPU and GPU (%).
+    pub final_volume_change: (f64, f64),
+}
+
+/// `frames` frames of `scene` from its initial state.
+pub fn run_frames(
+    scene: &Scene,
+    cfg: SimConfig,
+    frames: usize,
+    gpu: Option<(GpuContext, GpuSolver)>,
+) -> Result<Vec<FrameMetrics>, GpuError> {
+    let st = crate::sim::initial_state(scene, cfg.method, cfg.seed);
+    let backend: Option<Box<dyn Backend>> = match gpu {
+        Some((ctx, solver)) => {
+            let mut g = GpuBackend::with_context(ctx, &st)?;
+            g.set_solver(solver);
+            Some(Box::new(g))
+        }
+        None => None,
+    };
+    let mut sim = Simulation::from_state_on(scene, cfg, st, backend)
+        .map_err(|e| GpuError::Fault(e.to_string()))?;
+    let mut out = vec![sim.measure_now()];
+    for _ in 0..frames {
+        out.push(sim.step_frame());
+        if let Some(f) = sim.fault() {
+            return Err(GpuError::Fault(f));
+        }
+    }
+    Ok(out)
+}
+
+/// Whole runs of `frames` frames on both backends.
+pub fn check_runs(
+    scene: &Scene,
+    cfg: &SimConfig,
+    frames: usize,
+    ctx: GpuContext,
+    solver: GpuSolver,
+) -> Result<RunCheck, GpuError> {
+    let c = run_frames(scene, cfg.clone(), frames, None)?;
+    let g = run_frames(scene, cfg.clone(), frames, Some((ctx, solver)))?;
+    let e = |f: &FrameMetrics| f.m.kinetic_energy + f.m.potential_energy;
+    let (v0, e0) = (c[0].m.volume.max(1e-12), e(&c[0]).abs().max(1e-12));
+    let mut vmax = 0.0f64;
+    let mut emax = 0.0f64;
+    for (a, b) in c.iter().zip(&g) {
+        vmax = vmax.max((a.m.volume - b.m.volume).abs() / v0);
+        emax = emax.max((e(a) - e(b)).abs() / e0);
+    }
+    Ok(RunCheck {
+        frames,
+        volume_pct: 100.0 * vmax,
+        energy_pct: 100.0 * emax,
+        final_volume_change: (
+            c.last().map_or(0.0, |f| f.volume_change_pct),
+            g.last().map_or(0.0, |f| f.volume_change_pct),
+        ),
+    })
+}
