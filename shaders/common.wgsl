@@ -31,6 +31,8 @@ const CTL_LIQACC: u32 = 12u;  // liquid bounding box accumulator (atomics)
 const CTL_LIQ: u32 = 16u;     // liquid region (empty = 0,0,0,0)
 const CTL_PRES: u32 = 20u;    // region the last pressure solve wrote
 const CTL_MAXBITS: u32 = 24u; // f32 bits of a max-abs reduction (atomicMax on u32)
+// 25: post-projection max divergence bits; 26: redistancing 'a value changed' flag
+const CTL_CHANGED: u32 = 26u;
 const CTL_WORDS: u32 = 32u;
 
 const BIG: u32 = 0xffffffffu;

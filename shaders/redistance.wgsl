@@ -2,6 +2,7 @@
 // keeping the cells at the zero crossing (cpu/level_set.rs fast_sweep). Instead of
 // Gauss–Seidel sweeps the same upwind update (Zhao 2005) is iterated Jacobi-style,
 // ping-pong D0 → D1; the update is monotone, so it converges to the same fixed point.
+// Sweeps run in chunks until a chunk changes nothing (CTL[CTL_CHANGED]).
 // P.f0 = cap (m).
 
 @group(0) @binding(2) var<storage, read_write> PHI: array<f32>;
@@ -56,7 +57,18 @@ fn sweep(@builtin(global_invocation_id) id: vec3<u32>) {
     } else {
         cand = 0.5 * (a + b + sqrt(2.0 * dx * dx - (a - b) * (a - b)));
     }
-    D1[k] = select(d, cand, cand < d);
+    if (cand < d) {
+        D1[k] = cand;
+        atomicStore(&CTL[CTL_CHANGED], 1u);
+    } else {
+        D1[k] = d;
+    }
+}
+
+// Single thread: clear the 'changed' flag before a chunk of sweeps.
+@compute @workgroup_size(1)
+fn clear_changed() {
+    atomicStore(&CTL[CTL_CHANGED], 0u);
 }
 
 @compute @workgroup_size(8, 8)

@@ -20,6 +20,8 @@ pub const CTL_PREV: usize = 8;
 pub const CTL_LIQ: usize = 16;
 /// Index of the max-|value| reduction (f32 bits).
 pub const CTL_MAXBITS: usize = 24;
+/// Index of the redistancing 'a value changed' flag.
+pub const CTL_CHANGED: usize = 26;
 
 /// All device state of a run.
 #[allow(missing_docs)]

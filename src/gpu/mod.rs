@@ -11,8 +11,9 @@
 //!   reductions; α and β are computed on the device, the host reads the small scalar
 //!   buffer once per batch of [`CG_BATCH`] iterations to stop.
 //! * Each stage is one command encoder and one submit, then a wait, so the wall-clock
-//!   stage timings of [`crate::sim::Simulation`] are the device's. Readbacks: the active
-//!   region after binning (16 bytes, to size the redistancing), the CG scalars per batch,
+//!   stage timings of [`crate::sim::Simulation`] are the device's. Readbacks: the control
+//!   words after binning and after each chunk of redistancing sweeps (128 bytes, to stop
+//!   at the fixed point), the CG scalars per batch,
 //!   `max_speed` (4 bytes) and the measures (64 bytes) per frame (see [`reduce`]).
 //!
 //! Faults (validation errors, a lost device, a failed map) are recorded and reported by
@@ -35,6 +36,9 @@ pub use context::{AdapterChoice, GpuContext, GpuError};
 use kernels::{Kernel, Kernels, Params};
 use std::sync::{Arc, Mutex};
 use wgpu::util::DeviceExt;
+
+/// Redistancing sweeps per submit between checks of the 'changed' flag (even).
+pub const REDIST_CHUNK: usize = 16;
 
 /// CG iterations encoded per submit before the host looks at the convergence flag.
 pub const CG_BATCH: usize = 32;
@@ -631,8 +635,7 @@ impl Backend for GpuBackend {
         if a.cells() == 0 {
             return;
         }
-        // redistancing: init, (w + h) Jacobi sweeps (enough for the upwind update to travel
-        // across the region), write back
+        // redistancing: init, Jacobi sweeps until the fixed point, write back
         let mut enc = self.encoder();
         let mut r = self.params();
         r.f0 = far;
@@ -644,21 +647,31 @@ impl Backend for GpuBackend {
             gg,
         );
         std::mem::swap(&mut self.b.d0, &mut self.b.d1);
-        let sweeps = (a.i1 - a.i0) + (a.j1 - a.j0);
+        // sweeps in even chunks (the result stays in d0) until one changes nothing; the
+        // fixed point needs about the region's Manhattan depth, at most its cell count
+        let cap = a.cells().max(2);
         let b = &self.b;
-        let (Some(fwd), Some(back)) = (
+        let (Some(fwd), Some(back), Some(clear)) = (
             self.bind(&self.k.rd_sweep, r, &[&b.phi, &b.d0, &b.d1, &b.flags]),
             self.bind(&self.k.rd_sweep, r, &[&b.phi, &b.d1, &b.d0, &b.flags]),
+            self.bind(&self.k.rd_clear, r, &[&b.phi, &b.d0, &b.d1, &b.flags]),
         ) else {
             return;
         };
-        let items: Vec<_> = (0..sweeps)
-            .map(|s| (&self.k.rd_sweep, if s % 2 == 0 { &fwd } else { &back }, gg))
-            .collect();
-        self.record(&mut enc, &items);
-        if sweeps % 2 == 1 {
-            std::mem::swap(&mut self.b.d0, &mut self.b.d1);
+        let mut chunk: Vec<_> = vec![(&self.k.rd_clear, &clear, (1, 1))];
+        for s in 0..REDIST_CHUNK {
+            chunk.push((&self.k.rd_sweep, if s % 2 == 0 { &fwd } else { &back }, gg));
         }
+        self.record(&mut enc, &chunk);
+        self.submit(enc);
+        let mut done = REDIST_CHUNK;
+        while self.read_ctl()[buffers::CTL_CHANGED] != 0 && done < cap && !self.faulted() {
+            let mut e = self.encoder();
+            self.record(&mut e, &chunk);
+            self.submit(e);
+            done += REDIST_CHUNK;
+        }
+        let mut enc = self.encoder();
         self.run(
             &mut enc,
             &self.k.rd_finish,
