@@ -34,6 +34,7 @@ use crate::state::{Particles, State};
 use buffers::{fold, groups256, Buffers, CTL_ACTIVE, CTL_LIQ, CTL_MAXBITS};
 pub use context::{AdapterChoice, GpuContext, GpuError};
 use kernels::{Kernel, Kernels, Params};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use wgpu::util::DeviceExt;
 
@@ -81,8 +82,43 @@ pub(crate) struct MgLevel {
     xt: wgpu::Buffer,
 }
 
+/// Work counters of a backend (shared, so a caller can keep a handle while the backend is
+/// boxed inside a `Simulation`).
+#[derive(Debug, Default)]
+pub struct GpuCounters {
+    /// Compute dispatches recorded.
+    pub dispatches: AtomicU64,
+    /// Σ over dispatches of the sizes of the buffers bound to them (bytes): an upper bound of
+    /// the memory traffic (a dispatch restricted to the active region touches less).
+    pub bytes_bound: AtomicU64,
+    /// Submits.
+    pub submits: AtomicU64,
+    /// Host readbacks (each a wait for the device).
+    pub readbacks: AtomicU64,
+}
+
+impl GpuCounters {
+    /// (dispatches, bytes bound, submits, readbacks) so far.
+    pub fn snapshot(&self) -> (u64, u64, u64, u64) {
+        (
+            self.dispatches.load(Ordering::Relaxed),
+            self.bytes_bound.load(Ordering::Relaxed),
+            self.submits.load(Ordering::Relaxed),
+            self.readbacks.load(Ordering::Relaxed),
+        )
+    }
+}
+
+/// A bind group and the bytes of the buffers it binds.
+#[derive(Clone)]
+pub(crate) struct Bound {
+    bg: wgpu::BindGroup,
+    bytes: u64,
+}
+
 /// The GPU backend.
 pub struct GpuBackend {
+    counters: Arc<GpuCounters>,
     solver: GpuSolver,
     mg: Vec<MgLevel>,
     /// Spare read-write buffers for unused binding slots.
@@ -130,6 +166,7 @@ impl GpuBackend {
             buffers::zeroed(&ctx.device, "spare2", 16),
         ];
         let mut be = GpuBackend {
+            counters: Arc::new(GpuCounters::default()),
             solver: GpuSolver::Mgpcg,
             mg: vec![],
             spare,
@@ -158,6 +195,11 @@ impl GpuBackend {
     /// download (the reference for the device reduction).
     pub fn measure_on_host(&self, mp: &MeasureParams) -> Measures {
         reduce::measure_on_host(self, mp)
+    }
+
+    /// The work counters (dispatches, bytes bound, submits, readbacks).
+    pub fn counters(&self) -> Arc<GpuCounters> {
+        self.counters.clone()
     }
 
     /// Selects the pressure solver (default [`GpuSolver::Mgpcg`]).
@@ -242,7 +284,7 @@ impl GpuBackend {
 
     /// A bind group for `k` with params `p` and the family's storage buffers `bufs`
     /// (usable by every kernel of the same family).
-    fn bind(&self, k: &Kernel, p: Params, bufs: &[&wgpu::Buffer]) -> Option<wgpu::BindGroup> {
+    fn bind(&self, k: &Kernel, p: Params, bufs: &[&wgpu::Buffer]) -> Option<Bound> {
         if bufs.len() != k.storage {
             self.ctx.set_fault(format!(
                 "internal: {} bound with {} buffers, layout has {}",
@@ -274,29 +316,35 @@ impl GpuBackend {
                 resource: b.as_entire_binding(),
             });
         }
-        Some(dev.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some(&k.label),
-            layout: &k.layout,
-            entries: &entries,
-        }))
+        let bytes = bufs.iter().map(|b| b.size()).sum::<u64>() + self.b.ctl.size() + 64;
+        Some(Bound {
+            bg: dev.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some(&k.label),
+                layout: &k.layout,
+                entries: &entries,
+            }),
+            bytes,
+        })
     }
 
     /// Records `items` (kernel, bind group, workgroups) as one compute pass; wgpu orders
     /// the dispatches and inserts the barriers between them.
-    fn record(
-        &self,
-        enc: &mut wgpu::CommandEncoder,
-        items: &[(&Kernel, &wgpu::BindGroup, (u32, u32))],
-    ) {
+    fn record(&self, enc: &mut wgpu::CommandEncoder, items: &[(&Kernel, &Bound, (u32, u32))]) {
         let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
             label: None,
             timestamp_writes: None,
         });
-        for (k, bg, g) in items {
+        let mut bytes = 0u64;
+        for (k, b, g) in items {
             pass.set_pipeline(&k.pipeline);
-            pass.set_bind_group(0, *bg, &[]);
+            pass.set_bind_group(0, &b.bg, &[]);
             pass.dispatch_workgroups(g.0, g.1, 1);
+            bytes += b.bytes;
         }
+        let c = &self.counters;
+        c.dispatches
+            .fetch_add(items.len() as u64, Ordering::Relaxed);
+        c.bytes_bound.fetch_add(bytes, Ordering::Relaxed);
     }
 
     /// Records one dispatch of `k` with `p` and the family's storage buffers `bufs`.
@@ -320,6 +368,7 @@ impl GpuBackend {
     }
 
     fn submit(&self, enc: wgpu::CommandEncoder) {
+        self.counters.submits.fetch_add(1, Ordering::Relaxed);
         self.ctx.queue.submit(Some(enc.finish()));
         self.ctx.wait();
     }
@@ -334,6 +383,7 @@ impl GpuBackend {
         if bytes4 == 0 || self.faulted() {
             return vec![0; bytes as usize];
         }
+        self.counters.readbacks.fetch_add(1, Ordering::Relaxed);
         let staging = self.ctx.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("readback"),
             size: bytes4,

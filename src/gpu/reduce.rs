@@ -9,7 +9,7 @@
 
 use super::buffers::CTL_MAXBITS;
 use super::kernels::{Kernel, Params};
-use super::{GpuBackend, GpuSolver, MgLevel};
+use super::{Bound, GpuBackend, GpuSolver, MgLevel};
 use crate::backend::{Backend, MeasureParams, Measures};
 use crate::cpu::measure;
 use crate::cpu::pressure::{PressureParams, SolveStats};
@@ -33,12 +33,12 @@ pub const MG_COARSE_SWEEPS: usize = 16;
 /// MGPCG iterations per submit (a V-cycle is many dispatches).
 pub const MG_BATCH: usize = 8;
 
-type Item<'a> = (&'a Kernel, &'a wgpu::BindGroup, (u32, u32));
+type Item<'a> = (&'a Kernel, &'a Bound, (u32, u32));
 
 /// Bind groups of one V-cycle, in order, plus the per-solve coarsening.
 struct VCycle {
-    setup: Vec<(usize, wgpu::BindGroup, (u32, u32))>,
-    cycle: Vec<(usize, wgpu::BindGroup, (u32, u32))>,
+    setup: Vec<(usize, Bound, (u32, u32))>,
+    cycle: Vec<(usize, Bound, (u32, u32))>,
 }
 
 /// Kernel codes of the V-cycle lists.
@@ -180,10 +180,7 @@ fn vcycle(be: &GpuBackend) -> Option<VCycle> {
     Some(VCycle { setup, cycle })
 }
 
-fn items<'a>(
-    be: &'a GpuBackend,
-    list: &'a [(usize, wgpu::BindGroup, (u32, u32))],
-) -> Vec<Item<'a>> {
+fn items<'a>(be: &'a GpuBackend, list: &'a [(usize, Bound, (u32, u32))]) -> Vec<Item<'a>> {
     list.iter()
         .map(|(c, bg, g)| (mg_kernel(be, *c), bg, *g))
         .collect()

@@ -1,0 +1,101 @@
+//! GPU step bench: ms per frame, dispatches, submits and readbacks per frame, bytes bound
+//! per frame (Σ over dispatches of the bound buffers' sizes: an upper bound of the memory
+//! traffic) and the implied GB/s, per method and grid size.
+//!
+//! `cargo bench --bench gpu` (sizes: `WAVETANK_BENCH_SIZES=128,256,512`, frames:
+//! `WAVETANK_BENCH_FRAMES=5`, adapter: `WAVETANK_ADAPTER`, default hardware then lavapipe).
+//! Never asserted on time.
+
+use std::time::Instant;
+use wavetank::gpu::{AdapterChoice, GpuBackend, GpuContext, GpuSolver};
+use wavetank::{Method, Scene, SimConfig, Simulation};
+
+fn context() -> Option<GpuContext> {
+    if std::env::var_os(wavetank::gpu::context::ADAPTER_ENV).is_some() {
+        return GpuContext::new(&AdapterChoice::resolve(None)).ok();
+    }
+    GpuContext::new(&AdapterChoice::Hardware)
+        .or_else(|_| GpuContext::new(&AdapterChoice::Software))
+        .ok()
+}
+
+fn main() {
+    let sizes: Vec<usize> = std::env::var("WAVETANK_BENCH_SIZES")
+        .unwrap_or_else(|_| "64,128".into())
+        .split(',')
+        .filter_map(|s| s.trim().parse().ok())
+        .collect();
+    let frames: usize = std::env::var("WAVETANK_BENCH_FRAMES")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(3);
+    let Some(probe) = context() else {
+        println!("gpu bench skipped: no wgpu adapter");
+        return;
+    };
+    println!(
+        "adapter: {} ({})",
+        probe.adapter.name, probe.adapter.backend
+    );
+    drop(probe);
+    println!(
+        "{:>6} {:>6} {:>8} {:>11} {:>10} {:>9} {:>10} {:>11} {:>7}",
+        "grid",
+        "method",
+        "substeps",
+        "ms/frame",
+        "dispatch",
+        "submits",
+        "readbacks",
+        "MB bound",
+        "GB/s"
+    );
+    for &n in &sizes {
+        for method in [Method::Flip, Method::Apic] {
+            let Some(ctx) = context() else { return };
+            let scene = Scene::builtin("dam-break")
+                .unwrap()
+                .with_cells_x(n)
+                .unwrap();
+            let mut cfg = SimConfig::from_scene(&scene);
+            cfg.method = method;
+            let st = wavetank::sim::initial_state(&scene, method, cfg.seed);
+            let mut gpu = match GpuBackend::with_context(ctx, &st) {
+                Ok(g) => g,
+                Err(e) => {
+                    println!("{n:>6} {method:>6} skipped: {e}");
+                    continue;
+                }
+            };
+            gpu.set_solver(GpuSolver::Mgpcg);
+            let counters = gpu.counters();
+            let mut sim = Simulation::from_state_on(&scene, cfg, st, Some(Box::new(gpu))).unwrap();
+            sim.step_frame(); // warm-up
+            let c0 = counters.snapshot();
+            let t0 = Instant::now();
+            let mut subs = 0u32;
+            for _ in 0..frames {
+                subs += sim.step_frame().substeps;
+            }
+            let secs = t0.elapsed().as_secs_f64();
+            let c1 = counters.snapshot();
+            let f = frames as f64;
+            let bytes = (c1.1 - c0.1) as f64 / f;
+            println!(
+                "{:>6} {:>6} {:>8.1} {:>11.2} {:>10.0} {:>9.0} {:>10.0} {:>11.1} {:>7.2}",
+                format!("{n}²"),
+                method.to_string(),
+                subs as f64 / f,
+                1e3 * secs / f,
+                (c1.0 - c0.0) as f64 / f,
+                (c1.2 - c0.2) as f64 / f,
+                (c1.3 - c0.3) as f64 / f,
+                bytes / 1e6,
+                bytes / (secs / f) / 1e9
+            );
+            if let Some(e) = sim.fault() {
+                println!("fault: {e}");
+            }
+        }
+    }
+}
