@@ -9,7 +9,7 @@ use wavetank::cpu::pressure::PressureParams;
 use wavetank::cpu::CpuBackend;
 use wavetank::gpu::check::{check_runs, check_stages, run_frames, warm_state};
 use wavetank::gpu::{AdapterChoice, GpuBackend, GpuContext, GpuSolver};
-use wavetank::{Method, Scene, SimConfig};
+use wavetank::{Method, Scene, SimConfig, Simulation};
 
 fn context() -> Option<GpuContext> {
     for choice in [AdapterChoice::Hardware, AdapterChoice::Software] {
@@ -159,4 +159,40 @@ fn gpu_pressure_solvers_reach_the_tolerance_and_agree_with_miccg() {
         jacobi_res[1] < jacobi_res[0],
         "jacobi residuals {jacobi_res:?}"
     );
+}
+
+/// A device fault mid-run (as a validation error or a lost device reports it) ends the run
+/// with a clear error naming the backend and the frame, with the output so far written.
+#[test]
+fn a_device_fault_ends_the_run_with_the_output_written() {
+    use std::sync::atomic::AtomicBool;
+    use wavetank::run::{run, RunError, RunOptions};
+    let Some(ctx) = context() else { return };
+    let sc = scene("tilted", 16);
+    let cfg = SimConfig::from_scene(&sc);
+    let st = wavetank::sim::initial_state(&sc, cfg.method, cfg.seed);
+    let gpu = GpuBackend::with_context(ctx, &st).unwrap();
+    let inject = gpu.fault_injector();
+    let mut sim = Simulation::from_state_on(&sc, cfg, st, Some(Box::new(gpu))).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let opts = RunOptions {
+        out_dir: dir.path().to_path_buf(),
+        frames: 5,
+        frames_every: 0,
+        save_fields: false,
+        draw_particles: false,
+        progress: false,
+        timings: false,
+    };
+    inject("device lost (Unknown): injected by the test");
+    let err = run(&mut sim, &opts, &AtomicBool::new(false)).unwrap_err();
+    let msg = err.to_string();
+    assert!(matches!(err, RunError::Backend { frame: 0, .. }), "{msg}");
+    assert!(
+        msg.contains("gpu (") && msg.contains("injected by the test"),
+        "{msg}"
+    );
+    let csv = std::fs::read_to_string(dir.path().join("metrics.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 2, "header + frame 0: {csv}");
+    assert!(dir.path().join("summary.json").exists());
 }

@@ -339,6 +339,11 @@ impl GpuContext {
         self.fault.lock().unwrap_or_else(|p| p.into_inner()).clone()
     }
 
+    /// The shared fault slot the error callbacks write.
+    pub fn fault_slot(&self) -> Arc<Mutex<Option<String>>> {
+        self.fault.clone()
+    }
+
     /// Records a fault found by the backend itself (e.g. a failed map).
     pub fn set_fault(&self, msg: String) {
         let mut slot = self.fault.lock().unwrap_or_else(|p| p.into_inner());

@@ -197,6 +197,18 @@ impl GpuBackend {
         reduce::measure_on_host(self, mp)
     }
 
+    /// A handle that records a fault as wgpu's error callbacks do (tests of the fault
+    /// path: the next stage does nothing and the run ends with the message).
+    pub fn fault_injector(&self) -> impl Fn(&str) + Send + Sync + 'static {
+        let slot = self.ctx.fault_slot();
+        move |msg: &str| {
+            let mut s = slot.lock().unwrap_or_else(|p| p.into_inner());
+            if s.is_none() {
+                *s = Some(msg.to_string());
+            }
+        }
+    }
+
     /// The work counters (dispatches, bytes bound, submits, readbacks).
     pub fn counters(&self) -> Arc<GpuCounters> {
         self.counters.clone()
