@@ -139,10 +139,6 @@ pub struct GpuBackend {
     old_saved: bool,
 }
 
-fn ktag(k: &Kernel) -> &str {
-    &k.label
-}
-
 impl GpuBackend {
     /// A backend on the adapter `choice` selects, holding `state`.
     pub fn new(state: &State, choice: &AdapterChoice) -> Result<GpuBackend, GpuError> {
@@ -281,8 +277,8 @@ impl GpuBackend {
 
     fn grid_groups(&self) -> (u32, u32) {
         (
-            (self.grid.nx as u32 + 1).div_ceil(kernels_wg()),
-            (self.grid.ny as u32 + 1).div_ceil(kernels_wg()),
+            (self.grid.nx as u32 + 1).div_ceil(context::GRID_WG),
+            (self.grid.ny as u32 + 1).div_ceil(context::GRID_WG),
         )
     }
 
@@ -300,7 +296,7 @@ impl GpuBackend {
         if bufs.len() != k.storage {
             self.ctx.set_fault(format!(
                 "internal: {} bound with {} buffers, layout has {}",
-                ktag(k),
+                k.label,
                 bufs.len(),
                 k.storage
             ));
@@ -519,10 +515,6 @@ impl GpuBackend {
             std::mem::swap(&mut self.b.valid_v, &mut self.b.valid_v_tmp);
         }
     }
-}
-
-fn kernels_wg() -> u32 {
-    context::GRID_WG
 }
 
 impl Backend for GpuBackend {

@@ -14,7 +14,6 @@ use crate::backend::{Backend, MeasureParams, Measures};
 use crate::cpu::measure;
 use crate::cpu::pressure::{PressureParams, SolveStats};
 use crate::cpu::transfer;
-use crate::grid::Region;
 
 /// Scalars the host reads from the CG (indices into the `SCAL` buffer of cg.wgsl).
 const S_STATE: usize = 6;
@@ -484,7 +483,6 @@ pub fn measure_on_host(be: &GpuBackend, mp: &MeasureParams) -> Measures {
     }
     let (mean_s, max_s, _, mean_p, n_liq) =
         measure::liquid_stats(&g, &st.kinds, &st.vel, &st.pressure, &div_target, lr);
-    let _ = Region::default();
     Measures {
         volume: vol * cell_area,
         kinetic_energy: 0.5 * mp.rho * ke * cell_area,
