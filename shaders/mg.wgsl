@@ -130,3 +130,40 @@ fn prolong_add(@builtin(global_invocation_id) id: vec3<u32>) {
         XOUT[k] = XOUT[k] + XIN[(id.y / 2u) * P.u0 + id.x / 2u];
     }
 }
+
+// The coarsest level in one dispatch of one workgroup: P.u2 damped Jacobi sweeps from a
+// zero guess in workgroup memory (≤ COARSE_MAX cells), the result into XOUT. The same
+// arithmetic as the jacobi_first / jacobi_sweep sequence.
+const COARSE_MAX: u32 = 1024u;
+var<workgroup> xa: array<f32, 1024>;
+var<workgroup> xb: array<f32, 1024>;
+
+@compute @workgroup_size(256)
+fn coarse_solve(@builtin(local_invocation_index) t: u32) {
+    let n = P.nx * P.ny;
+    for (var k = t; k < n; k += 256u) {
+        let d = SYSF[k].x;
+        xa[k] = select(0.0, P.f0 * BF[k] / d, d > 0.0);
+    }
+    workgroupBarrier();
+    for (var s = 1u; s < P.u2; s++) {
+        for (var k = t; k < n; k += 256u) {
+            let sy = SYSF[k];
+            if (sy.x > 0.0) {
+                let i = k % P.nx;
+                var ax = sy.x * xa[k];
+                if (i + 1u < P.nx) { ax += sy.y * xa[k + 1u]; }
+                if (i > 0u) { ax += SYSF[k - 1u].y * xa[k - 1u]; }
+                if (k + P.nx < n) { ax += sy.z * xa[k + P.nx]; }
+                if (k >= P.nx) { ax += SYSF[k - P.nx].z * xa[k - P.nx]; }
+                xb[k] = xa[k] + P.f0 * (BF[k] - ax) / sy.x;
+            } else {
+                xb[k] = 0.0;
+            }
+        }
+        workgroupBarrier();
+        for (var k = t; k < n; k += 256u) { xa[k] = xb[k]; }
+        workgroupBarrier();
+    }
+    for (var k = t; k < n; k += 256u) { XOUT[k] = xa[k]; }
+}

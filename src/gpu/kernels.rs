@@ -316,6 +316,7 @@ kernels! {
     mg_smooth: "mg"::"jacobi_sweep",
     mg_restrict: "mg"::"restrict_residual",
     mg_prolong: "mg"::"prolong_add",
+    mg_coarse: "mg"::"coarse_solve",
     m_cells: "measure"::"cells",
     m_finish: "measure"::"finish",
     mp_particles: "measure_p"::"particles",

@@ -47,6 +47,9 @@ const K_FIRST: usize = 2;
 const K_SWEEP: usize = 3;
 const K_RESTRICT: usize = 4;
 const K_PROLONG: usize = 5;
+const K_COARSE: usize = 6;
+/// Largest coarsest level solved in one workgroup (`COARSE_MAX` in mg.wgsl).
+const COARSE_MAX: usize = 1024;
 
 fn mg_kernel(be: &GpuBackend, code: usize) -> &Kernel {
     match code {
@@ -55,6 +58,7 @@ fn mg_kernel(be: &GpuBackend, code: usize) -> &Kernel {
         K_FIRST => &be.k.mg_smooth_zero,
         K_SWEEP => &be.k.mg_smooth,
         K_RESTRICT => &be.k.mg_restrict,
+        K_COARSE => &be.k.mg_coarse,
         _ => &be.k.mg_prolong,
     }
 }
@@ -126,29 +130,39 @@ fn vcycle(be: &GpuBackend) -> Option<VCycle> {
             groups8(c.nx, c.ny),
         ));
     }
-    // coarsest: Jacobi sweeps from zero, ending in x
+    // coarsest: damped Jacobi sweeps from zero, ending in x — in one single-workgroup
+    // dispatch when the level fits workgroup memory, else one dispatch per sweep
     {
         let c = &lv[last];
         let mut q = p;
         dims(&mut q, c);
         let g = groups8(c.nx, c.ny);
-        cycle.push((
-            K_FIRST,
-            bind(K_FIRST, q, [&c.sys, &c.b, &c.b, &c.xt, &c.kind, d1, d2])?,
-            g,
-        ));
-        let to_x = bind(K_SWEEP, q, [&c.sys, &c.b, &c.xt, &c.x, &c.kind, d1, d2])?;
-        let to_xt = bind(K_SWEEP, q, [&c.sys, &c.b, &c.x, &c.xt, &c.kind, d1, d2])?;
         let n = if last == 0 {
             MG_SWEEPS
         } else {
             MG_COARSE_SWEEPS
         };
-        // n − 1 further sweeps, odd count so the last lands in x
+        // the first sweep, then an odd number more so the last lands in x
         let extra = if n % 2 == 0 { n - 1 } else { n };
-        for s in 0..extra {
-            let bg = if s % 2 == 0 { &to_x } else { &to_xt };
-            cycle.push((K_SWEEP, bg.clone(), g));
+        if c.nx * c.ny <= COARSE_MAX {
+            q.u2 = (1 + extra) as u32;
+            cycle.push((
+                K_COARSE,
+                bind(K_COARSE, q, [&c.sys, &c.b, &c.b, &c.x, &c.kind, d1, d2])?,
+                (1, 1),
+            ));
+        } else {
+            cycle.push((
+                K_FIRST,
+                bind(K_FIRST, q, [&c.sys, &c.b, &c.b, &c.xt, &c.kind, d1, d2])?,
+                g,
+            ));
+            let to_x = bind(K_SWEEP, q, [&c.sys, &c.b, &c.xt, &c.x, &c.kind, d1, d2])?;
+            let to_xt = bind(K_SWEEP, q, [&c.sys, &c.b, &c.x, &c.xt, &c.kind, d1, d2])?;
+            for s in 0..extra {
+                let bg = if s % 2 == 0 { &to_x } else { &to_xt };
+                cycle.push((K_SWEEP, bg.clone(), g));
+            }
         }
     }
     // up: prolong-add, smooth
