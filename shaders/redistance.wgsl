@@ -79,3 +79,63 @@ fn finish(@builtin(global_invocation_id) id: vec3<u32>) {
     let s = select(1.0, -1.0, (FLAGS[k] & 1u) != 0u);
     PHI[k] = s * min(D0[k], P.f0);
 }
+
+// The same update iterated P.u0 times inside each 8×8 tile in workgroup memory (block
+// Jacobi: the tile's halo is read from D0 once per dispatch), so one dispatch carries the
+// distance up to P.u0 cells; the update is monotone, so the fixed point is the same.
+var<workgroup> tile: array<f32, 100>;   // 10×10: the tile and a one-cell halo
+
+fn tile_at(x: i32, y: i32) -> f32 { return tile[u32((y + 1) * 10 + (x + 1))]; }
+
+@compute @workgroup_size(8, 8)
+fn sweep_tiled(@builtin(global_invocation_id) id: vec3<u32>,
+               @builtin(local_invocation_id) lid: vec3<u32>,
+               @builtin(workgroup_id) wid: vec3<u32>) {
+    let r = region(CTL_ACTIVE);
+    let ox = i32(wid.x * 8u);
+    let oy = i32(wid.y * 8u);
+    // load the 10×10 block (cells outside the region read as FAR)
+    for (var q = lid.y * 8u + lid.x; q < 100u; q += 64u) {
+        let gx = ox + i32(q % 10u) - 1;
+        let gy = oy + i32(q / 10u) - 1;
+        var v = FAR;
+        if (gx >= i32(r.x) && gx < i32(r.y) && gy >= i32(r.z) && gy < i32(r.w)) {
+            v = D0[u32(gy) * P.nx + u32(gx)];
+        }
+        tile[q] = v;
+    }
+    workgroupBarrier();
+    let inside = id.x < P.nx && id.y < P.ny && in_region(r, id.x, id.y);
+    let lx = i32(lid.x);
+    let ly = i32(lid.y);
+    var fixed = true;
+    var d0 = FAR;
+    if (inside) {
+        let k = cidx(id.x, id.y);
+        fixed = (FLAGS[k] & 2u) != 0u;
+        d0 = D0[k];
+    }
+    let dx = P.dx;
+    for (var it = 0u; it < P.u0; it++) {
+        var d = tile_at(lx, ly);
+        if (!fixed) {
+            let a = min(tile_at(lx - 1, ly), tile_at(lx + 1, ly));
+            let b = min(tile_at(lx, ly - 1), tile_at(lx, ly + 1));
+            var cand: f32;
+            if (abs(a - b) >= dx) {
+                cand = min(a, b) + dx;
+            } else {
+                cand = 0.5 * (a + b + sqrt(2.0 * dx * dx - (a - b) * (a - b)));
+            }
+            d = min(d, cand);
+        }
+        workgroupBarrier();
+        tile[u32((ly + 1) * 10 + (lx + 1))] = d;
+        workgroupBarrier();
+    }
+    if (inside) {
+        let d = tile_at(lx, ly);
+        D1[cidx(id.x, id.y)] = d;
+        if (d < d0) { atomicStore(&CTL[CTL_CHANGED], 1u); }
+    }
+}

@@ -285,6 +285,7 @@ kernels! {
     rd_sweep: "redistance"::"sweep",
     rd_finish: "redistance"::"finish",
     rd_clear: "redistance"::"clear_changed",
+    rd_tiled: "redistance"::"sweep_tiled",
     p2g: "p2g"::"gather",
     g2p_blend: "g2p"::"blend",
     g2p_apic: "g2p"::"apic",

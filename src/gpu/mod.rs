@@ -38,8 +38,10 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use wgpu::util::DeviceExt;
 
-/// Redistancing sweeps per submit between checks of the 'changed' flag (even).
-pub const REDIST_CHUNK: usize = 16;
+/// Redistancing dispatches per submit between checks of the 'changed' flag (even).
+pub const REDIST_CHUNK: usize = 8;
+/// Jacobi iterations inside each 8×8 tile per redistancing dispatch.
+pub const REDIST_INNER: u32 = 8;
 
 /// CG iterations encoded per submit before the host looks at the convergence flag.
 pub const CG_BATCH: usize = 32;
@@ -705,16 +707,17 @@ impl Backend for GpuBackend {
         // fixed point needs about the region's Manhattan depth, at most its cell count
         let cap = a.cells().max(2);
         let b = &self.b;
+        r.u0 = REDIST_INNER;
         let (Some(fwd), Some(back), Some(clear)) = (
-            self.bind(&self.k.rd_sweep, r, &[&b.phi, &b.d0, &b.d1, &b.flags]),
-            self.bind(&self.k.rd_sweep, r, &[&b.phi, &b.d1, &b.d0, &b.flags]),
+            self.bind(&self.k.rd_tiled, r, &[&b.phi, &b.d0, &b.d1, &b.flags]),
+            self.bind(&self.k.rd_tiled, r, &[&b.phi, &b.d1, &b.d0, &b.flags]),
             self.bind(&self.k.rd_clear, r, &[&b.phi, &b.d0, &b.d1, &b.flags]),
         ) else {
             return;
         };
         let mut chunk: Vec<_> = vec![(&self.k.rd_clear, &clear, (1, 1))];
         for s in 0..REDIST_CHUNK {
-            chunk.push((&self.k.rd_sweep, if s % 2 == 0 { &fwd } else { &back }, gg));
+            chunk.push((&self.k.rd_tiled, if s % 2 == 0 { &fwd } else { &back }, gg));
         }
         self.record(&mut enc, &chunk);
         self.submit(enc);
