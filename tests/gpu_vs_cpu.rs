@@ -196,3 +196,41 @@ fn a_device_fault_ends_the_run_with_the_output_written() {
     assert_eq!(csv.lines().count(), 2, "header + frame 0: {csv}");
     assert!(dir.path().join("summary.json").exists());
 }
+
+/// A dam break against an interior solid block (solid masks, the solids' distance field,
+/// particle push-out), and the shaken tank (horizontal scene acceleration): stages and
+/// whole runs against the CPU.
+#[test]
+fn solids_and_shaking_match_the_cpu() {
+    let src = format!(
+        "{}\n[[solid]]\nshape = \"box\"\nmin = [0.9, 0.0]\nmax = [1.3, 0.4]\n",
+        include_str!("../scenes/dam-break.toml")
+    );
+    let obstacle = Scene::from_toml_str(&src, "dam-break + obstacle")
+        .unwrap()
+        .with_cells_x(48)
+        .unwrap();
+    assert!(obstacle.solid_cells().contains(&true));
+    for (sc, method, frames) in [
+        (obstacle, Method::Flip, 12),
+        (scene("shake", 32), Method::Apic, 3),
+    ] {
+        // a state where the front has reached the block
+        let st = warm_state(&sc, method, frames);
+        let Some(ctx) = context() else { return };
+        let r = check_stages(&sc, method, &st, ctx, GpuSolver::Mgpcg).expect("check");
+        let bad = r.failures();
+        assert!(bad.is_empty(), "{}: {bad:?}", sc.name);
+        let Some(ctx) = context() else { return };
+        let mut cfg = SimConfig::from_scene(&sc);
+        cfg.method = method;
+        cfg.max_substeps = 4;
+        let rc = check_runs(&sc, &cfg, 15, ctx, GpuSolver::Mgpcg).expect("runs");
+        eprintln!("{}: {rc:?}", sc.name);
+        assert!(
+            rc.volume_pct < 1.0 && rc.energy_pct < 1.0,
+            "{}: {rc:?}",
+            sc.name
+        );
+    }
+}
