@@ -1,0 +1,106 @@
+//! The physics tests of `tests/physics.rs` on the GPU backend (lavapipe in CI), at
+//! smaller grids: still water stays still with the hydrostatic pressure, and the
+//! projection leaves no divergence on any frame of a violent scene, for every method.
+
+use wavetank::gpu::{AdapterChoice, GpuBackend, GpuContext};
+use wavetank::{FrameMetrics, Method, Scene, SimConfig, Simulation};
+
+fn context() -> Option<GpuContext> {
+    for choice in [AdapterChoice::Hardware, AdapterChoice::Software] {
+        if let Ok(c) = GpuContext::new(&choice) {
+            return Some(c);
+        }
+    }
+    if std::env::var("WAVETANK_REQUIRE_GPU").is_ok_and(|v| v == "1") {
+        panic!("WAVETANK_REQUIRE_GPU=1 but no GPU adapter (hardware or lavapipe) was found");
+    }
+    eprintln!("skipping GPU tests: no wgpu adapter (install mesa-vulkan-drivers for lavapipe)");
+    None
+}
+
+fn gpu_run(sc: &Scene, method: Method, frames: u64) -> Option<(Simulation, Vec<FrameMetrics>)> {
+    let ctx = context()?;
+    let mut cfg = SimConfig::from_scene(sc);
+    cfg.method = method;
+    cfg.max_substeps = 16;
+    let st = wavetank::sim::initial_state(sc, method, cfg.seed);
+    let gpu = GpuBackend::with_context(ctx, &st).expect("gpu backend");
+    let mut sim = Simulation::from_state_on(sc, cfg, st, Some(Box::new(gpu))).unwrap();
+    let mut out = vec![sim.measure_now()];
+    for _ in 0..frames {
+        out.push(sim.step_frame());
+        assert_eq!(sim.fault(), None);
+    }
+    Some((sim, out))
+}
+
+/// `still` at 64 cells for 10 s, as `tests/physics.rs`: the fastest liquid cell moves
+/// ≤ 5e-3 m/s, the bottom pressure is within 1 % of ρ·g·(h − dx/2), the volume within
+/// 0.5 %. (At 32 cells FLIP reaches 1.2e-2 m/s on both backends alike.)
+#[test]
+fn still_water_stays_still_on_the_gpu() {
+    let sc = Scene::builtin("still").unwrap().with_cells_x(64).unwrap();
+    let frames = (10.0 / sc.time.dt).round() as u64;
+    for m in [Method::Pic, Method::Flip] {
+        let Some((sim, f)) = gpu_run(&sc, m, frames) else {
+            return;
+        };
+        let last = f.last().unwrap();
+        eprintln!(
+            "{m}: max speed {:.2e} m/s, volume {:+.3} % after 10 s",
+            last.m.max_speed, last.volume_change_pct
+        );
+        assert!(
+            last.m.max_speed <= 5e-3,
+            "{m}: max speed {}",
+            last.m.max_speed
+        );
+        let st = sim.state();
+        let g = st.grid;
+        let expect = sc.physics.density * 9.81 * (1.28 - 0.5 * g.dx as f64);
+        for i in 0..g.nx {
+            let p = st.pressure.at(i, 0) as f64;
+            assert!(
+                (p - expect).abs() <= 0.01 * expect,
+                "{m}: bottom pressure {p} Pa vs {expect} Pa at column {i}"
+            );
+        }
+        assert!(
+            last.volume_change_pct.abs() < 0.5,
+            "{m}: {}",
+            last.volume_change_pct
+        );
+    }
+}
+
+/// After projection `max|∇·u|·dx / max|u| ≤ 1e-4` and the solve converged to 1e-6, on every
+/// frame of a 40-cell dam break, for every method.
+#[test]
+fn projection_leaves_no_divergence_on_the_gpu() {
+    let sc = Scene::builtin("dam-break")
+        .unwrap()
+        .with_cells_x(40)
+        .unwrap();
+    for m in [Method::Sl, Method::Pic, Method::Flip, Method::Apic] {
+        let Some((_, f)) = gpu_run(&sc, m, 20) else {
+            return;
+        };
+        let mut worst = 0.0f64;
+        for fr in f.iter().skip(1) {
+            let rel = fr.m.max_divergence * sc.dx() / fr.m.max_speed.max(1e-6);
+            worst = worst.max(rel);
+            assert!(
+                rel <= 1e-4,
+                "{m}: frame {} relative divergence {rel:e}",
+                fr.step
+            );
+            assert!(
+                fr.pressure_converged && fr.pressure_residual <= 1e-6,
+                "{m}: frame {} residual {}",
+                fr.step,
+                fr.pressure_residual
+            );
+        }
+        eprintln!("{m}: worst relative divergence {worst:.2e}");
+    }
+}
