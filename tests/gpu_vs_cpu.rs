@@ -234,3 +234,25 @@ fn solids_and_shaking_match_the_cpu() {
         );
     }
 }
+
+/// Stages that only queue their work (no wait per stage) give exactly the results of the
+/// synchronous mode.
+#[test]
+fn asynchronous_stages_give_identical_results() {
+    let sc = scene("tilted", 24);
+    let mut cfg = SimConfig::from_scene(&sc);
+    cfg.method = Method::Apic;
+    cfg.max_substeps = 4;
+    let mut runs = vec![];
+    for sync in [true, false] {
+        let Some(ctx) = context() else { return };
+        let st = wavetank::sim::initial_state(&sc, cfg.method, cfg.seed);
+        let mut gpu = GpuBackend::with_context(ctx, &st).unwrap();
+        gpu.set_stage_sync(sync);
+        let mut sim = Simulation::from_state_on(&sc, cfg.clone(), st, Some(Box::new(gpu))).unwrap();
+        let f: Vec<_> = (0..8).map(|_| sim.step_frame().m).collect();
+        runs.push((f, sim.state()));
+    }
+    assert_eq!(runs[0].0, runs[1].0);
+    assert_eq!(runs[0].1, runs[1].1);
+}

@@ -118,8 +118,14 @@ pub(crate) struct Bound {
     bytes: u64,
 }
 
+/// Environment variable: `1` makes stages submit without waiting (see
+/// [`GpuBackend::set_stage_sync`]).
+pub const ASYNC_ENV: &str = "WAVETANK_GPU_ASYNC";
+
 /// The GPU backend.
 pub struct GpuBackend {
+    /// Whether each stage waits for the device after its submit.
+    stage_sync: bool,
     counters: Arc<GpuCounters>,
     solver: GpuSolver,
     mg: Vec<MgLevel>,
@@ -164,6 +170,7 @@ impl GpuBackend {
             buffers::zeroed(&ctx.device, "spare2", 16),
         ];
         let mut be = GpuBackend {
+            stage_sync: std::env::var(ASYNC_ENV).map_or(true, |v| v != "1"),
             counters: Arc::new(GpuCounters::default()),
             solver: GpuSolver::Mgpcg,
             mg: vec![],
@@ -205,6 +212,15 @@ impl GpuBackend {
                 *s = Some(msg.to_string());
             }
         }
+    }
+
+    /// Whether each stage waits for the device after its submit (default: yes, so the
+    /// simulation's per-stage wall times are device times). Off (`WAVETANK_GPU_ASYNC=1`),
+    /// stages only queue their work and the device runs ahead until the next readback
+    /// (binning, CG batches, `max_speed`, measures); results are identical, the stage
+    /// timings then show where the host waited.
+    pub fn set_stage_sync(&mut self, on: bool) {
+        self.stage_sync = on;
     }
 
     /// The work counters (dispatches, bytes bound, submits, readbacks).
@@ -380,7 +396,9 @@ impl GpuBackend {
     fn submit(&self, enc: wgpu::CommandEncoder) {
         self.counters.submits.fetch_add(1, Ordering::Relaxed);
         self.ctx.queue.submit(Some(enc.finish()));
-        self.ctx.wait();
+        if self.stage_sync {
+            self.ctx.wait();
+        }
     }
 
     fn faulted(&self) -> bool {
