@@ -20,8 +20,9 @@ pub fn execute(_a: InfoArgs) -> Result<ExitCode, CmdError> {
         lim.max_storage_buffers_per_shader_stage
     );
     println!(
-        "largest square grid within those limits: {0}x{0} (the u-face field is the largest buffer)",
-        context::largest_square(&lim)
+        "largest square grid within those limits: {0}x{0} (the u-face field is the largest grid buffer); at most {1} particles (APIC matrices, 16 bytes each)",
+        context::largest_square(&lim),
+        context::max_particles(&lim)
     );
     if adapters.is_empty() {
         println!(

@@ -182,6 +182,12 @@ pub fn largest_square(limits: &wgpu::Limits) -> usize {
     n.min(wg.saturating_sub(1)) as usize
 }
 
+/// Most particles whose largest array (APIC's `vec4` matrices, 16 bytes each) fits one
+/// storage binding.
+pub fn max_particles(limits: &wgpu::Limits) -> usize {
+    (limits.max_storage_buffer_binding_size / 16) as usize
+}
+
 /// Checks that a grid and a particle count fit the device limits before any allocation.
 pub fn check_fits(
     limits: &wgpu::Limits,
@@ -360,5 +366,41 @@ impl GpuContext {
         }) {
             self.set_fault(format!("waiting for the device failed: {e}"));
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn adapter_choice_parses_names() {
+        assert_eq!(AdapterChoice::parse("lavapipe"), AdapterChoice::Software);
+        assert_eq!(AdapterChoice::parse(" LLVMpipe "), AdapterChoice::Software);
+        assert_eq!(AdapterChoice::parse("hardware"), AdapterChoice::Hardware);
+        assert_eq!(
+            AdapterChoice::parse("RTX"),
+            AdapterChoice::Named("rtx".into())
+        );
+        assert_eq!(AdapterChoice::resolve(Some("cpu")), AdapterChoice::Software);
+    }
+
+    #[test]
+    fn grids_beyond_the_default_limits_are_refused_with_the_largest_that_fits() {
+        let lim = wgpu::Limits::default();
+        let largest = largest_square(&lim);
+        assert_eq!(largest, 5792);
+        assert!(check_fits(&lim, largest, largest, max_particles(&lim)).is_ok());
+        assert!(check_fits(&lim, 64, 64, max_particles(&lim) + 1).is_err());
+        assert!(check_fits(&lim, 1024, 1024, 4 << 20).is_ok());
+        let e = check_fits(&lim, 8000, 6000, 0).unwrap_err().to_string();
+        assert!(
+            e.contains("max_storage_buffer_binding_size") && e.contains("5792x5792"),
+            "{e}"
+        );
+        let e = check_fits(&lim, 64, 64, 10_000_000)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("10000000 particles"), "{e}");
     }
 }
