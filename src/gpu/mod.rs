@@ -7,11 +7,12 @@
 //!   in particle order — the stable sort of `cpu/bins.rs`, deterministic whatever order the
 //!   atomics ran in. Particle→grid and the level set are *gathers* over those bins (no float
 //!   atomics), in the CPU's summation order.
-//! * Pressure: the same ghost-fluid matrix, solved by Jacobi-preconditioned CG with device
-//!   reductions; α and β are computed on the device, the host reads the small scalar
-//!   buffer once per batch of [`CG_BATCH`] iterations to stop.
-//! * Each stage is one command encoder and one submit, then a wait, so the wall-clock
-//!   stage timings of [`crate::sim::Simulation`] are the device's. Readbacks: the control
+//! * Pressure: the same ghost-fluid matrix, solved by multigrid-preconditioned CG (default;
+//!   see [`GpuSolver`]) with device reductions; α and β are computed on the device, the
+//!   host reads the small scalar buffer once per batch of iterations to stop.
+//! * Each stage is one command encoder and one submit, then a wait (unless
+//!   [`GpuBackend::set_stage_sync`] turns it off), so the wall-clock stage timings of
+//!   [`crate::sim::Simulation`] are the device's. Readbacks: the control
 //!   words after binning and after each chunk of redistancing sweeps (128 bytes, to stop
 //!   at the fixed point), the CG scalars per batch,
 //!   `max_speed` (4 bytes) and the measures (64 bytes) per frame (see [`reduce`]).
