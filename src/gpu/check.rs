@@ -2,8 +2,9 @@
 //!
 //! * [`check_stages`]: the same state on both backends, then the stages of one substep in
 //!   the simulation's order; after each stage every field is compared as
-//!   `max |gpu − cpu| / max |cpu|` (pressure: relative to at least ρ·g·dx, so a free-fall
-//!   state with p ≈ 0 is not divided by ~0). Differences accumulate along the chain.
+//!   `max |gpu − cpu| / max |cpu|` (pressure: relative to at least ρ·g·dx, APIC's C to at
+//!   least max|u|/dx, so a free-fall state with p ≈ 0 and C ≈ 0 is not divided by ~0).
+//!   Differences accumulate along the chain.
 //! * [`check_runs`]: whole runs on both backends; the largest difference of volume and of
 //!   grid energy over the frames, relative to the initial values.
 
@@ -132,8 +133,18 @@ impl Rows {
         self.field(stage, "y", &cp.y, &gp.y, 1e-3, tol);
         self.field(stage, "vx", &cp.vx, &gp.vx, 1e-3, tol);
         self.field(stage, "vy", &cp.vy, &gp.vy, 1e-3, tol);
+        // APIC's C (1/s) is measured against the gradient scale max|u|/dx: in a uniform
+        // flow (a free-falling block) C ≈ 0 and its own max would inflate rounding
+        let umax = c
+            .vel
+            .u
+            .data
+            .iter()
+            .chain(&c.vel.v.data)
+            .fold(0.0f32, |m, x| m.max(x.abs()));
+        let c_floor = (umax.max(1e-3) / c.grid.dx) as f64;
         for k in 0..4 {
-            self.field(stage, &format!("c{k}"), &cp.c[k], &gp.c[k], 1e-3, tol);
+            self.field(stage, &format!("c{k}"), &cp.c[k], &gp.c[k], c_floor, tol);
         }
         let n = c
             .kinds
