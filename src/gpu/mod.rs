@@ -44,7 +44,8 @@ pub const REDIST_CHUNK: usize = 8;
 /// Jacobi iterations inside each 8×8 tile per redistancing dispatch.
 pub const REDIST_INNER: u32 = 8;
 
-/// CG iterations encoded per submit before the host looks at the convergence flag.
+/// Jacobi-PCG iterations per submit: the first batch follows the previous solve's count
+/// (at most `4 · CG_BATCH`), later ones are `CG_BATCH / 2`.
 pub const CG_BATCH: usize = 32;
 
 /// The pressure solver of the GPU backend.
@@ -127,6 +128,8 @@ pub const ASYNC_ENV: &str = "WAVETANK_GPU_ASYNC";
 pub struct GpuBackend {
     /// Whether each stage waits for the device after its submit.
     stage_sync: bool,
+    /// Iterations of the last pressure solve (sizes the next solve's first batch).
+    last_iterations: std::cell::Cell<usize>,
     counters: Arc<GpuCounters>,
     solver: GpuSolver,
     mg: Vec<MgLevel>,
@@ -172,6 +175,7 @@ impl GpuBackend {
         ];
         let mut be = GpuBackend {
             stage_sync: std::env::var(ASYNC_ENV).map_or(true, |v| v != "1"),
+            last_iterations: std::cell::Cell::new(0),
             counters: Arc::new(GpuCounters::default()),
             solver: GpuSolver::Mgpcg,
             mg: vec![],

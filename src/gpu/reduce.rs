@@ -29,7 +29,8 @@ pub const MG_OMEGA: f32 = 2.0 / 3.0;
 pub const MG_SWEEPS: usize = 2;
 /// Jacobi sweeps on the coarsest level (at most 4 cells along one axis).
 pub const MG_COARSE_SWEEPS: usize = 16;
-/// MGPCG iterations per submit (a V-cycle is many dispatches).
+/// MGPCG iterations per submit after the first (`MG_BATCH / 2`) and the cap of the first
+/// (`8 · MG_BATCH`), which follows the previous solve's count.
 pub const MG_BATCH: usize = 8;
 
 type Item<'a> = (&'a Kernel, &'a Bound, (u32, u32));
@@ -286,10 +287,13 @@ pub fn solve_pressure(
                 (&k.cg_finish_beta, &bg, (1, 1)),
                 (&k.cg_update_dir, &bg, cg),
             ];
-            let batch: Vec<Item> = (0..super::CG_BATCH)
-                .flat_map(|_| one.iter().copied())
-                .collect();
-            iterate(be, &batch, super::CG_BATCH, params.max_iterations);
+            iterate(
+                be,
+                &one,
+                (8, super::CG_BATCH * 4),
+                super::CG_BATCH / 2,
+                params.max_iterations,
+            );
         }
         GpuSolver::Mgpcg => {
             let Some(vc) = vcycle(be) else {
@@ -319,8 +323,13 @@ pub fn solve_pressure(
                 (&k.cg_finish_beta, &bg, (1, 1)),
                 (&k.cg_update_dir_z, &bg, cg),
             ]);
-            let batch: Vec<Item> = (0..MG_BATCH).flat_map(|_| one.iter().copied()).collect();
-            iterate(be, &batch, MG_BATCH, params.max_iterations);
+            iterate(
+                be,
+                &one,
+                (4, 8 * MG_BATCH),
+                MG_BATCH / 2,
+                params.max_iterations,
+            );
         }
     }
     let scal = be.read_f32(&be.b.scal, 16);
@@ -360,17 +369,31 @@ pub fn solve_pressure(
     }
 }
 
-/// Submits `batch` (worth `per` iterations) until the device says the solve stopped.
-fn iterate(be: &GpuBackend, batch: &[Item], per: usize, max_iterations: usize) {
+/// Submits iterations (`one` is one iteration's dispatches) until the device says the solve
+/// stopped: first as many as the previous solve needed (warm-started solves of
+/// consecutive substeps need similar counts; within `first_range`), then `then` at a time.
+/// Iterations past convergence are no-ops on the device; sizing the batches this way keeps
+/// their number, and the readbacks, small.
+fn iterate(
+    be: &GpuBackend,
+    one: &[Item],
+    first_range: (usize, usize),
+    then: usize,
+    max_iterations: usize,
+) {
     let mut scal = be.read_f32(&be.b.scal, 16);
     let mut done = 0usize;
+    let mut n = be.last_iterations.get().clamp(first_range.0, first_range.1);
     while scal[S_STATE] == 0.0 && done < max_iterations && !be.faulted() {
+        let batch: Vec<Item> = (0..n).flat_map(|_| one.iter().copied()).collect();
         let mut enc = be.encoder();
-        be.record(&mut enc, batch);
+        be.record(&mut enc, &batch);
         be.submit(enc);
-        done += per;
+        done += n;
+        n = then;
         scal = be.read_f32(&be.b.scal, 16);
     }
+    be.last_iterations.set(scal[S_ITER] as usize);
 }
 
 /// The frame's measures, reduced on the device (`shaders/measure.wgsl`,
