@@ -25,6 +25,7 @@ pub mod charts;
 pub mod compare;
 pub mod cpu;
 pub mod failure;
+pub mod gpu;
 pub mod grid;
 pub mod metrics;
 pub mod render;

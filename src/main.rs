@@ -30,6 +30,10 @@ enum Command {
     /// Where each method fails: sideways acceleration x frame dt on `tilted` and shake
     /// amplitude x period, fixes off and on; stability.csv and a stability map per method.
     Stability(commands::stability::StabilityArgs),
+    /// List the GPU adapters wgpu finds: backend, type, driver, features, grid limits.
+    Info(commands::info::InfoArgs),
+    /// Run every stage on the CPU and the GPU from the same state and compare; then whole runs.
+    Check(commands::check::CheckArgs),
 }
 
 fn main() -> ExitCode {
@@ -40,6 +44,8 @@ fn main() -> ExitCode {
         Some(Command::Compare(a)) => commands::compare::execute(a),
         Some(Command::Bench(a)) => commands::bench::execute(a),
         Some(Command::Stability(a)) => commands::stability::execute(a),
+        Some(Command::Info(a)) => commands::info::execute(a),
+        Some(Command::Check(a)) => commands::check::execute(a),
         None => commands::run::execute_default(),
     };
     match result {

@@ -17,7 +17,9 @@ macro_rules! say_raw {
 }
 
 pub mod bench;
+pub mod check;
 pub mod compare;
+pub mod info;
 pub mod run;
 pub mod scenes;
 pub mod stability;

@@ -71,6 +71,19 @@ fn hash01(seed: u64, key: u64) -> f32 {
     (z >> 40) as f32 / (1u64 << 24) as f32
 }
 
+/// A number in `[0, 1)` from a pair of particle indices (the same 32-bit mix as
+/// `pair_hash` in `shaders/maintain.wgsl`).
+#[inline]
+pub fn pair_hash(a: u32, b: u32) -> f32 {
+    let mut h = a.wrapping_mul(0x9E37_79B1) ^ b.wrapping_mul(0x85EB_CA77).wrapping_add(0x27D4_EB2F);
+    h ^= h >> 15;
+    h = h.wrapping_mul(0xC2B2_AE3D);
+    h ^= h >> 13;
+    h = h.wrapping_mul(0x27D4_EB2F);
+    h ^= h >> 16;
+    (h >> 8) as f32 / (1u32 << 24) as f32
+}
+
 /// Pushes apart particles closer than `r = separation · dx/√n₀`: each particle moves by
 /// `¼ (r − d)` away from every neighbour at distance `d < r` (so a pair closes half its
 /// overlap per call), then back inside the walls and out of solids. Particles on one point
@@ -117,7 +130,7 @@ pub fn separate_particles(
                     } else {
                         // on one point: a direction from the pair, opposite for the two
                         let (a, b) = if k < l { (k, l) } else { (l, k) };
-                        let ang = std::f32::consts::TAU * hash01(a as u64, b as u64);
+                        let ang = std::f32::consts::TAU * pair_hash(a as u32, b as u32);
                         let s = if k < l { 1.0 } else { -1.0 };
                         (s * ang.cos(), s * ang.sin())
                     };
@@ -269,7 +282,12 @@ pub fn coincident_particles(p: &Particles, eps: f32) -> usize {
     let mut keys: Vec<(i64, i64)> =
         p.x.iter()
             .zip(&p.y)
-            .map(|(&x, &y)| ((x * inv).round() as i64, (y * inv).round() as i64))
+            .map(|(&x, &y)| {
+                (
+                    (x * inv + 0.5).floor() as i64,
+                    (y * inv + 0.5).floor() as i64,
+                )
+            })
             .collect();
     keys.par_sort_unstable();
     let mut n = 0;

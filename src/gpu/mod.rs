@@ -1,0 +1,1234 @@
+//! The WGSL backend: every stage of [`crate::sim`] as compute dispatches over state that
+//! stays resident on the device (fields, level set, kinds, particles, solver vectors).
+//!
+//! * Kernels mirror the CPU oracle (`src/cpu/*`) operation for operation in f32, so a
+//!   cross-check compares like with like (`tests/gpu_vs_cpu.rs`).
+//! * Particles are binned by cell with a counting sort whose per-cell segments are then put
+//!   in particle order — the stable sort of `cpu/bins.rs`, deterministic whatever order the
+//!   atomics ran in. Particle→grid and the level set are *gathers* over those bins (no float
+//!   atomics), in the CPU's summation order.
+//! * Pressure: the same ghost-fluid matrix, solved by multigrid-preconditioned CG (default;
+//!   see [`GpuSolver`]) with device reductions; α and β are computed on the device, the
+//!   host reads the small scalar buffer once per batch of iterations to stop.
+//! * Each stage is one command encoder and one submit, then a wait (unless
+//!   [`GpuBackend::set_stage_sync`] turns it off), so the wall-clock stage timings of
+//!   [`crate::sim::Simulation`] are the device's. Readbacks: the control
+//!   words after binning and after each chunk of redistancing sweeps (128 bytes, to stop
+//!   at the fixed point), the CG scalars per batch,
+//!   `max_speed` (4 bytes) and the measures (64 bytes) per frame (see [`reduce`]).
+//!
+//! Faults (validation errors, a lost device, a failed map) are recorded and reported by
+//! [`Backend::fault`]; after one, stages do nothing and the run ends with the message.
+
+pub mod buffers;
+pub mod check;
+pub mod context;
+pub mod kernels;
+pub mod reduce;
+
+use crate::backend::{Backend, MeasureParams, Measures};
+use crate::cpu::level_set::{self, LevelSetParams};
+use crate::cpu::maintain::{MaintainParams, ReseedStats};
+use crate::cpu::pressure::{PressureParams, SolveStats};
+use crate::cpu::transfer::G2p;
+use crate::grid::{Field2, GridSize, MacVel, Region};
+use crate::state::{Particles, State};
+use buffers::{fold, groups256, Buffers, CTL_ACTIVE, CTL_LIQ, CTL_MAXBITS};
+pub use context::{AdapterChoice, GpuContext, GpuError};
+use kernels::{Kernel, Kernels, Params};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use wgpu::util::DeviceExt;
+
+/// Redistancing dispatches per submit between checks of the 'changed' flag (even).
+pub const REDIST_CHUNK: usize = 8;
+/// Jacobi iterations inside each 8×8 tile per redistancing dispatch.
+pub const REDIST_INNER: u32 = 8;
+
+/// Jacobi-PCG iterations per submit: the first batch follows the previous solve's count
+/// (at most `4 · CG_BATCH`), later ones are `CG_BATCH / 2`.
+pub const CG_BATCH: usize = 32;
+
+/// The pressure solver of the GPU backend.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GpuSolver {
+    /// CG preconditioned by one multigrid V-cycle (McAdams et al. 2010); the default.
+    Mgpcg,
+    /// CG preconditioned by the diagonal (Jacobi).
+    Jpcg,
+    /// `N` plain Jacobi sweeps from the warm start (approximate, fast per step).
+    Jacobi(usize),
+}
+
+impl std::str::FromStr for GpuSolver {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "mgpcg" => Ok(GpuSolver::Mgpcg),
+            "jpcg" => Ok(GpuSolver::Jpcg),
+            _ => match s.strip_prefix("jacobi:").map(str::parse::<usize>) {
+                Some(Ok(n)) if n > 0 => Ok(GpuSolver::Jacobi(n)),
+                _ => Err(format!(
+                    "unknown GPU pressure solver '{s}' (expected mgpcg, jpcg or jacobi:N with N >= 1)"
+                )),
+            },
+        }
+    }
+}
+
+/// One multigrid level's buffers (level 0 aliases the solver's own).
+pub(crate) struct MgLevel {
+    nx: usize,
+    ny: usize,
+    kind: wgpu::Buffer,
+    sys: wgpu::Buffer,
+    b: wgpu::Buffer,
+    x: wgpu::Buffer,
+    xt: wgpu::Buffer,
+}
+
+/// Work counters of a backend (shared, so a caller can keep a handle while the backend is
+/// boxed inside a `Simulation`).
+#[derive(Debug, Default)]
+pub struct GpuCounters {
+    /// Compute dispatches recorded.
+    pub dispatches: AtomicU64,
+    /// Σ over dispatches of the sizes of the buffers bound to them (bytes): an upper bound of
+    /// the memory traffic (a dispatch restricted to the active region touches less).
+    pub bytes_bound: AtomicU64,
+    /// Submits.
+    pub submits: AtomicU64,
+    /// Host readbacks (each a wait for the device).
+    pub readbacks: AtomicU64,
+}
+
+impl GpuCounters {
+    /// (dispatches, bytes bound, submits, readbacks) so far.
+    pub fn snapshot(&self) -> (u64, u64, u64, u64) {
+        (
+            self.dispatches.load(Ordering::Relaxed),
+            self.bytes_bound.load(Ordering::Relaxed),
+            self.submits.load(Ordering::Relaxed),
+            self.readbacks.load(Ordering::Relaxed),
+        )
+    }
+}
+
+/// A bind group and the bytes of the buffers it binds.
+#[derive(Clone)]
+pub(crate) struct Bound {
+    bg: wgpu::BindGroup,
+    bytes: u64,
+}
+
+/// Environment variable: `1` makes stages submit without waiting (see
+/// [`GpuBackend::set_stage_sync`]).
+pub const ASYNC_ENV: &str = "WAVETANK_GPU_ASYNC";
+
+/// The GPU backend.
+pub struct GpuBackend {
+    /// Whether each stage waits for the device after its submit.
+    stage_sync: bool,
+    /// Iterations of the last pressure solve (sizes the next solve's first batch).
+    last_iterations: std::cell::Cell<usize>,
+    counters: Arc<GpuCounters>,
+    solver: GpuSolver,
+    mg: Vec<MgLevel>,
+    /// Spare read-write buffers for unused binding slots.
+    spare: [wgpu::Buffer; 3],
+    ctx: GpuContext,
+    k: Kernels,
+    b: Buffers,
+    grid: GridSize,
+    np: usize,
+    has_vel: bool,
+    has_aff: bool,
+    has_solid: bool,
+    time: f64,
+    level_set: LevelSetParams,
+    /// Host copy of the active region (read back after binning).
+    active: Region,
+    /// Whether FLIP's snapshot exists (as `CpuBackend::old_vel.is_some()`).
+    old_saved: bool,
+}
+
+impl GpuBackend {
+    /// A backend on the adapter `choice` selects, holding `state`.
+    pub fn new(state: &State, choice: &AdapterChoice) -> Result<GpuBackend, GpuError> {
+        let ctx = GpuContext::new(choice)?;
+        Self::with_context(ctx, state)
+    }
+
+    /// A backend on an existing context.
+    pub fn with_context(ctx: GpuContext, state: &State) -> Result<GpuBackend, GpuError> {
+        let g = state.grid;
+        context::check_fits(&wgpu::Limits::default(), g.nx, g.ny, state.particles.len())?;
+        let k = Kernels::new(&ctx.device);
+        ctx.wait();
+        if let Some(f) = ctx.fault() {
+            return Err(GpuError::Fault(format!("creating the pipelines: {f}")));
+        }
+        let b = Buffers::new(&ctx.device, state, &[]);
+        let spare = [
+            buffers::zeroed(&ctx.device, "spare0", 16),
+            buffers::zeroed(&ctx.device, "spare1", 16),
+            buffers::zeroed(&ctx.device, "spare2", 16),
+        ];
+        let mut be = GpuBackend {
+            stage_sync: std::env::var(ASYNC_ENV).map_or(true, |v| v != "1"),
+            last_iterations: std::cell::Cell::new(0),
+            counters: Arc::new(GpuCounters::default()),
+            solver: GpuSolver::Mgpcg,
+            mg: vec![],
+            spare,
+            ctx,
+            k,
+            b,
+            grid: g,
+            np: 0,
+            has_vel: false,
+            has_aff: false,
+            has_solid: false,
+            time: 0.0,
+            level_set: LevelSetParams::default(),
+            active: Region::full(&g),
+            old_saved: false,
+        };
+        be.upload(state);
+        be.ctx.wait();
+        if let Some(f) = be.ctx.fault() {
+            return Err(GpuError::Fault(format!("uploading the state: {f}")));
+        }
+        Ok(be)
+    }
+
+    /// The frame's measures computed on the host with the CPU's f64 formulas over a
+    /// download (the reference for the device reduction).
+    pub fn measure_on_host(&self, mp: &MeasureParams) -> Measures {
+        reduce::measure_on_host(self, mp)
+    }
+
+    /// A handle that records a fault as wgpu's error callbacks do (tests of the fault
+    /// path: the next stage does nothing and the run ends with the message).
+    pub fn fault_injector(&self) -> impl Fn(&str) + Send + Sync + 'static {
+        let slot = self.ctx.fault_slot();
+        move |msg: &str| {
+            let mut s = slot.lock().unwrap_or_else(|p| p.into_inner());
+            if s.is_none() {
+                *s = Some(msg.to_string());
+            }
+        }
+    }
+
+    /// Whether each stage waits for the device after its submit (default: yes, so the
+    /// simulation's per-stage wall times are device times). Off (`WAVETANK_GPU_ASYNC=1`),
+    /// stages only queue their work and the device runs ahead until the next readback
+    /// (binning, CG batches, `max_speed`, measures); results are identical, the stage
+    /// timings then show where the host waited.
+    pub fn set_stage_sync(&mut self, on: bool) {
+        self.stage_sync = on;
+    }
+
+    /// The work counters (dispatches, bytes bound, submits, readbacks).
+    pub fn counters(&self) -> Arc<GpuCounters> {
+        self.counters.clone()
+    }
+
+    /// Selects the pressure solver (default [`GpuSolver::Mgpcg`]).
+    pub fn set_solver(&mut self, s: GpuSolver) {
+        self.solver = s;
+    }
+
+    /// The pressure solver in use.
+    pub fn solver(&self) -> GpuSolver {
+        self.solver
+    }
+
+    fn build_levels(&mut self) {
+        let g = self.grid;
+        let dev = &self.ctx.device;
+        let b = &self.b;
+        let mut levels = vec![MgLevel {
+            nx: g.nx,
+            ny: g.ny,
+            kind: b.kinds.clone(),
+            sys: b.sys.clone(),
+            b: b.cg_r.clone(),
+            x: b.cg_t.clone(),
+            xt: buffers::zeroed(dev, "mg_xt0", g.cells() * 4),
+        }];
+        // coarsen while both axes have more than 4 cells
+        while levels.len() < 16 {
+            let l = levels.last().expect("level 0");
+            if l.nx <= 4 || l.ny <= 4 {
+                break;
+            }
+            let (nx, ny) = (l.nx.div_ceil(2), l.ny.div_ceil(2));
+            let n = nx * ny;
+            levels.push(MgLevel {
+                nx,
+                ny,
+                kind: buffers::zeroed(dev, "mg_kind", n * 4),
+                sys: buffers::zeroed(dev, "mg_sys", n * 16),
+                b: buffers::zeroed(dev, "mg_b", n * 4),
+                x: buffers::zeroed(dev, "mg_x", n * 4),
+                xt: buffers::zeroed(dev, "mg_xt", n * 4),
+            });
+        }
+        self.mg = levels;
+    }
+
+    /// The adapter in use.
+    pub fn adapter(&self) -> &context::AdapterSummary {
+        &self.ctx.adapter
+    }
+
+    fn far(&self) -> f32 {
+        (self.grid.nx + self.grid.ny) as f32 * self.grid.dx
+    }
+
+    fn params(&self) -> Params {
+        let g = self.grid;
+        Params {
+            nx: g.nx as u32,
+            ny: g.ny as u32,
+            n: self.np as u32,
+            dx: g.dx,
+            inv_dx: 1.0 / g.dx,
+            ..Default::default()
+        }
+    }
+
+    fn grid_groups(&self) -> (u32, u32) {
+        (
+            (self.grid.nx as u32 + 1).div_ceil(context::GRID_WG),
+            (self.grid.ny as u32 + 1).div_ceil(context::GRID_WG),
+        )
+    }
+
+    fn lin_groups(n: usize) -> (u32, u32) {
+        fold((n.div_ceil(context::LINEAR_WG as usize)).max(1) as u32)
+    }
+
+    fn cell_groups(&self) -> (u32, u32) {
+        groups256(self.grid.cells())
+    }
+
+    /// A bind group for `k` with params `p` and the family's storage buffers `bufs`
+    /// (usable by every kernel of the same family).
+    fn bind(&self, k: &Kernel, p: Params, bufs: &[&wgpu::Buffer]) -> Option<Bound> {
+        if bufs.len() != k.storage {
+            self.ctx.set_fault(format!(
+                "internal: {} bound with {} buffers, layout has {}",
+                k.label,
+                bufs.len(),
+                k.storage
+            ));
+            return None;
+        }
+        let dev = &self.ctx.device;
+        let ub = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("params"),
+            contents: bytemuck::bytes_of(&p),
+            usage: wgpu::BufferUsages::UNIFORM,
+        });
+        let mut entries = vec![
+            wgpu::BindGroupEntry {
+                binding: 0,
+                resource: ub.as_entire_binding(),
+            },
+            wgpu::BindGroupEntry {
+                binding: 1,
+                resource: self.b.ctl.as_entire_binding(),
+            },
+        ];
+        for (n, b) in bufs.iter().enumerate() {
+            entries.push(wgpu::BindGroupEntry {
+                binding: 2 + n as u32,
+                resource: b.as_entire_binding(),
+            });
+        }
+        let bytes = bufs.iter().map(|b| b.size()).sum::<u64>() + self.b.ctl.size() + 64;
+        Some(Bound {
+            bg: dev.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some(&k.label),
+                layout: &k.layout,
+                entries: &entries,
+            }),
+            bytes,
+        })
+    }
+
+    /// Records `items` (kernel, bind group, workgroups) as one compute pass; wgpu orders
+    /// the dispatches and inserts the barriers between them.
+    fn record(&self, enc: &mut wgpu::CommandEncoder, items: &[(&Kernel, &Bound, (u32, u32))]) {
+        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: None,
+            timestamp_writes: None,
+        });
+        let mut bytes = 0u64;
+        for (k, b, g) in items {
+            pass.set_pipeline(&k.pipeline);
+            pass.set_bind_group(0, &b.bg, &[]);
+            pass.dispatch_workgroups(g.0, g.1, 1);
+            bytes += b.bytes;
+        }
+        let c = &self.counters;
+        c.dispatches
+            .fetch_add(items.len() as u64, Ordering::Relaxed);
+        c.bytes_bound.fetch_add(bytes, Ordering::Relaxed);
+    }
+
+    /// Records one dispatch of `k` with `p` and the family's storage buffers `bufs`.
+    fn run(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
+        k: &Kernel,
+        p: Params,
+        bufs: &[&wgpu::Buffer],
+        groups: (u32, u32),
+    ) {
+        if let Some(bg) = self.bind(k, p, bufs) {
+            self.record(enc, &[(k, &bg, groups)]);
+        }
+    }
+
+    fn encoder(&self) -> wgpu::CommandEncoder {
+        self.ctx
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None })
+    }
+
+    fn submit(&self, enc: wgpu::CommandEncoder) {
+        self.counters.submits.fetch_add(1, Ordering::Relaxed);
+        self.ctx.queue.submit(Some(enc.finish()));
+        if self.stage_sync {
+            self.ctx.wait();
+        }
+    }
+
+    fn faulted(&self) -> bool {
+        self.ctx.fault().is_some()
+    }
+
+    /// Reads `bytes` bytes of `buf` from `offset` (blocking; zeros after a fault).
+    fn read_bytes(&self, buf: &wgpu::Buffer, offset: u64, bytes: u64) -> Vec<u8> {
+        let bytes4 = bytes.div_ceil(4) * 4;
+        if bytes4 == 0 || self.faulted() {
+            return vec![0; bytes as usize];
+        }
+        self.counters.readbacks.fetch_add(1, Ordering::Relaxed);
+        let staging = self.ctx.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback"),
+            size: bytes4,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut enc = self.encoder();
+        enc.copy_buffer_to_buffer(buf, offset, &staging, 0, bytes4);
+        self.ctx.queue.submit(Some(enc.finish()));
+        let done: Arc<Mutex<Option<Result<(), wgpu::BufferAsyncError>>>> =
+            Arc::new(Mutex::new(None));
+        {
+            let d = done.clone();
+            staging.map_async(wgpu::MapMode::Read, .., move |r| {
+                *d.lock().unwrap_or_else(|p| p.into_inner()) = Some(r);
+            });
+        }
+        self.ctx.wait();
+        let status = done.lock().unwrap_or_else(|p| p.into_inner()).take();
+        match status {
+            Some(Ok(())) => match staging.get_mapped_range(..) {
+                Ok(view) => {
+                    let mut out = view.to_vec();
+                    drop(view);
+                    staging.unmap();
+                    out.truncate(bytes as usize);
+                    out
+                }
+                Err(e) => {
+                    self.ctx.set_fault(format!("reading back a buffer: {e}"));
+                    vec![0; bytes as usize]
+                }
+            },
+            Some(Err(e)) => {
+                self.ctx.set_fault(format!("mapping a buffer failed: {e}"));
+                vec![0; bytes as usize]
+            }
+            None => {
+                self.ctx
+                    .set_fault("mapping a buffer did not complete (device hung or lost)".into());
+                vec![0; bytes as usize]
+            }
+        }
+    }
+
+    fn read_f32(&self, buf: &wgpu::Buffer, n: usize) -> Vec<f32> {
+        bytemuck::pod_collect_to_vec(&self.read_bytes(buf, 0, n as u64 * 4))
+    }
+
+    fn read_u32(&self, buf: &wgpu::Buffer, n: usize) -> Vec<u32> {
+        bytemuck::pod_collect_to_vec(&self.read_bytes(buf, 0, n as u64 * 4))
+    }
+
+    fn read_ctl(&self) -> Vec<u32> {
+        self.read_u32(&self.b.ctl, buffers::CTL_WORDS)
+    }
+
+    fn region_at(ctl: &[u32], o: usize) -> Region {
+        Region {
+            i0: ctl[o] as usize,
+            i1: ctl[o + 1] as usize,
+            j0: ctl[o + 2] as usize,
+            j1: ctl[o + 3] as usize,
+        }
+    }
+
+    /// The bins' per-cell particle counts (host copy).
+    pub fn cell_counts(&self) -> Vec<u32> {
+        let s = self.read_u32(&self.b.start, self.grid.cells() + 1);
+        s.windows(2).map(|w| w[1] - w[0]).collect()
+    }
+
+    /// The divergence target of the last solve (1/s), a host copy.
+    pub fn div_target(&self) -> Field2<f32> {
+        let g = self.grid;
+        Field2 {
+            w: g.nx,
+            h: g.ny,
+            data: self.read_f32(&self.b.div_target, g.cells()),
+        }
+    }
+
+    /// The face validity masks (host copy).
+    pub fn valid_masks(&self) -> (Vec<u32>, Vec<u32>) {
+        let g = self.grid;
+        (
+            self.read_u32(&self.b.valid_u, (g.nx + 1) * g.ny),
+            self.read_u32(&self.b.valid_v, g.nx * (g.ny + 1)),
+        )
+    }
+
+    /// (active region, liquid region) as the device holds them.
+    pub fn regions(&self) -> (Region, Region) {
+        let c = self.read_ctl();
+        (
+            Self::region_at(&c, CTL_ACTIVE),
+            Self::region_at(&c, CTL_LIQ),
+        )
+    }
+
+    /// Records the stable counting sort of the particles by cell (bins in `count`/`start`,
+    /// particle arrays permuted into bin order). With `regions`, the active region becomes
+    /// the particles' bounding box grown by `band` and the old one is remembered for
+    /// `reset_prev` (as `build_level_set`); without, the regions stay (as the CPU's
+    /// re-sorts after particle maintenance).
+    fn record_sort(&mut self, enc: &mut wgpu::CommandEncoder, band: usize, regions: bool) {
+        enc.clear_buffer(&self.b.count, 0, None);
+        let mut p = self.params();
+        p.u0 = band as u32;
+        let lin = Self::lin_groups(self.np);
+        {
+            let b = &self.b;
+            let bins = [&b.pos, &b.pcell, &b.count, &b.start, &b.order];
+            self.run(enc, &self.k.bbox_reset, p, &bins, (1, 1));
+            self.run(enc, &self.k.count, p, &bins, lin);
+            self.run(enc, &self.k.scan, p, &bins, (1, 1));
+            self.run(enc, &self.k.scatter, p, &bins, lin);
+            self.run(enc, &self.k.sort_cells, p, &bins, self.grid_groups());
+            if regions {
+                self.run(enc, &self.k.region_final, p, &bins, (1, 1));
+            }
+        }
+        if self.np > 0 {
+            let mut pp = p;
+            pp.mode = 2;
+            self.run(
+                enc,
+                &self.k.permute,
+                pp,
+                &[&self.b.order, &self.b.pos, &self.b.pos_tmp],
+                lin,
+            );
+            if self.has_vel {
+                self.run(
+                    enc,
+                    &self.k.permute,
+                    pp,
+                    &[&self.b.order, &self.b.vel, &self.b.vel_tmp],
+                    lin,
+                );
+            }
+            if self.has_aff {
+                pp.mode = 4;
+                self.run(
+                    enc,
+                    &self.k.permute,
+                    pp,
+                    &[&self.b.order, &self.b.aff, &self.b.aff_tmp],
+                    lin,
+                );
+            }
+            std::mem::swap(&mut self.b.pos, &mut self.b.pos_tmp);
+            if self.has_vel {
+                std::mem::swap(&mut self.b.vel, &mut self.b.vel_tmp);
+            }
+            if self.has_aff {
+                std::mem::swap(&mut self.b.aff, &mut self.b.aff_tmp);
+            }
+        }
+    }
+
+    /// Replaces the particles (count, positions, velocities, APIC matrices), growing the
+    /// particle buffers when the new count does not fit.
+    fn replace_particles(&mut self, p: &Particles) {
+        let np = p.len();
+        let dev = &self.ctx.device;
+        let f = 4usize;
+        let pos: Vec<f32> = (0..np).flat_map(|k| [p.x[k], p.y[k]]).collect();
+        let fits = (np * 8) as u64 <= self.b.pos.size();
+        if !fits {
+            let b = &mut self.b;
+            b.pos = buffers::zeroed(dev, "pos", np * 2 * f);
+            b.pos_tmp = buffers::zeroed(dev, "pos_tmp", np * 2 * f);
+            if self.has_vel {
+                b.vel = buffers::zeroed(dev, "vel", np * 2 * f);
+                b.vel_tmp = buffers::zeroed(dev, "vel_tmp", np * 2 * f);
+            }
+            if self.has_aff {
+                b.aff = buffers::zeroed(dev, "aff", np * 4 * f);
+                b.aff_tmp = buffers::zeroed(dev, "aff_tmp", np * 4 * f);
+            }
+            b.pcell = buffers::zeroed(dev, "pcell", np * f);
+            b.order = buffers::zeroed(dev, "order", np * f);
+            let g = self.grid;
+            let cells = ((g.nx + 1).div_ceil(8) * (g.ny + 1).div_ceil(8)) as u32;
+            let (px, py) = groups256(np);
+            b.meas = buffers::zeroed(dev, "measures", (4 + 2 * cells.max(px * py) as usize) * 16);
+        }
+        let q = &self.ctx.queue;
+        if np > 0 {
+            q.write_buffer(&self.b.pos, 0, bytemuck::cast_slice(&pos));
+            if self.has_vel {
+                let vel: Vec<f32> = (0..np).flat_map(|k| [p.vx[k], p.vy[k]]).collect();
+                q.write_buffer(&self.b.vel, 0, bytemuck::cast_slice(&vel));
+            }
+            if self.has_aff {
+                let aff: Vec<f32> = (0..np)
+                    .flat_map(|k| [p.c[0][k], p.c[1][k], p.c[2][k], p.c[3][k]])
+                    .collect();
+                q.write_buffer(&self.b.aff, 0, bytemuck::cast_slice(&aff));
+            }
+        }
+        self.np = np;
+    }
+
+    /// Host copy of the particles only.
+    fn download_particles(&self) -> Particles {
+        let n = self.np;
+        let pos = self.read_f32(&self.b.pos, 2 * n);
+        let mut p = Particles {
+            x: pos.iter().step_by(2).copied().collect(),
+            y: pos.iter().skip(1).step_by(2).copied().collect(),
+            ..Default::default()
+        };
+        if self.has_vel {
+            let v = self.read_f32(&self.b.vel, 2 * n);
+            p.vx = v.iter().step_by(2).copied().collect();
+            p.vy = v.iter().skip(1).step_by(2).copied().collect();
+        }
+        if self.has_aff {
+            let a = self.read_f32(&self.b.aff, 4 * n);
+            for c in 0..4 {
+                p.c[c] = a.iter().skip(c).step_by(4).copied().collect();
+            }
+        }
+        p
+    }
+
+    /// Particles sharing a snapped position with another (the failure detector's
+    /// coincident count; needs the particles binned).
+    pub(crate) fn coincident_count(&self) -> usize {
+        if self.np == 0 || self.faulted() {
+            return 0;
+        }
+        let mut enc = self.encoder();
+        enc.clear_buffer(&self.b.ctl, 27 * 4, Some(4));
+        let mut p = self.params();
+        p.f0 = 1e-3 * self.grid.dx;
+        let b = &self.b;
+        self.run(
+            &mut enc,
+            &self.k.coincident,
+            p,
+            &[&b.pos, &b.start, &b.solid_phi, &b.pos_tmp],
+            Self::lin_groups(self.np),
+        );
+        self.submit(enc);
+        self.read_ctl()[27] as usize
+    }
+
+    fn comp(&self, c: usize) -> (&wgpu::Buffer, &wgpu::Buffer, &wgpu::Buffer) {
+        if c == 0 {
+            (&self.b.u, &self.b.valid_u, &self.b.base_u)
+        } else {
+            (&self.b.v, &self.b.valid_v, &self.b.base_v)
+        }
+    }
+
+    fn swap_vel_tmp(&mut self, c: usize) {
+        if c == 0 {
+            std::mem::swap(&mut self.b.u, &mut self.b.u_tmp);
+        } else {
+            std::mem::swap(&mut self.b.v, &mut self.b.v_tmp);
+        }
+    }
+
+    fn swap_valid_tmp(&mut self, c: usize) {
+        if c == 0 {
+            std::mem::swap(&mut self.b.valid_u, &mut self.b.valid_u_tmp);
+        } else {
+            std::mem::swap(&mut self.b.valid_v, &mut self.b.valid_v_tmp);
+        }
+    }
+}
+
+impl Backend for GpuBackend {
+    fn name(&self) -> String {
+        format!(
+            "gpu ({}, {}{}, pressure {})",
+            self.ctx.adapter.name,
+            self.ctx.adapter.backend,
+            if self.ctx.adapter.software {
+                ", software"
+            } else {
+                ""
+            },
+            match self.solver {
+                GpuSolver::Mgpcg => "mgpcg".to_string(),
+                GpuSolver::Jpcg => "jpcg".to_string(),
+                GpuSolver::Jacobi(n) => format!("jacobi:{n}"),
+            }
+        )
+    }
+
+    fn upload(&mut self, state: &State) {
+        let g = state.grid;
+        self.grid = g;
+        self.np = state.particles.len();
+        self.has_vel = state.particles.has_velocity();
+        self.has_aff = state.particles.has_affine();
+        self.has_solid = state.has_solid_cells();
+        self.time = state.time;
+        // static: the solids' signed distance, on the host as CpuBackend::prepare_static
+        let solid_phi = if self.has_solid {
+            let mut sp = Field2::new(g.nx, g.ny, 0.0f32);
+            for k in 0..g.cells() {
+                sp.data[k] = if state.solid.data[k] {
+                    -0.5 * g.dx
+                } else {
+                    0.5 * g.dx
+                };
+            }
+            level_set::fast_sweep(&g, Region::full(&g), self.far(), &mut sp);
+            sp.data
+        } else {
+            vec![]
+        };
+        self.b = Buffers::new(&self.ctx.device, state, &solid_phi);
+        self.build_levels();
+        self.active = Region::full(&g);
+        self.old_saved = false;
+    }
+
+    fn download(&self) -> State {
+        let g = self.grid;
+        let nc = g.cells();
+        let mut st = State::empty(g);
+        st.time = self.time;
+        st.phi.data = self.read_f32(&self.b.phi, nc);
+        st.kinds.data = self
+            .read_u32(&self.b.kinds, nc)
+            .into_iter()
+            .map(buffers::kind_of)
+            .collect();
+        st.pressure.data = self.read_f32(&self.b.pressure, nc);
+        st.solid.data = self
+            .read_u32(&self.b.solid, nc)
+            .into_iter()
+            .map(|s| s != 0)
+            .collect();
+        st.vel = MacVel::zeros(&g);
+        st.vel.u.data = self.read_f32(&self.b.u, (g.nx + 1) * g.ny);
+        st.vel.v.data = self.read_f32(&self.b.v, g.nx * (g.ny + 1));
+        let n = self.np;
+        let pos = self.read_f32(&self.b.pos, 2 * n);
+        let mut p = Particles {
+            x: pos.iter().step_by(2).copied().collect(),
+            y: pos.iter().skip(1).step_by(2).copied().collect(),
+            ..Default::default()
+        };
+        if self.has_vel {
+            let v = self.read_f32(&self.b.vel, 2 * n);
+            p.vx = v.iter().step_by(2).copied().collect();
+            p.vy = v.iter().skip(1).step_by(2).copied().collect();
+        }
+        if self.has_aff {
+            let a = self.read_f32(&self.b.aff, 4 * n);
+            for c in 0..4 {
+                p.c[c] = a.iter().skip(c).step_by(4).copied().collect();
+            }
+        }
+        st.particles = p;
+        st
+    }
+
+    fn build_level_set(&mut self, band: usize) {
+        if self.faulted() {
+            return;
+        }
+        let mut enc = self.encoder();
+        self.record_sort(&mut enc, band, true);
+        let far = self.far();
+        let ls = self.level_set;
+        let dx = self.grid.dx;
+        let rk = ls.kernel_radius * dx;
+        let mut q = self.params();
+        q.f0 = far;
+        let gg = self.grid_groups();
+        {
+            let b = &self.b;
+            let lsb = [&b.pos, &b.start, &b.phi, &b.kinds, &b.solid];
+            self.run(&mut enc, &self.k.reset_prev, q, &lsb, gg);
+            q.f0 = rk;
+            q.f1 = 1.0 / (rk * rk);
+            q.f2 = ls.particle_radius * dx;
+            q.f3 = self.grid.width();
+            q.f4 = self.grid.height();
+            q.u0 = ls.kernel_radius.ceil() as u32;
+            self.run(&mut enc, &self.k.phi_particles, q, &lsb, gg);
+        }
+        self.submit(enc);
+        let ctl = self.read_ctl();
+        self.active = Self::region_at(&ctl, CTL_ACTIVE);
+        let a = self.active;
+        if a.cells() == 0 {
+            return;
+        }
+        // redistancing: init, Jacobi sweeps until the fixed point, write back
+        let mut enc = self.encoder();
+        let mut r = self.params();
+        r.f0 = far;
+        self.run(
+            &mut enc,
+            &self.k.rd_init,
+            r,
+            &[&self.b.phi, &self.b.d0, &self.b.d1, &self.b.flags],
+            gg,
+        );
+        std::mem::swap(&mut self.b.d0, &mut self.b.d1);
+        // sweeps in even chunks (the result stays in d0) until one changes nothing; the
+        // fixed point needs about the region's Manhattan depth, at most its cell count
+        let cap = a.cells().max(2);
+        let b = &self.b;
+        r.u0 = REDIST_INNER;
+        let (Some(fwd), Some(back), Some(clear)) = (
+            self.bind(&self.k.rd_tiled, r, &[&b.phi, &b.d0, &b.d1, &b.flags]),
+            self.bind(&self.k.rd_tiled, r, &[&b.phi, &b.d1, &b.d0, &b.flags]),
+            self.bind(&self.k.rd_clear, r, &[&b.phi, &b.d0, &b.d1, &b.flags]),
+        ) else {
+            return;
+        };
+        let mut chunk: Vec<_> = vec![(&self.k.rd_clear, &clear, (1, 1))];
+        for s in 0..REDIST_CHUNK {
+            chunk.push((&self.k.rd_tiled, if s % 2 == 0 { &fwd } else { &back }, gg));
+        }
+        self.record(&mut enc, &chunk);
+        self.submit(enc);
+        let mut done = REDIST_CHUNK;
+        while self.read_ctl()[buffers::CTL_CHANGED] != 0 && done < cap && !self.faulted() {
+            let mut e = self.encoder();
+            self.record(&mut e, &chunk);
+            self.submit(e);
+            done += REDIST_CHUNK;
+        }
+        let mut enc = self.encoder();
+        self.run(
+            &mut enc,
+            &self.k.rd_finish,
+            r,
+            &[&self.b.phi, &self.b.d0, &self.b.d1, &self.b.flags],
+            gg,
+        );
+        self.submit(enc);
+    }
+
+    fn classify_cells(&mut self) {
+        if self.faulted() {
+            return;
+        }
+        let mut enc = self.encoder();
+        let p = self.params();
+        let b = &self.b;
+        let cb = [&b.phi, &b.solid, &b.kinds];
+        self.run(&mut enc, &self.k.liq_reset, p, &cb, (1, 1));
+        self.run(&mut enc, &self.k.classify, p, &cb, self.grid_groups());
+        self.run(&mut enc, &self.k.liq_final, p, &cb, (1, 1));
+        self.submit(enc);
+    }
+
+    fn advect_velocity(&mut self, dt: f32) {
+        if self.faulted() {
+            return;
+        }
+        let mut enc = self.encoder();
+        let mut p = self.params();
+        p.dt = dt;
+        for c in 0..2 {
+            p.mode = c as u32;
+            let b = &self.b;
+            let (dst, base) = if c == 0 {
+                (&b.u_tmp, &b.base_u)
+            } else {
+                (&b.v_tmp, &b.base_v)
+            };
+            self.run(
+                &mut enc,
+                &self.k.advect,
+                p,
+                &[&b.u, &b.v, dst, base],
+                self.grid_groups(),
+            );
+        }
+        self.swap_vel_tmp(0);
+        self.swap_vel_tmp(1);
+        self.submit(enc);
+    }
+
+    fn particles_to_grid(&mut self, affine: bool) {
+        if self.faulted() || !self.has_vel {
+            return;
+        }
+        let mut enc = self.encoder();
+        let mut p = self.params();
+        p.u0 = (affine && self.has_aff) as u32;
+        for c in 0..2 {
+            p.mode = c as u32;
+            let (f, m, base) = self.comp(c);
+            let b = &self.b;
+            self.run(
+                &mut enc,
+                &self.k.p2g,
+                p,
+                &[&b.pos, &b.vel, &b.aff, &b.start, f, m, base],
+                self.grid_groups(),
+            );
+        }
+        self.submit(enc);
+    }
+
+    fn save_old_velocity(&mut self) {
+        if self.faulted() {
+            return;
+        }
+        let mut enc = self.encoder();
+        enc.copy_buffer_to_buffer(&self.b.u, 0, &self.b.u_old, 0, None);
+        enc.copy_buffer_to_buffer(&self.b.v, 0, &self.b.v_old, 0, None);
+        self.submit(enc);
+        self.old_saved = true;
+    }
+
+    fn apply_forces(&mut self, accel: [f32; 2], dt: f32) {
+        if self.faulted() {
+            return;
+        }
+        let mut enc = self.encoder();
+        let mut p = self.params();
+        for (c, a) in accel.iter().enumerate() {
+            p.mode = c as u32;
+            p.f0 = a * dt;
+            let (f, m, base) = self.comp(c);
+            let spare = if c == 0 { &self.b.u_tmp } else { &self.b.v_tmp };
+            self.run(
+                &mut enc,
+                &self.k.forces,
+                p,
+                &[f, m, spare, base],
+                self.grid_groups(),
+            );
+        }
+        self.submit(enc);
+    }
+
+    fn solve_pressure(&mut self, dt: f32, rho: f32, params: &PressureParams) -> SolveStats {
+        reduce::solve_pressure(self, dt, rho, params)
+    }
+
+    fn project(&mut self, dt: f32, rho: f32) {
+        if self.faulted() {
+            return;
+        }
+        let mut enc = self.encoder();
+        let mut p = self.params();
+        p.f0 = dt / (rho * self.grid.dx);
+        for c in 0..2 {
+            p.mode = c as u32;
+            let (f, m, base) = self.comp(c);
+            let b = &self.b;
+            self.run(
+                &mut enc,
+                &self.k.project,
+                p,
+                &[f, m, base, &b.kinds, &b.phi, &b.pressure],
+                self.grid_groups(),
+            );
+        }
+        let b = &self.b;
+        let db = [&b.u, &b.v, &b.kinds, &b.div_target];
+        self.run(&mut enc, &self.k.div_reset, p, &db, (1, 1));
+        self.run(&mut enc, &self.k.divmax, p, &db, self.grid_groups());
+        self.submit(enc);
+    }
+
+    fn extrapolate_velocity(&mut self, layers: usize) {
+        if self.faulted() {
+            return;
+        }
+        let mut enc = self.encoder();
+        let mut p = self.params();
+        for c in 0..2 {
+            p.mode = c as u32;
+            let gg = self.grid_groups();
+            {
+                let b = &self.b;
+                let (f, m, t, tm) = if c == 0 {
+                    (&b.u, &b.valid_u, &b.u_tmp, &b.valid_u_tmp)
+                } else {
+                    (&b.v, &b.valid_v, &b.v_tmp, &b.valid_v_tmp)
+                };
+                let (Some(fwd), Some(back)) = (
+                    self.bind(&self.k.extrap_layer, p, &[t, tm, f, m]),
+                    self.bind(&self.k.extrap_layer, p, &[f, m, t, tm]),
+                ) else {
+                    return;
+                };
+                let items: Vec<_> = (0..layers)
+                    .map(|l| {
+                        (
+                            &self.k.extrap_layer,
+                            if l % 2 == 0 { &fwd } else { &back },
+                            gg,
+                        )
+                    })
+                    .collect();
+                self.record(&mut enc, &items);
+            }
+            if layers % 2 == 1 {
+                self.swap_vel_tmp(c);
+                self.swap_valid_tmp(c);
+            }
+            let b = &self.b;
+            let (f, m, spare_f, spare_m) = if c == 0 {
+                (&b.u, &b.valid_u, &b.u_tmp, &b.valid_u_tmp)
+            } else {
+                (&b.v, &b.valid_v, &b.v_tmp, &b.valid_v_tmp)
+            };
+            self.run(
+                &mut enc,
+                &self.k.zero_unknown,
+                p,
+                &[f, m, spare_f, spare_m],
+                gg,
+            );
+        }
+        self.submit(enc);
+    }
+
+    fn grid_to_particles(&mut self, mode: G2p) {
+        if self.faulted() || !self.has_vel || self.np == 0 {
+            return;
+        }
+        let mut enc = self.encoder();
+        let mut p = self.params();
+        let b = &self.b;
+        let lin = Self::lin_groups(self.np);
+        match mode {
+            G2p::Blend(r) => {
+                let use_old = r > 0.0 && self.old_saved;
+                p.f0 = r;
+                p.u0 = use_old as u32;
+                let (uo, vo) = if use_old {
+                    (&b.u_old, &b.v_old)
+                } else {
+                    (&b.u, &b.v)
+                };
+                self.run(
+                    &mut enc,
+                    &self.k.g2p_blend,
+                    p,
+                    &[&b.pos, &b.vel, &b.aff, &b.u, &b.v, uo, vo],
+                    lin,
+                );
+            }
+            G2p::Apic => {
+                if !self.has_aff {
+                    self.ctx.set_fault(
+                        "APIC grid-to-particle transfer on particles without affine matrices"
+                            .into(),
+                    );
+                    return;
+                }
+                self.run(
+                    &mut enc,
+                    &self.k.g2p_apic,
+                    p,
+                    &[&b.pos, &b.vel, &b.aff, &b.u, &b.v, &b.u, &b.v],
+                    lin,
+                );
+            }
+        }
+        self.submit(enc);
+    }
+
+    fn advect_particles(&mut self, dt: f32) {
+        if self.faulted() || self.np == 0 {
+            return;
+        }
+        let mut enc = self.encoder();
+        let mut p = self.params();
+        p.dt = dt;
+        p.u0 = self.has_solid as u32;
+        let b = &self.b;
+        self.run(
+            &mut enc,
+            &self.k.padvect,
+            p,
+            &[&b.pos, &b.u, &b.v, &b.solid_phi],
+            Self::lin_groups(self.np),
+        );
+        self.submit(enc);
+    }
+
+    fn separate_particles(&mut self, params: &MaintainParams) {
+        if self.faulted() || self.np == 0 || params.separation <= 0.0 {
+            return;
+        }
+        let band = 0;
+        let mut enc = self.encoder();
+        self.record_sort(&mut enc, band, false);
+        let mut p = self.params();
+        p.f0 = params.separation * self.grid.dx / (params.per_cell.max(1) as f32).sqrt();
+        p.u0 = self.has_solid as u32;
+        {
+            let b = &self.b;
+            self.run(
+                &mut enc,
+                &self.k.separate,
+                p,
+                &[&b.pos, &b.start, &b.solid_phi, &b.pos_tmp],
+                Self::lin_groups(self.np),
+            );
+        }
+        std::mem::swap(&mut self.b.pos, &mut self.b.pos_tmp);
+        self.record_sort(&mut enc, band, false);
+        self.submit(enc);
+    }
+
+    /// Reseeding is a hybrid stage: the particles, phi, kinds and face velocities are
+    /// read back, the CPU's `maintain::reseed_particles` runs (its count bookkeeping is a
+    /// sequential scan over cells), and the new particles are written back and re-binned
+    /// on the device. Once per frame; `docs/gpu.md` says so.
+    fn reseed_particles(&mut self, params: &MaintainParams, frame: u64) -> ReseedStats {
+        if self.faulted() || !params.reseed {
+            return ReseedStats::default();
+        }
+        let g = self.grid;
+        let nc = g.cells();
+        let mut src = self.download_particles();
+        let phi = Field2 {
+            w: g.nx,
+            h: g.ny,
+            data: self.read_f32(&self.b.phi, nc),
+        };
+        let kinds = Field2 {
+            w: g.nx,
+            h: g.ny,
+            data: self
+                .read_u32(&self.b.kinds, nc)
+                .into_iter()
+                .map(buffers::kind_of)
+                .collect(),
+        };
+        let mut vel = MacVel::zeros(&g);
+        vel.u.data = self.read_f32(&self.b.u, (g.nx + 1) * g.ny);
+        vel.v.data = self.read_f32(&self.b.v, g.nx * (g.ny + 1));
+        let mut bins = crate::cpu::bins::Bins::default();
+        let mut tmp = Particles::default();
+        crate::cpu::bins::sort_by_cell(&g, &mut src, &mut tmp, &mut bins);
+        let mut dst = Particles::default();
+        let stats = crate::cpu::maintain::reseed_particles(
+            &g, &src, &bins, &phi, &kinds, &vel, params, frame, &mut dst,
+        );
+        if stats.added == 0 && stats.removed == 0 {
+            return stats;
+        }
+        self.replace_particles(&dst);
+        let mut enc = self.encoder();
+        self.record_sort(&mut enc, 0, false);
+        self.submit(enc);
+        stats
+    }
+
+    fn particle_count(&self) -> usize {
+        self.np
+    }
+
+    fn max_speed(&self) -> f32 {
+        if self.faulted() {
+            return 0.0;
+        }
+        let mut enc = self.encoder();
+        let mut p = self.params();
+        let b = &self.b;
+        let gg = self.grid_groups();
+        self.run(
+            &mut enc,
+            &self.k.max_reset,
+            p,
+            &[&b.u_tmp, &b.valid_u_tmp, &b.u, &b.base_u],
+            (1, 1),
+        );
+        if self.has_vel && self.np > 0 {
+            p.n = 2 * self.np as u32;
+            self.run(
+                &mut enc,
+                &self.k.max_abs_values,
+                p,
+                &[&b.u_tmp, &b.valid_u_tmp, &b.vel, &b.base_u],
+                Self::lin_groups(2 * self.np),
+            );
+        }
+        p.n = self.np as u32;
+        for c in 0..2 {
+            p.mode = c as u32;
+            let (f, _, base) = self.comp(c);
+            self.run(
+                &mut enc,
+                &self.k.max_abs,
+                p,
+                &[&b.u_tmp, &b.valid_u_tmp, f, base],
+                gg,
+            );
+        }
+        self.submit(enc);
+        f32::from_bits(self.read_ctl()[CTL_MAXBITS])
+    }
+
+    fn measure(&mut self, mp: &MeasureParams) -> Measures {
+        reduce::measure(self, mp)
+    }
+
+    fn fault(&self) -> Option<String> {
+        self.ctx.fault()
+    }
+}

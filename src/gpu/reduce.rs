@@ -1,0 +1,544 @@
+//! Reductions: the pressure solve's device-side CG loop, and the frame's measures.
+//!
+//! The CG dot products and max norms are tree reductions on the device (`shaders/cg.wgsl`);
+//! the maxima of `max_speed` and the post-projection divergence are exact `atomicMax`es on
+//! the bits of non-negative floats (order independent). The frame's *measures* (volume from
+//! the level set with sub-cell fractions, energies, surface probes) are, for now, computed
+//! on the host from a download of the fields, with the CPU's formulas
+//! (`cpu/measure.rs`) — one readback per frame, reported in the backend's name.
+
+use super::buffers::CTL_MAXBITS;
+use super::kernels::{Kernel, Params};
+use super::{Bound, GpuBackend, GpuSolver, MgLevel};
+use crate::backend::{Backend, MeasureParams, Measures};
+use crate::cpu::measure;
+use crate::cpu::pressure::{PressureParams, SolveStats};
+use crate::cpu::transfer;
+
+/// Scalars the host reads from the CG (indices into the `SCAL` buffer of cg.wgsl).
+const S_STATE: usize = 6;
+const S_ITER: usize = 7;
+const S_BNORM: usize = 4;
+const S_RNORM: usize = 5;
+const S_UNKNOWNS: usize = 8;
+const S_ZERO: usize = 9;
+
+/// Damping of the multigrid's Jacobi smoother.
+pub const MG_OMEGA: f32 = 2.0 / 3.0;
+/// Smoothing sweeps before and after the coarse correction.
+pub const MG_SWEEPS: usize = 2;
+/// Jacobi sweeps on the coarsest level (at most 4 cells along one axis).
+pub const MG_COARSE_SWEEPS: usize = 16;
+/// MGPCG iterations per submit after the first (`MG_BATCH / 2`) and the cap of the first
+/// (`8 · MG_BATCH`), which follows the previous solve's count.
+pub const MG_BATCH: usize = 8;
+
+type Item<'a> = (&'a Kernel, &'a Bound, (u32, u32));
+
+/// Bind groups of one V-cycle, in order, plus the per-solve coarsening.
+struct VCycle {
+    setup: Vec<(usize, Bound, (u32, u32))>,
+    cycle: Vec<(usize, Bound, (u32, u32))>,
+}
+
+/// Kernel codes of the V-cycle lists.
+const K_COARSEN: usize = 0;
+const K_OPERATOR: usize = 1;
+const K_FIRST: usize = 2;
+const K_SWEEP: usize = 3;
+const K_RESTRICT: usize = 4;
+const K_PROLONG: usize = 5;
+const K_COARSE: usize = 6;
+/// Largest coarsest level solved in one workgroup (`COARSE_MAX` in mg.wgsl).
+const COARSE_MAX: usize = 1024;
+
+fn mg_kernel(be: &GpuBackend, code: usize) -> &Kernel {
+    match code {
+        K_COARSEN => &be.k.mg_coarsen,
+        K_OPERATOR => &be.k.mg_operator,
+        K_FIRST => &be.k.mg_smooth_zero,
+        K_SWEEP => &be.k.mg_smooth,
+        K_RESTRICT => &be.k.mg_restrict,
+        K_COARSE => &be.k.mg_coarse,
+        _ => &be.k.mg_prolong,
+    }
+}
+
+fn groups8(nx: usize, ny: usize) -> (u32, u32) {
+    ((nx as u32).div_ceil(8), (ny as u32).div_ceil(8))
+}
+
+/// The V-cycle z = M⁻¹ r with r in `cg_r` and z written to `cg_t` (shaders/mg.wgsl).
+fn vcycle(be: &GpuBackend) -> Option<VCycle> {
+    let lv = &be.mg;
+    let [d0, d1, d2] = &be.spare;
+    let mut p = be.params();
+    p.f0 = MG_OMEGA;
+    let mut setup = vec![];
+    let mut cycle = vec![];
+    let bind =
+        |code: usize, p: Params, bufs: [&wgpu::Buffer; 7]| be.bind(mg_kernel(be, code), p, &bufs);
+    let dims = |p: &mut Params, l: &MgLevel| {
+        p.nx = l.nx as u32;
+        p.ny = l.ny as u32;
+    };
+    for w in lv.windows(2) {
+        let (f, c) = (&w[0], &w[1]);
+        let mut q = p;
+        dims(&mut q, c);
+        q.u0 = f.nx as u32;
+        q.u1 = f.ny as u32;
+        let g = groups8(c.nx, c.ny);
+        setup.push((
+            K_COARSEN,
+            bind(K_COARSEN, q, [&f.sys, &f.b, &f.x, d0, &f.kind, &c.kind, d1])?,
+            g,
+        ));
+        setup.push((
+            K_OPERATOR,
+            bind(
+                K_OPERATOR,
+                q,
+                [&f.sys, &f.b, &f.x, d0, &f.kind, &c.kind, &c.sys],
+            )?,
+            g,
+        ));
+    }
+    let last = lv.len() - 1;
+    // down: smooth, restrict
+    for l in 0..last {
+        let (f, c) = (&lv[l], &lv[l + 1]);
+        let mut q = p;
+        dims(&mut q, f);
+        let g = groups8(f.nx, f.ny);
+        cycle.push((
+            K_FIRST,
+            bind(K_FIRST, q, [&f.sys, &f.b, &f.b, &f.xt, &f.kind, d1, d2])?,
+            g,
+        ));
+        cycle.push((
+            K_SWEEP,
+            bind(K_SWEEP, q, [&f.sys, &f.b, &f.xt, &f.x, &f.kind, d1, d2])?,
+            g,
+        ));
+        let mut r = p;
+        dims(&mut r, c);
+        r.u0 = f.nx as u32;
+        r.u1 = f.ny as u32;
+        cycle.push((
+            K_RESTRICT,
+            bind(K_RESTRICT, r, [&f.sys, &f.b, &f.x, &c.b, &f.kind, d1, d2])?,
+            groups8(c.nx, c.ny),
+        ));
+    }
+    // coarsest: damped Jacobi sweeps from zero, ending in x — in one single-workgroup
+    // dispatch when the level fits workgroup memory, else one dispatch per sweep
+    {
+        let c = &lv[last];
+        let mut q = p;
+        dims(&mut q, c);
+        let g = groups8(c.nx, c.ny);
+        let n = if last == 0 {
+            MG_SWEEPS
+        } else {
+            MG_COARSE_SWEEPS
+        };
+        // the first sweep, then an odd number more so the last lands in x
+        let extra = if n % 2 == 0 { n - 1 } else { n };
+        if c.nx * c.ny <= COARSE_MAX {
+            q.u2 = (1 + extra) as u32;
+            cycle.push((
+                K_COARSE,
+                bind(K_COARSE, q, [&c.sys, &c.b, &c.b, &c.x, &c.kind, d1, d2])?,
+                (1, 1),
+            ));
+        } else {
+            cycle.push((
+                K_FIRST,
+                bind(K_FIRST, q, [&c.sys, &c.b, &c.b, &c.xt, &c.kind, d1, d2])?,
+                g,
+            ));
+            let to_x = bind(K_SWEEP, q, [&c.sys, &c.b, &c.xt, &c.x, &c.kind, d1, d2])?;
+            let to_xt = bind(K_SWEEP, q, [&c.sys, &c.b, &c.x, &c.xt, &c.kind, d1, d2])?;
+            for s in 0..extra {
+                let bg = if s % 2 == 0 { &to_x } else { &to_xt };
+                cycle.push((K_SWEEP, bg.clone(), g));
+            }
+        }
+    }
+    // up: prolong-add, smooth
+    for l in (0..last).rev() {
+        let (f, c) = (&lv[l], &lv[l + 1]);
+        let mut q = p;
+        dims(&mut q, f);
+        q.u0 = c.nx as u32;
+        let g = groups8(f.nx, f.ny);
+        cycle.push((
+            K_PROLONG,
+            bind(K_PROLONG, q, [&f.sys, &f.b, &c.x, &f.x, &f.kind, d1, d2])?,
+            g,
+        ));
+        let mut q = p;
+        dims(&mut q, f);
+        cycle.push((
+            K_SWEEP,
+            bind(K_SWEEP, q, [&f.sys, &f.b, &f.x, &f.xt, &f.kind, d1, d2])?,
+            g,
+        ));
+        cycle.push((
+            K_SWEEP,
+            bind(K_SWEEP, q, [&f.sys, &f.b, &f.xt, &f.x, &f.kind, d1, d2])?,
+            g,
+        ));
+    }
+    Some(VCycle { setup, cycle })
+}
+
+fn items<'a>(be: &'a GpuBackend, list: &'a [(usize, Bound, (u32, u32))]) -> Vec<Item<'a>> {
+    list.iter()
+        .map(|(c, bg, g)| (mg_kernel(be, *c), bg, *g))
+        .collect()
+}
+
+/// Assembles the ghost-fluid system and solves it on the device with the backend's
+/// [`GpuSolver`]: MGPCG, Jacobi-PCG, or N plain Jacobi sweeps.
+pub fn solve_pressure(
+    be: &mut GpuBackend,
+    dt: f32,
+    rho: f32,
+    params: &PressureParams,
+) -> SolveStats {
+    if be.faulted() {
+        return SolveStats::default();
+    }
+    let g = be.grid;
+    let dx = g.dx;
+    let mut enc = be.encoder();
+    let mut p = be.params();
+    p.dt = dt;
+    p.f0 = -(rho * dx / dt);
+    p.f1 = params.density_correction as f32;
+    p.f2 = params.particles_per_cell as f32;
+    p.f3 = rho * dx * dx / dt;
+    p.f4 = params.volume_divergence as f32;
+    let b = &be.b;
+    be.run(
+        &mut enc,
+        &be.k.assemble,
+        p,
+        &[
+            &b.kinds,
+            &b.phi,
+            &b.u,
+            &b.v,
+            &b.start,
+            &b.sys,
+            &b.div_target,
+        ],
+        be.grid_groups(),
+    );
+    let mut q = be.params();
+    q.f0 = params.tolerance as f32;
+    q.u1 = b.partials;
+    q.u2 = params.max_iterations as u32;
+    let cg = be.cell_groups();
+    let warm = [
+        &b.sys,
+        &b.cg_x,
+        &b.cg_r,
+        &b.cg_s,
+        &b.pressure,
+        &b.part,
+        &b.scal,
+    ];
+    let vecs = [&b.sys, &b.cg_x, &b.cg_r, &b.cg_s, &b.cg_t, &b.part, &b.scal];
+    be.run(&mut enc, &be.k.cg_warm, q, &warm, cg);
+    let Some(bg) = be.bind(&be.k.cg_matvec, q, &vecs) else {
+        return SolveStats::default();
+    };
+    let k = &be.k;
+    let solver = be.solver;
+    let mut sweeps_done = 0usize;
+    match solver {
+        GpuSolver::Jacobi(n) => {
+            let one = [(&k.cg_jacobi, &bg, cg), (&k.cg_copy_sx, &bg, cg)];
+            let list: Vec<Item> = (0..n).flat_map(|_| one.iter().copied()).collect();
+            be.record(&mut enc, &list);
+            be.record(
+                &mut enc,
+                &[(&k.cg_residual, &bg, cg), (&k.cg_finish0, &bg, (1, 1))],
+            );
+            be.submit(enc);
+            sweeps_done = n;
+        }
+        GpuSolver::Jpcg => {
+            be.record(
+                &mut enc,
+                &[
+                    (&k.cg_residual, &bg, cg),
+                    (&k.cg_finish0, &bg, (1, 1)),
+                    (&k.cg_first_dir, &bg, cg),
+                ],
+            );
+            be.submit(enc);
+            let one = [
+                (&k.cg_matvec, &bg, cg),
+                (&k.cg_finish_alpha, &bg, (1, 1)),
+                (&k.cg_update, &bg, cg),
+                (&k.cg_finish_beta, &bg, (1, 1)),
+                (&k.cg_update_dir, &bg, cg),
+            ];
+            iterate(
+                be,
+                &one,
+                (8, super::CG_BATCH * 4),
+                super::CG_BATCH / 2,
+                params.max_iterations,
+            );
+        }
+        GpuSolver::Mgpcg => {
+            let Some(vc) = vcycle(be) else {
+                return SolveStats::default();
+            };
+            let setup = items(be, &vc.setup);
+            let cyc = items(be, &vc.cycle);
+            let mut first: Vec<Item> =
+                vec![(&k.cg_residual, &bg, cg), (&k.cg_finish0, &bg, (1, 1))];
+            first.extend(setup.iter().copied());
+            first.extend(cyc.iter().copied());
+            first.extend([
+                (&k.cg_dot_rz, &bg, cg),
+                (&k.cg_finish_rz0, &bg, (1, 1)),
+                (&k.cg_first_dir_z, &bg, cg),
+            ]);
+            be.record(&mut enc, &first);
+            be.submit(enc);
+            let mut one: Vec<Item> = vec![
+                (&k.cg_matvec, &bg, cg),
+                (&k.cg_finish_alpha, &bg, (1, 1)),
+                (&k.cg_update, &bg, cg),
+            ];
+            one.extend(cyc.iter().copied());
+            one.extend([
+                (&k.cg_dot_rz, &bg, cg),
+                (&k.cg_finish_beta, &bg, (1, 1)),
+                (&k.cg_update_dir_z, &bg, cg),
+            ]);
+            iterate(
+                be,
+                &one,
+                (4, 8 * MG_BATCH),
+                MG_BATCH / 2,
+                params.max_iterations,
+            );
+        }
+    }
+    let scal = be.read_f32(&be.b.scal, 16);
+    let b = &be.b;
+    let warm = [
+        &b.sys,
+        &b.cg_x,
+        &b.cg_r,
+        &b.cg_s,
+        &b.pressure,
+        &b.part,
+        &b.scal,
+    ];
+    let mut enc = be.encoder();
+    be.run(&mut enc, &be.k.cg_write_p, q, &warm, cg);
+    be.run(&mut enc, &be.k.cg_pres_region, q, &warm, (1, 1));
+    be.submit(enc);
+    let zero = scal[S_ZERO] != 0.0;
+    let residual = if zero || scal[S_BNORM] == 0.0 {
+        0.0
+    } else {
+        scal[S_RNORM] as f64 / scal[S_BNORM] as f64
+    };
+    match solver {
+        GpuSolver::Jacobi(_) => SolveStats {
+            iterations: sweeps_done,
+            residual,
+            converged: zero || residual <= params.tolerance,
+            unknowns: scal[S_UNKNOWNS] as usize,
+        },
+        _ => SolveStats {
+            iterations: scal[S_ITER] as usize,
+            residual,
+            converged: scal[S_STATE] == 1.0,
+            unknowns: scal[S_UNKNOWNS] as usize,
+        },
+    }
+}
+
+/// Submits iterations (`one` is one iteration's dispatches) until the device says the solve
+/// stopped: first as many as the previous solve needed (warm-started solves of
+/// consecutive substeps need similar counts; within `first_range`), then `then` at a time.
+/// Iterations past convergence are no-ops on the device; sizing the batches this way keeps
+/// their number, and the readbacks, small.
+fn iterate(
+    be: &GpuBackend,
+    one: &[Item],
+    first_range: (usize, usize),
+    then: usize,
+    max_iterations: usize,
+) {
+    let mut scal = be.read_f32(&be.b.scal, 16);
+    let mut done = 0usize;
+    let mut n = be.last_iterations.get().clamp(first_range.0, first_range.1);
+    while scal[S_STATE] == 0.0 && done < max_iterations && !be.faulted() {
+        let batch: Vec<Item> = (0..n).flat_map(|_| one.iter().copied()).collect();
+        let mut enc = be.encoder();
+        be.record(&mut enc, &batch);
+        be.submit(enc);
+        done += n;
+        n = then;
+        scal = be.read_f32(&be.b.scal, 16);
+    }
+    be.last_iterations.set(scal[S_ITER] as usize);
+}
+
+/// The frame's measures, reduced on the device (`shaders/measure.wgsl`,
+/// `shaders/measure_p.wgsl`): one 64-byte readback.
+pub fn measure(be: &mut GpuBackend, mp: &MeasureParams) -> Measures {
+    if be.faulted() {
+        return Measures::default();
+    }
+    let g = be.grid;
+    let (w, h) = (g.width() as f64, g.height() as f64);
+    let gv = mp.gravity;
+    let mut p = be.params();
+    p.f0 = gv[0] as f32;
+    p.f1 = gv[1] as f32;
+    p.f2 = if gv[0] > 0.0 { w as f32 } else { 0.0 };
+    p.f3 = if gv[1] > 0.0 { h as f32 } else { 0.0 };
+    let gg = be.grid_groups();
+    p.u1 = gg.0 * gg.1;
+    let mut enc = be.encoder();
+    let b = &be.b;
+    let mb = [&b.phi, &b.u, &b.v, &b.kinds, &b.pressure, &b.start, &b.meas];
+    be.run(&mut enc, &be.k.m_cells, p, &mb, gg);
+    be.run(&mut enc, &be.k.m_finish, p, &mb, (1, 1));
+    let pg = super::buffers::groups256(be.np);
+    let mut q = p;
+    q.u0 = be.has_vel as u32;
+    q.u1 = pg.0 * pg.1;
+    let pb = [&b.pos, &b.vel, &b.u, &b.v, &b.meas];
+    be.run(&mut enc, &be.k.mp_particles, q, &pb, pg);
+    be.run(&mut enc, &be.k.mp_finish, q, &pb, (1, 1));
+    be.submit(enc);
+    let o = be.read_f32(&b.meas, 16);
+    let ctl = be.read_ctl();
+    let projected_divergence = f32::from_bits(ctl[CTL_MAXBITS + 1]) as f64;
+    let cell_area = (g.dx as f64).powi(2);
+    let n_liq = o[6] as usize;
+    let nn = n_liq.max(1) as f64;
+    Measures {
+        volume: o[0] as f64 * cell_area,
+        kinetic_energy: 0.5 * mp.rho * o[2] as f64 * cell_area,
+        potential_energy: mp.rho * o[1] as f64 * cell_area,
+        particle_energy: mp.particle_mass * o[12] as f64,
+        mean_pressure: o[5] as f64 / nn,
+        mean_speed: o[3] as f64 / nn,
+        max_speed: o[4] as f64,
+        max_divergence: projected_divergence,
+        front_x: o[8] as f64,
+        surface_left: o[9] as f64,
+        surface_right: o[10] as f64,
+        max_particles_per_cell: o[7] as usize,
+        coincident_particles: be.coincident_count(),
+        liquid_cells: n_liq,
+    }
+}
+
+/// The frame's measures with the CPU's formulas (f64 sums) over a download of the device
+/// state: the reference the device reduction is tested against.
+pub fn measure_on_host(be: &GpuBackend, mp: &MeasureParams) -> Measures {
+    let st = be.download();
+    let g = st.grid;
+    let ctl = be.read_ctl();
+    let a = GpuBackend::region_at(&ctl, super::CTL_ACTIVE);
+    let lr = GpuBackend::region_at(&ctl, super::CTL_LIQ);
+    let projected_divergence = f32::from_bits(ctl[CTL_MAXBITS + 1]) as f64;
+    let counts = be.cell_counts();
+    let div_target = be.div_target();
+    let dx = g.dx as f64;
+    let frac = measure::liquid_fractions(&g, &st.phi, a);
+    let aw = a.i1 - a.i0;
+    let fr = |i: usize, j: usize| -> f64 {
+        if a.contains(i, j) {
+            frac[(j - a.j0) * aw + (i - a.i0)]
+        } else {
+            0.0
+        }
+    };
+    let (w, h) = (g.width() as f64, g.height() as f64);
+    let gv = mp.gravity;
+    let x_low = [
+        if gv[0] > 0.0 { w } else { 0.0 },
+        if gv[1] > 0.0 { h } else { 0.0 },
+    ];
+    let pot = |x: f64, y: f64| -(gv[0] * (x - x_low[0]) + gv[1] * (y - x_low[1]));
+    let (mut vol, mut pe) = (0.0f64, 0.0f64);
+    for j in a.j0..a.j1 {
+        for i in a.i0..a.i1 {
+            let f = fr(i, j);
+            if f > 0.0 {
+                vol += f;
+                pe += f * pot((i as f64 + 0.5) * dx, (j as f64 + 0.5) * dx);
+            }
+        }
+    }
+    let cell_area = dx * dx;
+    let mut ke = 0.0f64;
+    let wu = (a.i0, (a.i1 + 1).min(g.nx + 1), a.j0, a.j1);
+    let wv = (a.i0, a.i1, a.j0, (a.j1 + 1).min(g.ny + 1));
+    for j in wu.2..wu.3 {
+        for i in wu.0..wu.1 {
+            let f = 0.5
+                * (if i > 0 { fr(i - 1, j) } else { 0.0 } + if i < g.nx { fr(i, j) } else { 0.0 });
+            let u = st.vel.u.at(i, j) as f64;
+            ke += f * u * u;
+        }
+    }
+    for j in wv.2..wv.3 {
+        for i in wv.0..wv.1 {
+            let f = 0.5
+                * (if j > 0 { fr(i, j - 1) } else { 0.0 } + if j < g.ny { fr(i, j) } else { 0.0 });
+            let v = st.vel.v.at(i, j) as f64;
+            ke += f * v * v;
+        }
+    }
+    let p = &st.particles;
+    let inv_dx = 1.0 / g.dx;
+    let mut pe_p = 0.0f64;
+    for k in 0..p.len() {
+        let (u, v) = if p.has_velocity() {
+            (p.vx[k], p.vy[k])
+        } else {
+            transfer::grid_velocity(&st.vel, inv_dx, p.x[k], p.y[k])
+        };
+        pe_p +=
+            0.5 * (u as f64 * u as f64 + v as f64 * v as f64) + pot(p.x[k] as f64, p.y[k] as f64);
+    }
+    let (mean_s, max_s, _, mean_p, n_liq) =
+        measure::liquid_stats(&g, &st.kinds, &st.vel, &st.pressure, &div_target, lr);
+    Measures {
+        volume: vol * cell_area,
+        kinetic_energy: 0.5 * mp.rho * ke * cell_area,
+        potential_energy: mp.rho * pe * cell_area,
+        particle_energy: mp.particle_mass * pe_p,
+        mean_pressure: mean_p,
+        mean_speed: mean_s,
+        max_speed: max_s,
+        max_divergence: projected_divergence,
+        front_x: measure::front_x(&g, &st.phi),
+        surface_left: measure::surface_height(&g, &st.phi, 0),
+        surface_right: measure::surface_height(&g, &st.phi, g.nx - 1),
+        max_particles_per_cell: counts.iter().copied().max().unwrap_or(0) as usize,
+        coincident_particles: crate::cpu::maintain::coincident_particles(
+            &st.particles,
+            1e-3 * g.dx,
+        ),
+        liquid_cells: n_liq,
+    }
+}

@@ -1,0 +1,258 @@
+//! GPU against the CPU oracle (`src/gpu/check.rs`): stage by stage from the same state,
+//! whole runs, the pressure solvers, determinism.
+//!
+//! Needs a wgpu adapter (hardware, else lavapipe). Without one the tests print one line and
+//! pass, unless `WAVETANK_REQUIRE_GPU=1` (set by `.ci/run`), where a missing adapter fails.
+
+use wavetank::backend::Backend;
+use wavetank::cpu::pressure::PressureParams;
+use wavetank::cpu::CpuBackend;
+use wavetank::gpu::check::{check_runs, check_stages, run_frames, warm_state};
+use wavetank::gpu::{AdapterChoice, GpuBackend, GpuContext, GpuSolver};
+use wavetank::{Method, Scene, SimConfig, Simulation};
+
+fn context() -> Option<GpuContext> {
+    for choice in [AdapterChoice::Hardware, AdapterChoice::Software] {
+        if let Ok(c) = GpuContext::new(&choice) {
+            return Some(c);
+        }
+    }
+    if std::env::var("WAVETANK_REQUIRE_GPU").is_ok_and(|v| v == "1") {
+        panic!("WAVETANK_REQUIRE_GPU=1 but no GPU adapter (hardware or lavapipe) was found");
+    }
+    eprintln!("skipping GPU tests: no wgpu adapter (install mesa-vulkan-drivers for lavapipe)");
+    None
+}
+
+fn scene(name: &str, cells: usize) -> Scene {
+    Scene::builtin(name).unwrap().with_cells_x(cells).unwrap()
+}
+
+/// Every stage within tolerance (1e-4 relative before the solve, 1e-3 after; kinds exact)
+/// on four scenes × all methods, at 32 and 64 cells.
+#[test]
+fn stages_match_the_cpu_on_small_scenes() {
+    for (name, cells, method) in [
+        ("dam-break", 32, Method::Flip),
+        ("hat", 32, Method::Apic),
+        ("block", 32, Method::Pic),
+        ("tilted", 32, Method::Sl),
+        ("dam-break", 64, Method::Apic),
+        ("tilted", 64, Method::Flip),
+    ] {
+        let Some(ctx) = context() else { return };
+        let sc = scene(name, cells);
+        let st = warm_state(&sc, method, 3);
+        let r = check_stages(&sc, method, &st, ctx, GpuSolver::Mgpcg).expect("check");
+        eprintln!(
+            "{name} {cells} {method}: solve cpu {:?} gpu {:?}",
+            r.cpu_solve, r.gpu_solve
+        );
+        for w in r.worst_per_stage() {
+            eprintln!(
+                "  {:<26} {:<22} {:>10.3e} {:>10.3e} (tol {:.0e})",
+                w.stage, w.field, w.max_abs, w.max_rel, w.tol
+            );
+        }
+        let bad = r.failures();
+        assert!(bad.is_empty(), "{name} {cells} {method}: {bad:?}");
+    }
+}
+
+/// Whole runs: 20 frames at 24 cells on both backends agree in volume and energy within
+/// 1 % of the initial value. The runs are chaotic, so agreement is checked on integrals:
+/// `block` with `sl` is bit-identical for 7 frames, then rounding-level differences grow
+/// after the splash (measured: 0.6 % volume, 1.8 % energy apart by frame 30).
+#[test]
+fn whole_runs_agree_with_the_cpu_in_volume_and_energy() {
+    for (name, method) in [
+        ("dam-break", Method::Flip),
+        ("tilted", Method::Apic),
+        ("hat", Method::Pic),
+        ("block", Method::Sl),
+    ] {
+        let Some(ctx) = context() else { return };
+        let sc = scene(name, 24);
+        let mut cfg = SimConfig::from_scene(&sc);
+        cfg.method = method;
+        cfg.threads = 2;
+        cfg.max_substeps = 4;
+        let r = check_runs(&sc, &cfg, 20, ctx, GpuSolver::Mgpcg).expect("runs");
+        eprintln!(
+            "{name} {method}: max |volume gpu − cpu| {:.3} %, max |energy gpu − cpu| {:.3} % of the initial",
+            r.volume_pct, r.energy_pct
+        );
+        assert!(
+            r.volume_pct < 1.0 && r.energy_pct < 1.0,
+            "{name} {method}: {r:?}"
+        );
+    }
+}
+
+/// Two GPU runs with the same seed give identical metrics (no float atomics, fixed
+/// reduction trees, a deterministic particle sort).
+#[test]
+fn gpu_runs_are_deterministic() {
+    let sc = scene("dam-break", 24);
+    let mut cfg = SimConfig::from_scene(&sc);
+    cfg.method = Method::Flip;
+    cfg.max_substeps = 4;
+    let Some(ctx) = context() else { return };
+    let a = run_frames(&sc, cfg.clone(), 10, Some((ctx, GpuSolver::Mgpcg))).unwrap();
+    let Some(ctx) = context() else { return };
+    let b = run_frames(&sc, cfg, 10, Some((ctx, GpuSolver::Mgpcg))).unwrap();
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(x.m, y.m, "frame {}", x.step);
+        assert_eq!(x.pressure_iterations, y.pressure_iterations);
+    }
+}
+
+/// Every GPU solver from the same assembled state: MGPCG and Jacobi-PCG reach the requested
+/// residual and agree with the CPU's MICCG to it; `jacobi:N` reduces the residual with N.
+#[test]
+fn gpu_pressure_solvers_reach_the_tolerance_and_agree_with_miccg() {
+    let sc = scene("dam-break", 48);
+    let st = warm_state(&sc, Method::Flip, 3);
+    let rho = sc.physics.density as f32;
+    let dt = 0.004f32;
+    let params = PressureParams {
+        tolerance: 1e-6,
+        ..PressureParams::default()
+    };
+    let mut cpu = CpuBackend::new(&st, 2);
+    cpu.build_level_set(6);
+    cpu.classify_cells();
+    cpu.apply_forces([0.0, -9.81], dt);
+    let sc_cpu = cpu.solve_pressure(dt, rho, &params);
+    let pc = cpu.download().pressure.data;
+    let pmax = pc.iter().fold(0.0f32, |m, x| m.max(x.abs()));
+    let mut jacobi_res = vec![];
+    for solver in [
+        GpuSolver::Mgpcg,
+        GpuSolver::Jpcg,
+        GpuSolver::Jacobi(20),
+        GpuSolver::Jacobi(200),
+    ] {
+        let Some(ctx) = context() else { return };
+        let mut gpu = GpuBackend::with_context(ctx, &st).unwrap();
+        gpu.set_solver(solver);
+        gpu.build_level_set(6);
+        gpu.classify_cells();
+        gpu.apply_forces([0.0, -9.81], dt);
+        let sg = gpu.solve_pressure(dt, rho, &params);
+        let pg = gpu.download().pressure.data;
+        let d = pc
+            .iter()
+            .zip(&pg)
+            .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()))
+            / pmax;
+        eprintln!("{solver:?}: {sg:?}, max |p − p_miccg| / max p = {d:.2e} (MICCG: {sc_cpu:?})");
+        match solver {
+            GpuSolver::Jacobi(_) => jacobi_res.push(sg.residual),
+            _ => {
+                assert!(sg.converged && sg.residual <= 1e-6, "{solver:?}: {sg:?}");
+                assert!(d < 1e-4, "{solver:?} differs from MICCG by {d}");
+            }
+        }
+    }
+    assert!(
+        jacobi_res[1] < jacobi_res[0],
+        "jacobi residuals {jacobi_res:?}"
+    );
+}
+
+/// A device fault mid-run (as a validation error or a lost device reports it) ends the run
+/// with a clear error naming the backend and the frame, with the output so far written.
+#[test]
+fn a_device_fault_ends_the_run_with_the_output_written() {
+    use std::sync::atomic::AtomicBool;
+    use wavetank::run::{run, RunError, RunOptions};
+    let Some(ctx) = context() else { return };
+    let sc = scene("tilted", 16);
+    let cfg = SimConfig::from_scene(&sc);
+    let st = wavetank::sim::initial_state(&sc, cfg.method, cfg.seed);
+    let gpu = GpuBackend::with_context(ctx, &st).unwrap();
+    let inject = gpu.fault_injector();
+    let mut sim = Simulation::from_state_on(&sc, cfg, st, Some(Box::new(gpu))).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let opts = RunOptions {
+        out_dir: dir.path().to_path_buf(),
+        frames: 5,
+        frames_every: 0,
+        save_fields: false,
+        draw_particles: false,
+        progress: false,
+        timings: false,
+    };
+    inject("device lost (Unknown): injected by the test");
+    let err = run(&mut sim, &opts, &AtomicBool::new(false)).unwrap_err();
+    let msg = err.to_string();
+    assert!(matches!(err, RunError::Backend { frame: 0, .. }), "{msg}");
+    assert!(
+        msg.contains("gpu (") && msg.contains("injected by the test"),
+        "{msg}"
+    );
+    let csv = std::fs::read_to_string(dir.path().join("metrics.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 2, "header + frame 0: {csv}");
+    assert!(dir.path().join("summary.json").exists());
+}
+
+/// A dam break against an interior solid block (solid masks, the solids' distance field,
+/// particle push-out), and the shaken tank (horizontal scene acceleration): stages and
+/// whole runs against the CPU.
+#[test]
+fn solids_and_shaking_match_the_cpu() {
+    let src = format!(
+        "{}\n[[solid]]\nshape = \"box\"\nmin = [0.9, 0.0]\nmax = [1.3, 0.4]\n",
+        include_str!("../scenes/dam-break.toml")
+    );
+    let obstacle = Scene::from_toml_str(&src, "dam-break + obstacle")
+        .unwrap()
+        .with_cells_x(48)
+        .unwrap();
+    assert!(obstacle.solid_cells().contains(&true));
+    for (sc, method, frames) in [
+        (obstacle, Method::Flip, 12),
+        (scene("shake", 32), Method::Apic, 3),
+    ] {
+        // a state where the front has reached the block
+        let st = warm_state(&sc, method, frames);
+        let Some(ctx) = context() else { return };
+        let r = check_stages(&sc, method, &st, ctx, GpuSolver::Mgpcg).expect("check");
+        let bad = r.failures();
+        assert!(bad.is_empty(), "{}: {bad:?}", sc.name);
+        let Some(ctx) = context() else { return };
+        let mut cfg = SimConfig::from_scene(&sc);
+        cfg.method = method;
+        cfg.max_substeps = 4;
+        let rc = check_runs(&sc, &cfg, 15, ctx, GpuSolver::Mgpcg).expect("runs");
+        eprintln!("{}: {rc:?}", sc.name);
+        assert!(
+            rc.volume_pct < 1.0 && rc.energy_pct < 1.0,
+            "{}: {rc:?}",
+            sc.name
+        );
+    }
+}
+
+/// Stages that only queue their work (no wait per stage) give exactly the results of the
+/// synchronous mode.
+#[test]
+fn asynchronous_stages_give_identical_results() {
+    let sc = scene("tilted", 24);
+    let mut cfg = SimConfig::from_scene(&sc);
+    cfg.method = Method::Apic;
+    cfg.max_substeps = 4;
+    let mut runs = vec![];
+    for sync in [true, false] {
+        let Some(ctx) = context() else { return };
+        let st = wavetank::sim::initial_state(&sc, cfg.method, cfg.seed);
+        let mut gpu = GpuBackend::with_context(ctx, &st).unwrap();
+        gpu.set_stage_sync(sync);
+        let mut sim = Simulation::from_state_on(&sc, cfg.clone(), st, Some(Box::new(gpu))).unwrap();
+        let f: Vec<_> = (0..8).map(|_| sim.step_frame().m).collect();
+        runs.push((f, sim.state()));
+    }
+    assert_eq!(runs[0].0, runs[1].0);
+    assert_eq!(runs[0].1, runs[1].1);
+}
