@@ -635,19 +635,19 @@ mod tests {
     use super::*;
 
     #[test]
-    fn failures_list_unconverged_and_non_finite_frames() {
-        let mut f = vec![FrameMetrics::default(); 4];
+    fn failures_list_the_detector_findings_with_first_frame_and_count() {
+        use crate::failure::names;
+        let mut f = vec![FrameMetrics::default(); 5];
         for (k, x) in f.iter_mut().enumerate() {
             x.step = k as u64;
-            x.pressure_converged = true;
         }
         assert!(failures_seen(&f).is_empty());
-        f[2].pressure_converged = false;
-        f[3].m.volume = f64::NAN;
+        f[2].failures = vec![names::PRESSURE];
+        f[3].failures = vec![names::NON_FINITE, names::PRESSURE];
         let s = failures_seen(&f);
         assert_eq!(s.len(), 2, "{s:?}");
-        assert!(s[0].contains("unconverged in 1 frames (first: frame 2)"));
-        assert!(s[1].contains("non-finite values from frame 3"));
+        assert_eq!(s[0], "pressure_not_converged in 2 frames (first: frame 2)");
+        assert_eq!(s[1], "non_finite in 1 frames (first: frame 3)");
     }
 
     #[test]

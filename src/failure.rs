@@ -22,7 +22,8 @@ pub struct DetectorParams {
     /// speed-up within the frame defeated the substepping). 2: RK3 particle steps beside
     /// a wall go unstable from about 2.5 cells per step (measured on `tilted`).
     pub cfl_factor: f64,
-    /// Grid energy above `(1 + energy_rise) ×` its start, in a scene without work input.
+    /// Grid energy per unit liquid area above `(1 + energy_rise) ×` its start, in a scene
+    /// without work input.
     pub energy_rise: f64,
 }
 
@@ -95,7 +96,8 @@ pub struct FrameCheck {
     pub cfl: f64,
     /// The CFL setting.
     pub cfl_setting: f64,
-    /// Grid energy relative to frame 0 (1 = unchanged); `None` when the scene does work.
+    /// Grid energy per unit liquid area relative to frame 0 (1 = unchanged); `None` when
+    /// the scene does work.
     pub energy_ratio: Option<f64>,
     /// Whether every pressure solve reached its tolerance.
     pub pressure_converged: bool,

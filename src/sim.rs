@@ -514,7 +514,10 @@ impl Simulation {
             particles: f.particles,
             cfl: f.cfl,
             cfl_setting: self.cfg.cfl,
-            energy_ratio: (!works && self.energy0 > 0.0).then(|| e / self.energy0),
+            // per unit liquid area: the level set's area swells with spray during a
+            // splash, and the grid energy with it, with no energy created
+            energy_ratio: (!works && self.energy0 > 0.0 && m.volume > 0.0)
+                .then(|| (e / m.volume) / (self.energy0 / self.volume0)),
             pressure_converged: f.pressure_converged,
             pressure_residual: f.pressure_residual,
         };

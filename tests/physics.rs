@@ -13,10 +13,9 @@ fn still_water_stays_still_with_hydrostatic_pressure() {
     still_water(&[Method::Pic, Method::Flip]);
 }
 
-/// Known defects (issue 2 stays open): `sl` still water reaches 0.04 m/s after 10 s, `apic`
-/// 5.8e-3 m/s (bound 5e-3).
+/// The same for `sl` and `apic`. Regression guard: with jittered `sl` markers still water
+/// reached 0.04 m/s, and `apic` with jitter 0.5 5.8e-3 m/s (`docs/stability.md`).
 #[test]
-#[ignore = "known defect: sl (0.04 m/s) and apic (5.8e-3 m/s) still water move"]
 fn still_water_stays_still_sl_apic() {
     still_water(&[Method::Sl, Method::Apic]);
 }
@@ -142,10 +141,12 @@ fn check_volume_and_energy(cells: Option<usize>, frames: u64, bound_pct: f64) {
 /// liquid cells mirror onto each other, apart from at most 0.5 % of them, and phi agrees
 /// with its mirror image within 0.1 dx in the liquid.
 ///
-/// Known defect (issue 2 stays open): `block` loses its symmetry within 50 frames (pic: 52
-/// of 1052 liquid cells unmatched; sl: 392 of 1176).
+/// Known defect (issue 2 stays open): `block` loses its symmetry within 50 frames (pic:
+/// 116 of 1084 liquid cells unmatched at frame 50). The asymmetry starts at rounding level
+/// (1e-5 dx at frame 10: summation order and the sequential MIC(0) factorisation are not
+/// mirror-symmetric) and grows through the splash (0.05 dx at 30 frames, 1.6 dx at 50).
 #[test]
-#[ignore = "known defect: block loses mirror symmetry within 50 frames"]
+#[ignore = "known defect: block loses mirror symmetry within 50 frames (pic: 116 of 1084 cells at frame 50; 1e-5 dx at frame 10)"]
 fn symmetric_scenes_stay_symmetric() {
     symmetric(&METHODS);
 }

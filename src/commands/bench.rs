@@ -73,7 +73,7 @@ fn parse_backends(s: &str) -> Result<Vec<String>, CmdError> {
     for b in &v {
         if !BACKENDS.contains(&b.as_str()) {
             let why = if b == "gpu" {
-                " (the gpu backend is not built yet)"
+                " (bench does not drive the gpu backend yet; `wavetank check` compares it with the cpu)"
             } else {
                 ""
             };

@@ -23,7 +23,8 @@ pub struct CompareArgs {
     /// Methods to compare, comma separated: sl, pic, flip, apic.
     #[arg(long, value_name = "LIST", default_value = "sl,pic,flip,apic")]
     pub methods: String,
-    /// Backend.
+    /// Backend: auto and cpu run on the CPU reference; gpu is refused (compare does not
+    /// drive the GPU backend yet).
     #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
     pub backend: BackendChoice,
     /// Grid cells along x (the physical box is kept) [default: the scene's].
@@ -118,7 +119,11 @@ fn setup(a: &CompareArgs, name: &str) -> Result<(Scene, SimConfig, u64), CmdErro
 /// `wavetank compare ...`
 pub fn execute(a: CompareArgs) -> Result<ExitCode, CmdError> {
     let methods = parse_methods("--methods", &a.methods)?;
-    let _ = a.backend; // auto and cpu both select the CPU reference backend today
+    if a.backend == super::run::BackendChoice::Gpu {
+        return Err(CmdError::Input(
+            "--backend gpu: compare runs on the CPU backend only for now (auto and cpu select it); use `wavetank run --backend gpu` per method".into(),
+        ));
+    }
     if a.threads == Some(0) {
         return Err(CmdError::Input(
             "--threads must be at least 1 (got 0)".into(),
