@@ -92,4 +92,9 @@ pub trait Backend: Send {
     fn fault(&self) -> Option<String> {
         None
     }
+    /// The device buffers the interactive view can draw from directly, when the state
+    /// lives on a GPU (see [`crate::view::render::FieldBuffers`]); `None` on the host.
+    fn view_buffers(&self) -> Option<crate::view::render::FieldBuffers<'_>> {
+        None
+    }
 }

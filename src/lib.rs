@@ -29,6 +29,7 @@ pub mod run;
 pub mod scene;
 pub mod sim;
 pub mod state;
+pub mod view;
 
 pub use scene::{MethodName as Method, Scene, SceneError};
 pub use sim::{FrameMetrics, SimConfig, Simulation};

@@ -25,6 +25,8 @@ enum Command {
     Info(commands::info::InfoArgs),
     /// Run every stage on the CPU and the GPU from the same state and compare; then whole runs.
     Check(commands::check::CheckArgs),
+    /// Open the interactive window: the simulation live, drawn on the GPU, with a panel.
+    View(commands::view::ViewArgs),
 }
 
 fn main() -> ExitCode {
@@ -34,6 +36,7 @@ fn main() -> ExitCode {
         Some(Command::Scenes(a)) => commands::scenes::execute(a),
         Some(Command::Info(a)) => commands::info::execute(a),
         Some(Command::Check(a)) => commands::check::execute(a),
+        Some(Command::View(a)) => commands::view::execute(a),
         None => commands::run::execute_default(),
     };
     match result {

@@ -507,6 +507,85 @@ impl Simulation {
         stats
     }
 
+    /// The backend's device buffers for drawing without a host copy, when the state lives
+    /// on a GPU (see [`Backend::view_buffers`]).
+    pub fn view_buffers(&self) -> Option<crate::view::render::FieldBuffers<'_>> {
+        self.backend.view_buffers()
+    }
+
+    /// Adds `velocity` (m/s) to the liquid within `radius` (m) of `at` (m): to the grid's
+    /// face velocities and to the particles' velocities (what PIC/FLIP/APIC carry), with a
+    /// smooth falloff `(1 − (d/r)²)²`. Faces on the box walls and next to solids are left
+    /// alone. This is the interactive view's left-drag; it goes through a download and an
+    /// upload of the state, so it works on every backend.
+    pub fn push(&mut self, at: [f32; 2], velocity: [f32; 2], radius: f32) {
+        let ok = at.iter().chain(&velocity).all(|v| v.is_finite());
+        if !ok || !(radius.is_finite() && radius > 0.0) {
+            return;
+        }
+        let mut st = self.backend.download();
+        let g = st.grid;
+        let dx = g.dx;
+        let weight = |x: f32, y: f32| {
+            let d2 = ((x - at[0]).powi(2) + (y - at[1]).powi(2)) / (radius * radius);
+            if d2 < 1.0 {
+                (1.0 - d2).powi(2)
+            } else {
+                0.0
+            }
+        };
+        let solid = |i: usize, j: usize| st.solid.data[g.cell(i, j)];
+        for j in 0..g.ny {
+            for i in 1..g.nx {
+                let w = weight(i as f32 * dx, (j as f32 + 0.5) * dx);
+                if w > 0.0 && !solid(i - 1, j) && !solid(i, j) {
+                    st.vel.u.data[g.uidx(i, j)] += w * velocity[0];
+                }
+            }
+        }
+        for j in 1..g.ny {
+            for i in 0..g.nx {
+                let w = weight((i as f32 + 0.5) * dx, j as f32 * dx);
+                if w > 0.0 && !solid(i, j - 1) && !solid(i, j) {
+                    st.vel.v.data[g.vidx(i, j)] += w * velocity[1];
+                }
+            }
+        }
+        let p = &mut st.particles;
+        if p.has_velocity() {
+            for k in 0..p.len() {
+                let w = weight(p.x[k], p.y[k]);
+                p.vx[k] += w * velocity[0];
+                p.vy[k] += w * velocity[1];
+            }
+        }
+        self.backend.upload(&st);
+    }
+
+    /// Sets the scene's constant gravity (m/s²), e.g. the view's right-drag tilt; the
+    /// potential energy is measured against the new gravity from then on.
+    pub fn set_gravity(&mut self, gravity: [f64; 2]) {
+        if gravity.iter().all(|g| g.is_finite()) {
+            self.scene.physics.gravity = gravity;
+            self.measure_params.gravity = gravity;
+        }
+    }
+
+    /// Sets FLIP's blend fraction (clamped to 0..=1); takes effect at the next substep.
+    pub fn set_flip_ratio(&mut self, r: f32) {
+        if r.is_finite() {
+            self.cfg.flip_ratio = r.clamp(0.0, 1.0);
+        }
+    }
+
+    /// Sets the substep CFL number (cells per substep, > 0) and the substep cap (≥ 1).
+    pub fn set_substepping(&mut self, cfl: f64, max_substeps: u32) {
+        if cfl.is_finite() && cfl > 0.0 {
+            self.cfg.cfl = cfl;
+        }
+        self.cfg.max_substeps = max_substeps.max(1);
+    }
+
     /// A cell-centred speed field (m/s) of the current state, for drawing.
     pub fn speed_field(state: &State) -> Field2<f32> {
         let g = state.grid;

@@ -4,6 +4,7 @@ pub mod check;
 pub mod info;
 pub mod run;
 pub mod scenes;
+pub mod view;
 
 /// A command failure: bad input (exit 2) or a failure while running (exit 1).
 #[derive(Debug, thiserror::Error)]

@@ -306,6 +306,19 @@ impl GpuContext {
             adapter: summary.name.clone(),
             msg: e.to_string(),
         })?;
+        Ok(Self::from_device(adapter, device, queue, timestamps))
+    }
+
+    /// A context on a device the caller requested from `adapter` (e.g. the interactive
+    /// view's, which also presents to a window), with the same fault recording as
+    /// [`Self::new`]. `timestamps`: whether `TIMESTAMP_QUERY` was enabled.
+    pub fn from_device(
+        adapter: &wgpu::Adapter,
+        device: wgpu::Device,
+        queue: wgpu::Queue,
+        timestamps: bool,
+    ) -> GpuContext {
+        let summary = summary(adapter);
         let fault = Arc::new(Mutex::new(None::<String>));
         {
             let f = fault.clone();
@@ -325,13 +338,13 @@ impl GpuContext {
                 }
             });
         }
-        Ok(GpuContext {
+        GpuContext {
             device,
             queue,
             adapter: summary,
             timestamps,
             fault,
-        })
+        }
     }
 
     /// The first fault wgpu reported, if any.

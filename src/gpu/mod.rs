@@ -204,7 +204,12 @@ impl GpuBackend {
         self.mg = levels;
     }
 
-    /// The adapter in use.
+    /// The device and queue the backend runs on.
+    pub fn device(&self) -> (&wgpu::Device, &wgpu::Queue) {
+        (&self.ctx.device, &self.ctx.queue)
+    }
+
+    /// The adapter the backend runs on.
     pub fn adapter(&self) -> &context::AdapterSummary {
         &self.ctx.adapter
     }
@@ -979,5 +984,18 @@ impl Backend for GpuBackend {
 
     fn fault(&self) -> Option<String> {
         self.ctx.fault()
+    }
+
+    fn view_buffers(&self) -> Option<crate::view::render::FieldBuffers<'_>> {
+        Some(crate::view::render::FieldBuffers {
+            grid: self.grid,
+            particles: self.np,
+            phi: &self.b.phi,
+            kinds: &self.b.kinds,
+            pressure: &self.b.pressure,
+            u: &self.b.u,
+            v: &self.b.v,
+            pos: &self.b.pos,
+        })
     }
 }

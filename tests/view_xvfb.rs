@@ -1,0 +1,143 @@
+//! `wavetank view` in a real window under Xvfb: `view tilted --frames 60 --screenshot
+//! out.png` opens the window, runs 60 frames and saves a screenshot; the screenshot must
+//! not be blank and must show liquid where the simulation has it (the bottom-left quarter
+//! of the tank's liquid fraction, against the same 60 frames run headless).
+//!
+//! Skips with a printed reason when `xvfb-run` is missing or no wgpu adapter can draw
+//! (fails instead under `WAVETANK_REQUIRE_GPU=1`, as `.ci/run` sets, if xvfb-run exists).
+
+use std::process::Command;
+use wavetank::{Scene, SimConfig, Simulation};
+
+fn have(cmd: &str) -> bool {
+    std::env::var_os("PATH")
+        .is_some_and(|p| std::env::split_paths(&p).any(|d| d.join(cmd).is_file()))
+}
+
+const AIR: [u8; 3] = wavetank::render::AIR;
+
+fn is_air(p: &image::Rgba<u8>) -> bool {
+    (0..3).all(|k| (p.0[k] as i32 - AIR[k] as i32).abs() <= 4)
+}
+
+/// Viridis-ish: the liquid's speed colours are saturated (unlike air, walls and the panel).
+fn is_liquid(p: &image::Rgba<u8>) -> bool {
+    let [r, g, b, _] = p.0;
+    let max = r.max(g).max(b) as i32;
+    let min = r.min(g).min(b) as i32;
+    max - min > 40 && !is_air(p)
+}
+
+#[test]
+fn view_opens_a_window_runs_60_frames_and_saves_a_screenshot() {
+    if !have("xvfb-run") {
+        eprintln!("skipping the Xvfb view test: xvfb-run is not installed (apt-get install xvfb)");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let shot = dir.path().join("out.png");
+    let out = Command::new("xvfb-run")
+        .args(["-a", "-s", "-screen 0 1280x800x24"])
+        .arg(assert_cmd::cargo::cargo_bin("wavetank"))
+        .current_dir(dir.path())
+        .args(["view", "tilted", "--frames", "60", "--screenshot"])
+        .arg(&shot)
+        .args(["--backend", "cpu", "--threads", "2", "--size", "900x560"])
+        .env_remove("WAYLAND_DISPLAY")
+        .output()
+        .expect("run xvfb-run");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    if !out.status.success() && stderr.contains("no wgpu adapter") {
+        if std::env::var("WAVETANK_REQUIRE_GPU").is_ok_and(|v| v == "1") {
+            panic!("WAVETANK_REQUIRE_GPU=1 but no adapter can draw under Xvfb:\n{stderr}");
+        }
+        eprintln!("skipping the Xvfb view test: no wgpu adapter can draw ({stderr})");
+        return;
+    }
+    assert!(
+        out.status.success(),
+        "wavetank view failed ({:?}):\nstdout: {stdout}\nstderr: {stderr}",
+        out.status
+    );
+    assert!(stdout.contains("60 frames"), "{stdout}");
+    let img = image::open(&shot)
+        .unwrap_or_else(|e| panic!("{}: {e}\n{stdout}\n{stderr}", shot.display()))
+        .to_rgba8();
+    let (w, h) = img.dimensions();
+    assert!(w >= 400 && h >= 300, "screenshot {w}x{h}");
+    let distinct: std::collections::HashSet<[u8; 4]> = img.pixels().map(|p| p.0).collect();
+    assert!(
+        distinct.len() > 50,
+        "blank screenshot: {} colours",
+        distinct.len()
+    );
+
+    // the tank: the bounding box of the air and liquid pixels (right of the panel)
+    let (mut x0, mut y0, mut x1, mut y1) = (w, h, 0, 0);
+    for (x, y, p) in img.enumerate_pixels() {
+        if x > w / 3 && (is_air(p) || is_liquid(p)) {
+            x0 = x0.min(x);
+            y0 = y0.min(y);
+            x1 = x1.max(x);
+            y1 = y1.max(y);
+        }
+    }
+    assert!(
+        x1 > x0 + 100 && y1 > y0 + 100,
+        "no tank found in the screenshot"
+    );
+    let frac = |fx0: f32, fx1: f32, fy0: f32, fy1: f32| {
+        // fractions of the tank, y up
+        let (tw, th) = ((x1 - x0) as f32, (y1 - y0) as f32);
+        let mut n = 0;
+        let mut l = 0;
+        for y in 0..h {
+            for x in 0..w {
+                let u = (x as f32 - x0 as f32) / tw;
+                let v = (y1 as f32 - y as f32) / th;
+                if u >= fx0 && u < fx1 && v >= fy0 && v < fy1 {
+                    n += 1;
+                    l += is_liquid(img.get_pixel(x, y)) as usize;
+                }
+            }
+        }
+        l as f64 / n.max(1) as f64
+    };
+    let shown_bl = frac(0.02, 0.5, 0.02, 0.5);
+    let shown_tr = frac(0.5, 0.98, 0.5, 0.98);
+
+    // the same 60 frames headless
+    let scene = Scene::builtin("tilted").unwrap();
+    let mut cfg = SimConfig::from_scene(&scene);
+    cfg.threads = 2;
+    let mut sim = Simulation::new(&scene, cfg).unwrap();
+    for _ in 0..60 {
+        sim.step_frame();
+    }
+    let st = sim.state();
+    let g = st.grid;
+    let quarter = |i0: usize, i1: usize, j0: usize, j1: usize| {
+        let mut l = 0;
+        for j in j0..j1 {
+            for i in i0..i1 {
+                l += (st.phi.data[g.cell(i, j)] < 0.0) as usize;
+            }
+        }
+        l as f64 / ((i1 - i0) * (j1 - j0)) as f64
+    };
+    let state_bl = quarter(0, g.nx / 2, 0, g.ny / 2);
+    let state_tr = quarter(g.nx / 2, g.nx, g.ny / 2, g.ny);
+    assert!(
+        (shown_bl - state_bl).abs() < 0.12,
+        "bottom-left liquid: screenshot {shown_bl:.3}, state {state_bl:.3}"
+    );
+    assert!(
+        (shown_tr - state_tr).abs() < 0.12,
+        "top-right liquid: screenshot {shown_tr:.3}, state {state_tr:.3}"
+    );
+    assert!(
+        shown_bl > 0.3,
+        "the liquid should sit low on the left ({shown_bl:.3})"
+    );
+}
