@@ -400,6 +400,7 @@ impl App {
         };
         surface.configure(&device, &config);
         let ctx = egui::Context::default();
+        load_fonts(&ctx);
         let egui_state = egui_winit::State::new(
             ctx,
             egui::ViewportId::ROOT,
@@ -591,7 +592,7 @@ impl App {
     fn ui(&mut self, ui: &mut egui::Ui) -> egui::Rect {
         egui::Panel::left("controls")
             .resizable(false)
-            .exact_size(300.0)
+            .exact_size(340.0)
             .show(ui, |ui| {
                 egui::ScrollArea::vertical().show(ui, |ui| self.panel(ui));
             });
@@ -926,13 +927,14 @@ impl App {
         let raw = gfx.egui_state.take_egui_input(&gfx.window);
         let ctx = gfx.egui_state.egui_ctx().clone();
         let mut domain = egui::Rect::NOTHING;
-        let full = ctx.run_ui(raw, |ui| domain = self.ui(ui));
+        let mut full = ctx.run_ui(raw, |ui| domain = self.ui(ui));
+        let mut deltas = std::mem::take(&mut full.textures_delta);
         gfx.egui_state
             .handle_platform_output(&gfx.window, full.platform_output);
         let ppp = full.pixels_per_point;
         let jobs = ctx.tessellate(full.shapes, ppp);
-        for (id, deltas) in &full.textures_delta.set {
-            for delta in deltas {
+        for (id, set) in &deltas.set {
+            for delta in set {
                 gfx.egui.update_texture(&gfx.device, &gfx.queue, *id, delta);
             }
         }
@@ -1036,9 +1038,11 @@ impl App {
                 }
             }
         }
-        for id in &full.textures_delta.free {
+        for id in &deltas.free {
             gfx.egui.free_texture(id);
         }
+        // handled (epaint insists on being told)
+        deltas.clear();
         self.gfx = Some(gfx);
         let now = Instant::now();
         if let Some(prev) = self.last_frame {
@@ -1167,6 +1171,56 @@ fn screenshot(
             path.display()
         ))
     })
+}
+
+/// System fonts for the panel (egui's bundled fonts need `epaint_default_fonts`, which
+/// has no release matching egui 0.38 in the registry): `WAVETANK_FONT` if set, else DejaVu,
+/// Liberation or Noto from the usual places. Without any, text draws as boxes.
+fn load_fonts(ctx: &egui::Context) {
+    let env = std::env::var("WAVETANK_FONT").ok();
+    let proportional = env.iter().map(String::as_str).chain([
+        "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+        "/usr/share/fonts/TTF/DejaVuSans.ttf",
+        "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+        "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
+        "/usr/share/fonts/truetype/noto/NotoSans-Regular.ttf",
+        "/System/Library/Fonts/Supplemental/Arial.ttf",
+        "C:\\Windows\\Fonts\\arial.ttf",
+    ]);
+    let mono = [
+        "/usr/share/fonts/truetype/dejavu/DejaVuSansMono.ttf",
+        "/usr/share/fonts/TTF/DejaVuSansMono.ttf",
+        "/usr/share/fonts/dejavu/DejaVuSansMono.ttf",
+        "/usr/share/fonts/truetype/liberation/LiberationMono-Regular.ttf",
+        "C:\\Windows\\Fonts\\consola.ttf",
+    ];
+    fn first<'a>(mut paths: impl Iterator<Item = &'a str>) -> Option<Vec<u8>> {
+        paths.find_map(|p| std::fs::read(p).ok())
+    }
+    let Some(sans) = first(proportional) else {
+        eprintln!("wavetank view: no system font found (set WAVETANK_FONT to a .ttf); the panel's text will not be readable");
+        return;
+    };
+    let mut defs = egui::FontDefinitions::default();
+    defs.font_data
+        .insert("sans".into(), Arc::new(egui::FontData::from_owned(sans)));
+    let mono_name = match first(mono.into_iter()) {
+        Some(m) => {
+            defs.font_data
+                .insert("mono".into(), Arc::new(egui::FontData::from_owned(m)));
+            "mono"
+        }
+        None => "sans",
+    };
+    defs.families
+        .entry(egui::FontFamily::Proportional)
+        .or_default()
+        .insert(0, "sans".into());
+    defs.families
+        .entry(egui::FontFamily::Monospace)
+        .or_default()
+        .insert(0, mono_name.into());
+    ctx.set_fonts(defs);
 }
 
 /// The colour map in use, as a bar with its range.
