@@ -560,6 +560,9 @@ impl Simulation {
             }
         }
         self.backend.upload(&st);
+        // an upload drops the backends' particle bins: rebuild them (and phi, unchanged)
+        // before the next substep
+        self.level_set_fresh = false;
     }
 
     /// Sets the scene's constant gravity (m/s²), e.g. the view's right-drag tilt; the

@@ -9,6 +9,9 @@ fn momentum(sim: &Simulation) -> [f64; 2] {
     let st = sim.state();
     let p = &st.particles;
     let mut m = [0.0f64; 2];
+    if !p.has_velocity() {
+        return m; // sl markers carry no velocity
+    }
     for k in 0..p.len() {
         m[0] += p.vx[k] as f64;
         m[1] += p.vy[k] as f64;
@@ -22,13 +25,20 @@ fn grid_momentum_x(sim: &Simulation) -> f64 {
 
 #[test]
 fn a_drag_adds_momentum_in_the_drag_direction() {
-    let scene = common::scene("still", Some(32));
+    // dam-break: a column of liquid free to move sideways (in a tank filled from wall to
+    // wall, incompressibility would turn a sideways push into circulation)
+    let scene = common::scene("dam-break", Some(32));
     for method in [Method::Flip, Method::Apic, Method::Pic, Method::Sl] {
         let mut sim = Simulation::new(&scene, common::config(&scene, method, 4)).unwrap();
         sim.step_frame();
         let g = sim.grid();
-        // under the surface, in the middle of the tank
-        let at = [0.5 * g.width(), 0.2 * g.height()];
+        // the middle of the liquid
+        let st = sim.state();
+        let n = st.particles.len() as f32;
+        let at = [
+            st.particles.x.iter().sum::<f32>() / n,
+            st.particles.y.iter().sum::<f32>() / n,
+        ];
         let before = momentum(&sim);
         let u_before = grid_momentum_x(&sim);
         sim.push(at, [2.0, 0.0], 6.0 * g.dx);
@@ -54,9 +64,14 @@ fn a_drag_adds_momentum_in_the_drag_direction() {
         calm.step_frame();
         calm.step_frame();
         sim.step_frame();
+        let (pushed, still) = if method == Method::Sl {
+            (grid_momentum_x(&sim), grid_momentum_x(&calm))
+        } else {
+            (momentum(&sim)[0], momentum(&calm)[0])
+        };
         assert!(
-            grid_momentum_x(&sim) > grid_momentum_x(&calm) + 0.5,
-            "{method}: the push did not carry into the next frame"
+            pushed > still + 0.5,
+            "{method}: the push did not carry into the next frame ({still:.3} -> {pushed:.3})"
         );
     }
 }

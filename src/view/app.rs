@@ -698,11 +698,7 @@ impl App {
             ui.colored_label(egui::Color32::from_rgb(200, 60, 40), n);
         }
         ui.horizontal(|ui| {
-            let label = if self.settings.paused {
-                "▶ run"
-            } else {
-                "⏸ pause"
-            };
+            let label = if self.settings.paused { "run" } else { "pause" };
             if ui.button(label).clicked() {
                 self.settings.paused = !self.settings.paused;
             }
