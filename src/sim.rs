@@ -520,7 +520,8 @@ impl Simulation {
     /// upload of the state, so it works on every backend.
     pub fn push(&mut self, at: [f32; 2], velocity: [f32; 2], radius: f32) {
         let ok = at.iter().chain(&velocity).all(|v| v.is_finite());
-        if !ok || !(radius.is_finite() && radius > 0.0) {
+        let radius_ok = radius.is_finite() && radius > 0.0;
+        if !ok || !radius_ok {
             return;
         }
         let mut st = self.backend.download();

@@ -232,3 +232,32 @@ fn every_layer_draws_without_errors() {
         }
     }
 }
+
+/// `shaders/view.wgsl` parses and validates with naga (no device needed).
+#[test]
+fn view_shader_validates_with_naga() {
+    let src = include_str!("../shaders/view.wgsl");
+    let module =
+        naga::front::wgsl::parse_str(src).unwrap_or_else(|e| panic!("{}", e.emit_to_string(src)));
+    let mut v = naga::valid::Validator::new(
+        naga::valid::ValidationFlags::all(),
+        naga::valid::Capabilities::empty(),
+    );
+    v.validate(&module)
+        .unwrap_or_else(|e| panic!("{}", e.emit_to_string(src)));
+    let names: Vec<&str> = module
+        .entry_points
+        .iter()
+        .map(|e| e.name.as_str())
+        .collect();
+    for want in [
+        "vs_field",
+        "fs_field",
+        "vs_particle",
+        "fs_particle",
+        "vs_arrow",
+        "fs_arrow",
+    ] {
+        assert!(names.contains(&want), "{want} missing from {names:?}");
+    }
+}

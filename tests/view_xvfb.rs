@@ -141,3 +141,40 @@ fn view_opens_a_window_runs_60_frames_and_saves_a_screenshot() {
         "the liquid should sit low on the left ({shown_bl:.3})"
     );
 }
+
+#[test]
+fn without_a_display_view_exits_1_and_suggests_run() {
+    let out = Command::new(assert_cmd::cargo::cargo_bin("wavetank"))
+        .args(["view", "tilted", "--frames", "1"])
+        .env_remove("DISPLAY")
+        .env_remove("WAYLAND_DISPLAY")
+        .output()
+        .expect("run wavetank");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("wavetank run"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
+
+#[test]
+fn bad_view_arguments_exit_2() {
+    for args in [
+        &["view", "tilted", "--frames", "0"][..],
+        &["view", "tilted", "--size", "12"],
+        &["view", "no-such-scene"],
+        &["view", "tilted", "--backend", "cpu", "--pressure", "mgpcg"],
+    ] {
+        let out = Command::new(assert_cmd::cargo::cargo_bin("wavetank"))
+            .args(args)
+            .env_remove("DISPLAY")
+            .env_remove("WAYLAND_DISPLAY")
+            .output()
+            .expect("run wavetank");
+        assert_eq!(
+            out.status.code(),
+            Some(2),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}
