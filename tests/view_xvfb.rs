@@ -178,3 +178,64 @@ fn bad_view_arguments_exit_2() {
         );
     }
 }
+
+/// The window under real input (needs `xvfb-run` and `xdotool`, else skips): a left drag,
+/// a right-drag tilt, the keys (step, pause, method, reset, screenshot), a resize, a
+/// minimise and restore, then `q`; the view must exit 0 having written its screenshots.
+#[test]
+fn view_survives_input_resize_and_minimise() {
+    if !have("xvfb-run") || !have("xdotool") {
+        eprintln!("skipping the Xvfb input test: needs xvfb-run and xdotool (apt-get install xvfb xdotool)");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let script = r#"
+set -u
+timeout 90 "$WAVETANK" view tilted --grid 32 --backend cpu --threads 2 --size 900x560 > out.txt 2> err.txt &
+P=$!
+for _ in $(seq 60); do
+  W=$(xdotool search --name "wavetank view" 2>/dev/null | head -1)
+  [ -n "$W" ] && break
+  sleep 0.5
+done
+if [ -z "$W" ]; then kill $P; exit 3; fi
+xdotool windowactivate --sync $W 2>/dev/null; xdotool windowfocus $W
+sleep 2
+xdotool mousemove --window $W 500 400 mousedown 1
+for x in 520 560 600 640; do xdotool mousemove --window $W $x 400; sleep 0.2; done
+xdotool mouseup 1
+xdotool mousemove --window $W 600 300 mousedown 3
+for x in 640 680 720; do xdotool mousemove --window $W $x 320; sleep 0.2; done
+xdotool key --window $W f; sleep 0.5; xdotool mouseup 3
+for k in s space s 2 r space; do xdotool key --window $W $k; sleep 0.5; done
+xdotool windowsize $W 640 420; sleep 1
+xdotool windowminimize $W; sleep 1; xdotool windowmap $W; sleep 1
+xdotool windowsize $W 900 560; sleep 1
+xdotool windowfocus $W
+xdotool key --window $W f; sleep 1
+xdotool key --window $W q
+wait $P
+"#;
+    let out = Command::new("xvfb-run")
+        .args(["-a", "-s", "-screen 0 1280x800x24", "bash", "-c", script])
+        .env("WAVETANK", assert_cmd::cargo::cargo_bin("wavetank"))
+        .env_remove("WAYLAND_DISPLAY")
+        .current_dir(dir.path())
+        .output()
+        .expect("run xvfb-run");
+    let read = |f: &str| std::fs::read_to_string(dir.path().join(f)).unwrap_or_default();
+    let (stdout, stderr) = (read("out.txt"), read("err.txt"));
+    if stderr.contains("no wgpu adapter") {
+        eprintln!("skipping the Xvfb input test: no wgpu adapter can draw ({stderr})");
+        return;
+    }
+    assert!(
+        out.status.success(),
+        "view under input failed ({:?}):\n{stdout}\n{stderr}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    let shots = stdout.lines().filter(|l| l.starts_with("wrote ")).count();
+    assert_eq!(shots, 2, "two screenshots expected:\n{stdout}");
+}
