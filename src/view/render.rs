@@ -5,7 +5,7 @@
 //!
 //! The renderer reads storage buffers in the GPU backend's layout. Its input is either a
 //! host [`State`] uploaded with [`ViewRenderer::upload_state`] (CPU backend), or the
-//! simulation's own device buffers ([`crate::gpu::ViewBuffers`]) when the simulation runs
+//! simulation's own device buffers ([`FieldBuffers`], from [`crate::backend::Backend::view_buffers`]) when the simulation runs
 //! on the same device, so nothing goes through the host. It draws into any render pass
 //! (a window surface or an offscreen texture: [`render_to_image`]).
 
