@@ -34,6 +34,7 @@ pub mod scene;
 pub mod sim;
 pub mod stability;
 pub mod state;
+pub mod view;
 
 pub use scene::{MethodName as Method, Scene, SceneError};
 pub use sim::{FrameMetrics, SimConfig, Simulation};

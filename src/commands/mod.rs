@@ -23,6 +23,7 @@ pub mod info;
 pub mod run;
 pub mod scenes;
 pub mod stability;
+pub mod view;
 
 /// A command failure: bad input (exit 2) or a failure while running (exit 1).
 #[derive(Debug, thiserror::Error)]
