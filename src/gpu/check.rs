@@ -266,8 +266,20 @@ pub fn check_stages(
         seed: 7,
         ..Default::default()
     };
+    // positions pushed out of walls and solids take a margin hashed from their bits
+    // (0.01–0.05 dx), so a one-ulp difference in the pushed position (the device may fuse
+    // a multiply-add) can move a particle by up to 0.04 dx: the maintenance stages are
+    // compared to 0.05 dx (relative to the particles' extent, the scale `rel` divides by)
+    let g = st.grid;
+    let extent = {
+        let p = &cpu.download().particles;
+        let mx = p.x.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        let my = p.y.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        mx.min(my).max(g.dx) as f64
+    };
+    let tol_push = tol_p.max(0.05 * g.dx as f64 / extent);
     if method != Method::Sl {
-        stage!("separate_particles", tol_p, |b| b
+        stage!("separate_particles", tol_push, |b| b
             .separate_particles(&maint));
     }
     let ca = cpu.reseed_particles(&maint, 1);
@@ -275,7 +287,12 @@ pub fn check_stages(
     if let Some(e) = fault(&gpu) {
         return Err(e);
     }
-    rows.state("reseed_particles", &cpu.download(), &gpu.download(), tol_p);
+    rows.state(
+        "reseed_particles",
+        &cpu.download(),
+        &gpu.download(),
+        tol_push,
+    );
     let dn =
         (ca.added as f64 - ga.added as f64).abs() + (ca.removed as f64 - ga.removed as f64).abs();
     rows.push("reseed_particles", "added + removed (count)", dn, dn, 0.5);
