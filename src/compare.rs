@@ -344,6 +344,23 @@ pub fn compare(
     opts: &CompareOptions,
     interrupt: &AtomicBool,
 ) -> Result<CompareReport, CompareError> {
+    compare_on(scene, base, methods, opts, interrupt, &|sc, cfg| {
+        Simulation::new(sc, cfg).map_err(|e| e.to_string())
+    })
+}
+
+/// Builds one method's simulation (the backend choice of [`compare_on`]).
+pub type MakeSim<'a> = dyn Fn(&Scene, SimConfig) -> Result<Simulation, String> + 'a;
+
+/// [`compare`] with the simulations built by `make` (e.g. on the GPU backend).
+pub fn compare_on(
+    scene: &Scene,
+    base: &SimConfig,
+    methods: &[Method],
+    opts: &CompareOptions,
+    interrupt: &AtomicBool,
+    make: &MakeSim,
+) -> Result<CompareReport, CompareError> {
     if methods.is_empty() {
         return Err(CompareError::Input("--methods: no method given".into()));
     }
@@ -359,7 +376,7 @@ pub fn compare(
     for &m in methods {
         let mut cfg = base.clone();
         cfg.method = m;
-        sims.push(Simulation::new(scene, cfg).map_err(|e| CompareError::Sim(e.to_string()))?);
+        sims.push(make(scene, cfg).map_err(CompareError::Sim)?);
         let name = format!("metrics-{m}.csv");
         let p = dir.join(&name);
         csvs.push(CsvWriter::create(&p).map_err(|e| out_err(&p, e))?);

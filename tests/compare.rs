@@ -97,7 +97,10 @@ fn compare_bad_flags_exit_2() {
             &["tilted", "--methods", "sl,foo"],
             "--methods: unknown method `foo`",
         ),
-        (&["tilted", "--backend", "gpu"], "gpu"),
+        (
+            &["tilted", "--backend", "cpu", "--pressure", "mgpcg"],
+            "--pressure mgpcg needs --backend gpu",
+        ),
         (&["tilted", "--grid", "2"], "--grid must be at least 4"),
         (
             &["tilted", "--duration", "-1"],
@@ -118,5 +121,54 @@ fn compare_bad_flags_exit_2() {
             .assert()
             .code(2)
             .stderr(contains(msg));
+    }
+}
+
+/// `compare --backend gpu` runs every method on the GPU backend (lavapipe here) and writes
+/// the same files; skipped without lavapipe unless `WAVETANK_REQUIRE_GPU=1`.
+#[test]
+fn compare_on_the_gpu_backend_writes_every_output() {
+    let icd = "/usr/share/vulkan/icd.d/lvp_icd.x86_64.json";
+    if !std::path::Path::new(icd).exists() {
+        if std::env::var("WAVETANK_REQUIRE_GPU").is_ok_and(|v| v == "1") {
+            panic!("WAVETANK_REQUIRE_GPU=1 but lavapipe is not available");
+        }
+        eprintln!("skipped: lavapipe is not installed");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("g");
+    let o = wavetank()
+        .env("VK_ICD_FILENAMES", icd)
+        .env("VK_DRIVER_FILES", icd)
+        .args([
+            "compare",
+            "block",
+            "--grid",
+            "16",
+            "--steps",
+            "3",
+            "--methods",
+            "pic,flip",
+            "--backend",
+            "gpu",
+            "--adapter",
+            "lavapipe",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("backend: gpu"), "{err}");
+    for f in [
+        "compare.csv",
+        "compare.gif",
+        "contact-sheet.png",
+        "volume.png",
+        "energy.svg",
+    ] {
+        assert!(out.join(f).exists(), "{f} missing");
     }
 }

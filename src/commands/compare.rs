@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use wavetank::compare::{compare, table, CompareError, CompareOptions};
+use wavetank::compare::{compare_on, table, CompareError, CompareOptions};
 use wavetank::{Method, Scene, SimConfig};
 
 /// The scenes of the seed paper's experiment, run when no scene is given.
@@ -23,10 +23,15 @@ pub struct CompareArgs {
     /// Methods to compare, comma separated: sl, pic, flip, apic.
     #[arg(long, value_name = "LIST", default_value = "sl,pic,flip,apic")]
     pub methods: String,
-    /// Backend: auto and cpu run on the CPU reference; gpu is refused (compare does not
-    /// drive the GPU backend yet).
+    /// Backend: auto (a hardware GPU if there is one, else the CPU), cpu, or gpu.
     #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
     pub backend: BackendChoice,
+    /// GPU adapter for `--backend gpu`: hardware (default) | lavapipe | a name filter (or WAVETANK_ADAPTER).
+    #[arg(long, value_name = "ADAPTER")]
+    pub adapter: Option<String>,
+    /// Pressure solver: miccg (CPU) | mgpcg | jpcg | jacobi:N (GPU) [default: the backend's].
+    #[arg(long, value_name = "SOLVER")]
+    pub pressure: Option<String>,
     /// Grid cells along x (the physical box is kept) [default: the scene's].
     #[arg(long, value_name = "N")]
     pub grid: Option<usize>,
@@ -119,11 +124,6 @@ fn setup(a: &CompareArgs, name: &str) -> Result<(Scene, SimConfig, u64), CmdErro
 /// `wavetank compare ...`
 pub fn execute(a: CompareArgs) -> Result<ExitCode, CmdError> {
     let methods = parse_methods("--methods", &a.methods)?;
-    if a.backend == super::run::BackendChoice::Gpu {
-        return Err(CmdError::Input(
-            "--backend gpu: compare runs on the CPU backend only for now (auto and cpu select it); use `wavetank run --backend gpu` per method".into(),
-        ));
-    }
     if a.threads == Some(0) {
         return Err(CmdError::Input(
             "--threads must be at least 1 (got 0)".into(),
@@ -193,10 +193,34 @@ pub fn execute(a: CompareArgs) -> Result<ExitCode, CmdError> {
             seed_data: a.seed_data.clone(),
             progress: !a.quiet,
         };
-        let rep = compare(&scene, &cfg, &methods, &opts, &interrupt).map_err(|e| match e {
-            CompareError::Input(m) => CmdError::Input(m),
-            e => CmdError::Failed(e.to_string()),
-        })?;
+        // every method on the backend asked for (checked once up front, so a missing
+        // adapter is a clear input error, not a failure halfway)
+        let probe = super::run::make_simulation(
+            &scene,
+            cfg.clone(),
+            a.backend,
+            a.adapter.as_deref(),
+            a.pressure.as_deref(),
+        )?;
+        if !a.quiet {
+            eprintln!("backend: {}", probe.backend_name());
+        }
+        drop(probe);
+        let make = |sc: &Scene, c: SimConfig| {
+            super::run::make_simulation(
+                sc,
+                c,
+                a.backend,
+                a.adapter.as_deref(),
+                a.pressure.as_deref(),
+            )
+            .map_err(|e| e.to_string())
+        };
+        let rep =
+            compare_on(&scene, &cfg, &methods, &opts, &interrupt, &make).map_err(|e| match e {
+                CompareError::Input(m) => CmdError::Input(m),
+                e => CmdError::Failed(e.to_string()),
+            })?;
         say!("{} ({} frames):", scene.name, rep.runs[0].summary.steps);
         say_raw!("{}", table(&rep.rows));
         say!(
