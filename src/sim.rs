@@ -565,7 +565,13 @@ impl Simulation {
         let v = self.backend.max_speed() as f64 + amag * remaining;
         let cells = remaining * v / self.grid.dx as f64;
         let left = self.cfg.max_substeps.max(1).saturating_sub(done).max(1) as f64;
-        let n = (cells / self.cfg.cfl).ceil().clamp(1.0, left);
+        // a non-finite speed (a blown-up state) takes the rest of the frame in one substep;
+        // the failure detector then stops the run
+        let n = if cells.is_finite() {
+            (cells / self.cfg.cfl).ceil().clamp(1.0, left)
+        } else {
+            1.0
+        };
         (remaining / n, cells / n)
     }
 
@@ -594,7 +600,7 @@ impl Simulation {
             n += 1;
             cfl = cfl.max(c);
             sub_dt = h;
-            if h >= remaining {
+            if h >= remaining || n >= self.cfg.max_substeps.max(1) {
                 break;
             }
         }

@@ -120,3 +120,27 @@ fn stability_rejects_bad_flags() {
         assert!(err.contains(want), "{args:?}: {err}");
     }
 }
+
+/// A blown-up state (a NaN velocity) does not hang the substep planner: the frame ends and
+/// the detector reports `non_finite` (regression test: a NaN speed once made the
+/// substep length NaN and the frame loop endless).
+#[test]
+fn a_nan_velocity_ends_the_frame_and_is_reported() {
+    let sc = scene("block", Some(16));
+    let cfg = config(&sc, wavetank::Method::Flip, 32);
+    let mut st = wavetank::sim::initial_state(&sc, cfg.method, cfg.seed);
+    st.particles.vx[0] = f32::NAN;
+    let mut sim = wavetank::Simulation::from_state(&sc, cfg, st).unwrap();
+    sim.measure_now();
+    let f = sim.step_frame();
+    assert!(
+        f.substeps >= 1 && f.substeps <= 32,
+        "{} substeps",
+        f.substeps
+    );
+    assert!(
+        sim.failures().iter().any(|x| x.name == names::NON_FINITE),
+        "{:?}",
+        sim.failures()
+    );
+}
