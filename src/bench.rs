@@ -42,10 +42,25 @@ pub const STILL_SCENE: &str = "still";
 pub const SPEED_SCENE: &str = "tilted";
 /// The default scene list: every measure.
 pub const DEFAULT_SCENES: [&str; 5] = ["tilted", "hat", "block", "dam-break", "still"];
-/// Backends that exist today.
-pub const BACKENDS: [&str; 1] = ["cpu"];
-/// Pressure solvers that exist today.
-pub const SOLVERS: [&str; 1] = ["miccg"];
+/// Backends the sweep drives.
+pub const BACKENDS: [&str; 2] = ["cpu", "gpu"];
+/// Pressure solvers (`jacobi:N` with any N ≥ 1; `miccg` on the CPU only).
+pub const SOLVERS: [&str; 4] = ["miccg", "mgpcg", "jpcg", "jacobi:N"];
+
+/// Builds the simulation of one scene run of a configuration (backend and solver from the
+/// [`BenchPoint`]); the command layer passes one that opens GPU adapters.
+pub type MakeBenchSim<'a> =
+    dyn Fn(&Scene, SimConfig, &BenchPoint) -> Result<Simulation, String> + 'a;
+
+/// The CPU factory: the point's solver on the CPU backend (refuses the GPU backend).
+pub fn make_cpu_sim(scene: &Scene, cfg: SimConfig, p: &BenchPoint) -> Result<Simulation, String> {
+    if p.backend != "cpu" {
+        return Err(format!("backend {} needs a GPU-capable factory", p.backend));
+    }
+    let mut cfg = cfg;
+    cfg.pressure.solver = p.solver.parse()?;
+    Simulation::new(scene, cfg).map_err(|e| e.to_string())
+}
 
 /// Why a sweep failed.
 #[derive(Debug, thiserror::Error)]
@@ -290,21 +305,24 @@ pub fn scene_at(name: &str, grid: usize) -> Result<Scene, BenchError> {
 }
 
 /// One scene run: frames and the final state. `None` when interrupted.
+/// Also returns the backend's name.
 fn run_scene(
-    scene: &Scene,
-    cfg: SimConfig,
+    sim: Result<Simulation, String>,
     frames: u64,
     interrupt: &AtomicBool,
-) -> Result<Option<(Vec<FrameMetrics>, State)>, BenchError> {
-    let mut sim = Simulation::new(scene, cfg).map_err(|e| BenchError::Sim(e.to_string()))?;
+) -> Result<Option<(Vec<FrameMetrics>, State, String)>, BenchError> {
+    let mut sim = sim.map_err(BenchError::Sim)?;
     let mut out = vec![sim.measure_now()];
     for _ in 0..frames {
         if interrupt.load(Ordering::SeqCst) {
             return Ok(None);
         }
         out.push(sim.step_frame());
+        if let Some(e) = sim.fault() {
+            return Err(BenchError::Sim(e));
+        }
     }
-    Ok(Some((out, sim.state())))
+    Ok(Some((out, sim.state(), sim.backend_name())))
 }
 
 /// Orders the sweep: for each backend, solver and method, grids from the finest down (the
@@ -327,13 +345,25 @@ pub fn work(p: &BenchPoint) -> u64 {
 /// (backend, solver, method, scene): the self-convergence references.
 pub type References = HashMap<(String, String, Method, String), (Field2<f32>, f64, usize)>;
 
-/// Runs one configuration. `refs` holds the final phi (and dx) of the finest run of each
-/// backend/solver/method/scene, filled by the first (finest) run. `None` when interrupted.
+/// Runs one configuration on the CPU ([`run_point_on`] with [`make_cpu_sim`]).
 pub fn run_point(
     p: &BenchPoint,
     settings: &BenchSettings,
     refs: &mut References,
     interrupt: &AtomicBool,
+) -> Result<Option<BenchRow>, BenchError> {
+    run_point_on(p, settings, refs, interrupt, &make_cpu_sim)
+}
+
+/// Runs one configuration with the simulations built by `make`. `refs` holds the final phi
+/// (and dx) of the finest run of each backend/solver/method/scene, filled by the first
+/// (finest) run. `None` when interrupted.
+pub fn run_point_on(
+    p: &BenchPoint,
+    settings: &BenchSettings,
+    refs: &mut References,
+    interrupt: &AtomicBool,
+    make: &MakeBenchSim,
 ) -> Result<Option<BenchRow>, BenchError> {
     let speed_scene = if settings.scenes.iter().any(|s| s == SPEED_SCENE) {
         SPEED_SCENE.to_string()
@@ -371,9 +401,14 @@ pub fn run_point(
         let mut cfg = SimConfig::from_scene(&scene);
         cfg.method = p.method;
         cfg.threads = settings.threads;
-        let Some((frames, state)) = run_scene(&scene, cfg, settings.frames, interrupt)? else {
+        let sim = make(&scene, cfg, p);
+        let Some((frames, state, backend_name)) = run_scene(sim, settings.frames, interrupt)?
+        else {
             return Ok(None);
         };
+        if p.backend != "cpu" {
+            row.adapter = backend_name;
+        }
         for f in &frames {
             row.pressure_residual_max = row.pressure_residual_max.max(f.pressure_residual);
             row.max_divergence = row.max_divergence.max(f.m.max_divergence);

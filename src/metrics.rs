@@ -161,6 +161,8 @@ pub struct Summary {
     pub max_substeps: u32,
     /// Pressure tolerance.
     pub pressure_tolerance: f64,
+    /// Pressure solver (`miccg`, `mgpcg`, `jpcg`, `jacobi:N`).
+    pub pressure_solver: String,
     /// Jitter seed.
     pub seed: u64,
     /// Frames simulated.

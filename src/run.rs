@@ -210,6 +210,7 @@ pub fn run(
         cfl: cfg.cfl,
         max_substeps: cfg.max_substeps,
         pressure_tolerance: cfg.pressure.tolerance,
+        pressure_solver: cfg.pressure.solver.to_string(),
         seed: cfg.seed,
         fixes: crate::metrics::FixesSummary {
             separation: cfg.fixes.separation,

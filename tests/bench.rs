@@ -106,13 +106,19 @@ fn split_csv(line: &str) -> Vec<&str> {
 fn bench_bad_flags_exit_2_naming_flag_and_value() {
     let dir = tempfile::tempdir().unwrap();
     let cases: [(&[&str], &str); 8] = [
-        (&["--backends", "gpu"], "--backends: unknown backend `gpu`"),
-        (&["--backends", "tpu"], "allowed: cpu"),
         (
-            &["--pressure", "mgpcg"],
-            "--pressure: unknown solver `mgpcg` (not built yet)",
+            &["--backends", "tpu"],
+            "--backends: unknown backend `tpu`; allowed: cpu, gpu",
         ),
-        (&["--pressure", "jacobi:40"], "`jacobi:40`"),
+        (
+            &["--backends", "gpu", "--pressure", "miccg"],
+            "no configuration left (gpu × miccg does not exist)",
+        ),
+        (
+            &["--pressure", "sor"],
+            "--pressure: unknown pressure solver 'sor' (expected miccg, mgpcg, jpcg or jacobi:N",
+        ),
+        (&["--pressure", "miccg,jacobi:0"], "'jacobi:0'"),
         (
             &["--methods", "pic,warp"],
             "--methods: unknown method `warp`",

@@ -65,24 +65,30 @@ fn a_missing_adapter_is_a_clear_error() {
 }
 
 #[test]
-fn gpu_only_solvers_are_refused_on_the_cpu() {
-    let dir = tempfile::tempdir().unwrap();
+fn the_cpu_runs_every_solver_and_names_a_bad_one() {
+    for solver in ["mgpcg", "jpcg", "jacobi:10"] {
+        let dir = tempfile::tempdir().unwrap();
+        Command::cargo_bin("wavetank")
+            .unwrap()
+            .args(["run", "tilted", "--backend", "cpu", "--pressure", solver])
+            .args(["--grid", "16", "--steps", "2", "--no-frames", "-q", "--out"])
+            .arg(dir.path())
+            .assert()
+            .success();
+        let summary = std::fs::read_to_string(dir.path().join("summary.json")).unwrap();
+        assert!(
+            summary.contains(&format!("\"pressure_solver\": \"{solver}\"")),
+            "{summary}"
+        );
+    }
     Command::cargo_bin("wavetank")
         .unwrap()
-        .args([
-            "run",
-            "tilted",
-            "--backend",
-            "cpu",
-            "--pressure",
-            "jacobi:10",
-        ])
-        .args(["--grid", "16", "--steps", "1", "--no-frames", "-q", "--out"])
-        .arg(dir.path())
+        .args(["run", "tilted", "--backend", "cpu", "--pressure", "sor"])
+        .args(["--grid", "16", "--steps", "1", "--no-frames", "-q"])
         .assert()
         .code(2)
         .stderr(predicate::str::contains(
-            "--pressure jacobi:10 needs --backend gpu",
+            "--pressure: unknown pressure solver 'sor' (expected miccg, mgpcg, jpcg or jacobi:N",
         ));
 }
 

@@ -256,3 +256,53 @@ fn asynchronous_stages_give_identical_results() {
     assert_eq!(runs[0].0, runs[1].0);
     assert_eq!(runs[0].1, runs[1].1);
 }
+
+/// Solver for solver: the CPU's MGPCG and Jacobi-PCG run the GPU's algorithms, so from the
+/// same state they need about the same iterations (f32 on the device, f64 on the host) and
+/// give the same pressure to the tolerance.
+#[test]
+fn cpu_and_gpu_run_the_same_solvers() {
+    use wavetank::cpu::pressure::PressureSolver;
+    let sc = scene("dam-break", 48);
+    let st = warm_state(&sc, Method::Flip, 3);
+    let rho = sc.physics.density as f32;
+    let dt = 0.004f32;
+    for (cpu_solver, gpu_solver) in [
+        (PressureSolver::Mgpcg, GpuSolver::Mgpcg),
+        (PressureSolver::Jpcg, GpuSolver::Jpcg),
+    ] {
+        let params = PressureParams {
+            solver: cpu_solver,
+            tolerance: 1e-6,
+            ..PressureParams::default()
+        };
+        let mut cpu = CpuBackend::new(&st, 2);
+        cpu.build_level_set(6);
+        cpu.classify_cells();
+        cpu.apply_forces([0.0, -9.81], dt);
+        let sc_cpu = cpu.solve_pressure(dt, rho, &params);
+        let pc = cpu.download().pressure.data;
+        let Some(ctx) = context() else { return };
+        let mut gpu = GpuBackend::with_context(ctx, &st).unwrap();
+        gpu.set_solver(gpu_solver);
+        gpu.build_level_set(6);
+        gpu.classify_cells();
+        gpu.apply_forces([0.0, -9.81], dt);
+        let sg = gpu.solve_pressure(dt, rho, &params);
+        let pg = gpu.download().pressure.data;
+        let pmax = pc.iter().fold(0.0f32, |m, x| m.max(x.abs()));
+        let d = pc
+            .iter()
+            .zip(&pg)
+            .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()))
+            / pmax;
+        eprintln!("{cpu_solver}: cpu {sc_cpu:?}, gpu {sg:?}, max |Δp| / max p = {d:.2e}");
+        assert!(sc_cpu.converged && sg.converged, "{cpu_solver}");
+        let (a, b) = (sc_cpu.iterations as f64, sg.iterations as f64);
+        assert!(
+            (a - b).abs() <= 2.0 + 0.15 * a.max(b),
+            "{cpu_solver}: cpu {a} vs gpu {b} iterations"
+        );
+        assert!(d < 1e-4, "{cpu_solver}: pressures differ by {d}");
+    }
+}

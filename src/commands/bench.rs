@@ -11,9 +11,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
 use wavetank::bench::{
-    self, order_points, run_point, scene_at, BenchCsv, BenchError, BenchPoint, BenchSettings,
-    Machine, BACKENDS, DEFAULT_SCENES, SOLVERS,
+    self, order_points, run_point_on, scene_at, BenchCsv, BenchError, BenchPoint, BenchSettings,
+    Machine, BACKENDS, DEFAULT_SCENES,
 };
+use wavetank::cpu::pressure::PressureSolver;
 
 /// Arguments of `wavetank bench`.
 #[derive(Args, Debug)]
@@ -32,10 +33,15 @@ pub struct BenchArgs {
     /// Grid sizes (cells along x), comma separated [default: 64,128,256,512; --quick: 16,32,64].
     #[arg(long, value_name = "LIST")]
     pub grids: Option<String>,
-    /// Backends, comma separated (today: cpu).
+    /// Backends, comma separated: cpu, gpu (`gpu` opens the adapter of `--adapter`; the
+    /// combination gpu × miccg does not exist and is skipped).
     #[arg(long, value_name = "LIST", default_value = "cpu")]
     pub backends: String,
-    /// Pressure solvers, comma separated (today: miccg).
+    /// GPU adapter for the gpu backend: hardware (default) | lavapipe | a name filter
+    /// [env: WAVETANK_ADAPTER].
+    #[arg(long, value_name = "ADAPTER")]
+    pub adapter: Option<String>,
+    /// Pressure solvers, comma separated: miccg (CPU only), mgpcg, jpcg, jacobi:N.
     #[arg(long, value_name = "LIST", default_value = "miccg")]
     pub pressure: String,
     /// Frames per scene run [default: 60 (2 s); --quick: 30].
@@ -72,13 +78,8 @@ fn parse_backends(s: &str) -> Result<Vec<String>, CmdError> {
     }
     for b in &v {
         if !BACKENDS.contains(&b.as_str()) {
-            let why = if b == "gpu" {
-                " (bench does not drive the gpu backend yet; `wavetank check` compares it with the cpu)"
-            } else {
-                ""
-            };
             return Err(CmdError::Input(format!(
-                "--backends: unknown backend `{b}`{why}; allowed: {}",
+                "--backends: unknown backend `{b}`; allowed: {}",
                 BACKENDS.join(", ")
             )));
         }
@@ -91,18 +92,12 @@ fn parse_solvers(s: &str) -> Result<Vec<String>, CmdError> {
     if v.is_empty() {
         return Err(CmdError::Input(format!(
             "--pressure: no solver given (allowed: {})",
-            SOLVERS.join(", ")
+            PressureSolver::ALLOWED
         )));
     }
     for p in &v {
-        if !SOLVERS.contains(&p.as_str()) {
-            let planned = p == "mgpcg" || p == "jacobi" || p.starts_with("jacobi:");
-            let why = if planned { " (not built yet)" } else { "" };
-            return Err(CmdError::Input(format!(
-                "--pressure: unknown solver `{p}`{why}; allowed: {}",
-                SOLVERS.join(", ")
-            )));
-        }
+        p.parse::<PressureSolver>()
+            .map_err(|e| CmdError::Input(format!("--pressure: {e}")))?;
     }
     Ok(v)
 }
@@ -179,6 +174,12 @@ pub fn execute(a: BenchArgs) -> Result<ExitCode, CmdError> {
     let mut points = Vec::new();
     for b in &backends {
         for s in &solvers {
+            if b == "gpu" && s == "miccg" {
+                if !a.quiet {
+                    eprintln!("note: skipping gpu × miccg (MIC(0) is CPU-only)");
+                }
+                continue;
+            }
             for &m in &methods {
                 for &g in &grids {
                     points.push(BenchPoint {
@@ -189,6 +190,29 @@ pub fn execute(a: BenchArgs) -> Result<ExitCode, CmdError> {
                     });
                 }
             }
+        }
+    }
+    if points.is_empty() {
+        return Err(CmdError::Input(
+            "--backends/--pressure: no configuration left (gpu × miccg does not exist)".into(),
+        ));
+    }
+    if points.iter().any(|p| p.backend == "gpu") {
+        // a missing adapter is an input error before anything runs
+        let probe = wavetank::scene::Scene::builtin("tilted")
+            .ok_or_else(|| CmdError::Failed("built-in scene tilted missing".into()))?
+            .with_cells_x(16)
+            .map_err(|e| CmdError::Failed(e.to_string()))?;
+        let cfg = wavetank::SimConfig::from_scene(&probe);
+        let sim = super::run::make_simulation(
+            &probe,
+            cfg,
+            super::run::BackendChoice::Gpu,
+            a.adapter.as_deref(),
+            Some("mgpcg"),
+        )?;
+        if !a.quiet {
+            eprintln!("gpu backend: {}", sim.backend_name());
         }
     }
     order_points(&mut points);
@@ -234,7 +258,17 @@ pub fn execute(a: BenchArgs) -> Result<ExitCode, CmdError> {
         if let Some(b) = &bar {
             b.set_message(name.clone());
         }
-        let Some(row) = run_point(p, &settings, &mut refs, &interrupt).map_err(fail)? else {
+        let make = |sc: &wavetank::scene::Scene, c: wavetank::SimConfig, p: &BenchPoint| {
+            let backend = if p.backend == "gpu" {
+                super::run::BackendChoice::Gpu
+            } else {
+                super::run::BackendChoice::Cpu
+            };
+            super::run::make_simulation(sc, c, backend, a.adapter.as_deref(), Some(&p.solver))
+                .map_err(|e| e.to_string())
+        };
+        let Some(row) = run_point_on(p, &settings, &mut refs, &interrupt, &make).map_err(fail)?
+        else {
             interrupted = true;
             break;
         };

@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
+use wavetank::cpu::pressure::PressureSolver;
 use wavetank::run::{run, RunOptions};
 use wavetank::{Method, Scene, SimConfig, Simulation};
 
@@ -48,8 +49,8 @@ pub struct RunArgs {
     /// [env: WAVETANK_ADAPTER].
     #[arg(long, value_name = "ADAPTER")]
     pub adapter: Option<String>,
-    /// Pressure solver: miccg (CPU) | mgpcg (GPU default) | jpcg (GPU, Jacobi-PCG) |
-    /// jacobi:N (GPU, N plain Jacobi sweeps, approximate).
+    /// Pressure solver: miccg (MIC(0)-PCG, CPU default; CPU only) | mgpcg (multigrid-PCG,
+    /// GPU default) | jpcg (Jacobi-PCG) | jacobi:N (N plain Jacobi sweeps, approximate).
     #[arg(long, value_name = "SOLVER")]
     pub pressure: Option<String>,
     /// Grid cells along x (the physical box is kept; dx = width / N).
@@ -245,15 +246,14 @@ pub fn make_simulation(
                 || context::hardware_present()
         }
     };
+    let mut cfg = cfg;
     if !use_gpu {
-        return match pressure {
-            None | Some("miccg") => {
-                Simulation::new(scene, cfg).map_err(|e| CmdError::Failed(e.to_string()))
-            }
-            Some(p) => Err(CmdError::Input(format!(
-                "--pressure {p} needs --backend gpu (the CPU backend solves with miccg)"
-            ))),
-        };
+        if let Some(p) = pressure {
+            cfg.pressure.solver = p
+                .parse::<PressureSolver>()
+                .map_err(|e| CmdError::Input(format!("--pressure: {e}")))?;
+        }
+        return Simulation::new(scene, cfg).map_err(|e| CmdError::Failed(e.to_string()));
     }
     let solver = match pressure {
         None => GpuSolver::Mgpcg,
@@ -265,6 +265,11 @@ pub fn make_simulation(
         Some(p) => p
             .parse::<GpuSolver>()
             .map_err(|e| CmdError::Input(format!("--pressure: {e}")))?,
+    };
+    cfg.pressure.solver = match solver {
+        GpuSolver::Mgpcg => PressureSolver::Mgpcg,
+        GpuSolver::Jpcg => PressureSolver::Jpcg,
+        GpuSolver::Jacobi(n) => PressureSolver::Jacobi(n),
     };
     let choice = AdapterChoice::resolve(adapter);
     let st = wavetank::sim::initial_state(scene, cfg.method, cfg.seed);

@@ -5,6 +5,7 @@ use super::CmdError;
 use clap::Args;
 use std::path::PathBuf;
 use std::process::ExitCode;
+use wavetank::cpu::pressure::PressureSolver;
 use wavetank::view::app::{run, AppError, ViewBackend, ViewOptions};
 
 /// Arguments of `wavetank view`.
@@ -105,9 +106,10 @@ pub fn execute(a: ViewArgs) -> Result<ExitCode, CmdError> {
         BackendChoice::Gpu => ViewBackend::Gpu,
     };
     match (backend, a.pressure.as_deref()) {
-        (ViewBackend::Cpu, Some(p)) if p != "miccg" => {
+        (_, Some(p)) if p.parse::<PressureSolver>().is_err() => {
             return Err(CmdError::Input(format!(
-                "--pressure {p} needs --backend gpu (the CPU backend solves with miccg)"
+                "--pressure: unknown pressure solver '{p}' (expected {})",
+                PressureSolver::ALLOWED
             )))
         }
         (ViewBackend::Gpu, Some("miccg")) => {

@@ -12,6 +12,7 @@ pub mod interp;
 pub mod level_set;
 pub mod maintain;
 pub mod measure;
+pub mod multigrid;
 pub mod particles;
 pub mod pressure;
 pub mod transfer;
@@ -23,7 +24,7 @@ use crate::state::{Particles, State};
 use bins::Bins;
 use level_set::LevelSetParams;
 use maintain::{MaintainParams, ReseedStats};
-use pressure::{Poisson, PressureParams, SolveStats};
+use pressure::{Poisson, PressureParams, PressureSolver, SolveStats};
 use transfer::{G2p, FIXED, UNKNOWN};
 
 /// Excess particle density (relative) tolerated before the density correction acts: only
@@ -423,7 +424,12 @@ impl Backend for CpuBackend {
                 p[sys.at(i, j)] = self.st.pressure.at(i, j) as f64;
             }
         }
-        let stats = pressure::solve_miccg(sys, &mut p, params);
+        let stats = match params.solver {
+            PressureSolver::Miccg => pressure::solve_miccg(sys, &mut p, params),
+            PressureSolver::Mgpcg => pressure::solve_mgpcg(&g, &self.st.kinds, sys, &mut p, params),
+            PressureSolver::Jpcg => pressure::solve_jpcg(sys, &mut p, params),
+            PressureSolver::Jacobi(n) => pressure::solve_jacobi(sys, &mut p, n, params),
+        };
         // cells that held liquid last solve but not now carry no stale pressure
         let old = self.pressure_region;
         for j in old.j0..old.j1 {

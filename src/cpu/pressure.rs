@@ -12,6 +12,10 @@
 //!   (Bridson 2nd ed., §5.4 and Figure 5.7; tuning τ = 0.97, safety σ = 0.25). The
 //!   factorisation and the triangular solves are sequential recurrences and stay serial.
 //!
+//! * `--pressure mgpcg`: CG preconditioned by one multigrid V-cycle ([`super::multigrid`],
+//!   the GPU's cycle); `jpcg`: CG preconditioned by the diagonal; `jacobi:N`: N plain
+//!   Jacobi sweeps from the last pressure (approximate, for the speed/accuracy chart).
+//!
 //! The system lives on a padded copy of the liquid's bounding region (a ring of zero
 //! coefficients), so stencil offsets never leave the arrays and non-liquid entries stay 0.
 
@@ -21,9 +25,60 @@ use crate::grid::{CellKind, Field2, GridSize, MacVel, Region};
 /// Smallest surface fraction θ used in the ghost-fluid coefficient (as Batty and Jet).
 pub const THETA_MIN: f64 = 0.01;
 
+/// Which linear solver the pressure stage uses (`--pressure`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum PressureSolver {
+    /// CG + modified incomplete Cholesky MIC(0) (the CPU default; sequential factorisation).
+    #[default]
+    Miccg,
+    /// CG + one multigrid V-cycle (McAdams et al. 2010; the GPU default).
+    Mgpcg,
+    /// CG + the diagonal (Jacobi) preconditioner.
+    Jpcg,
+    /// N plain Jacobi sweeps from the last pressure: approximate, never "converged" unless
+    /// the residual happens to reach the tolerance.
+    Jacobi(usize),
+}
+
+impl PressureSolver {
+    /// What `--pressure` accepts.
+    pub const ALLOWED: &'static str = "miccg, mgpcg, jpcg or jacobi:N with N >= 1";
+}
+
+impl std::str::FromStr for PressureSolver {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "miccg" => Ok(PressureSolver::Miccg),
+            "mgpcg" => Ok(PressureSolver::Mgpcg),
+            "jpcg" => Ok(PressureSolver::Jpcg),
+            _ => match s.strip_prefix("jacobi:").map(str::parse::<usize>) {
+                Some(Ok(n)) if n >= 1 => Ok(PressureSolver::Jacobi(n)),
+                _ => Err(format!(
+                    "unknown pressure solver '{s}' (expected {})",
+                    Self::ALLOWED
+                )),
+            },
+        }
+    }
+}
+
+impl std::fmt::Display for PressureSolver {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            PressureSolver::Miccg => write!(f, "miccg"),
+            PressureSolver::Mgpcg => write!(f, "mgpcg"),
+            PressureSolver::Jpcg => write!(f, "jpcg"),
+            PressureSolver::Jacobi(n) => write!(f, "jacobi:{n}"),
+        }
+    }
+}
+
 /// Solver settings.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PressureParams {
+    /// The linear solver.
+    pub solver: PressureSolver,
     /// Stop when `max|r| ≤ tolerance · max|b|`.
     pub tolerance: f64,
     /// Iteration cap; hitting it is reported, never silent.
@@ -48,6 +103,7 @@ pub struct PressureParams {
 impl Default for PressureParams {
     fn default() -> Self {
         PressureParams {
+            solver: PressureSolver::Miccg,
             tolerance: 1e-6,
             max_iterations: 2000,
             tau: 0.97,
@@ -308,17 +364,108 @@ impl Poisson {
 
 /// Solves `A p = b` by MICCG(0), starting from `p` (warm start).
 pub fn solve_miccg(sys: &Poisson, p: &mut [f64], params: &PressureParams) -> SolveStats {
+    let mut pc = Vec::new();
+    let mut q = vec![0.0; sys.diag.len()];
+    solve_pcg(sys, p, params, |r, z| {
+        if pc.is_empty() {
+            pc = sys.mic0(params.tau, params.sigma);
+        }
+        sys.apply_mic(&pc, r, &mut q, z);
+    })
+}
+
+/// Solves `A p = b` by CG preconditioned with one multigrid V-cycle, from `p`.
+pub fn solve_mgpcg(
+    g: &GridSize,
+    kinds: &Field2<CellKind>,
+    sys: &Poisson,
+    p: &mut [f64],
+    params: &PressureParams,
+) -> SolveStats {
+    let mut mg: Option<super::multigrid::Multigrid> = None;
+    solve_pcg(sys, p, params, |r, z| {
+        mg.get_or_insert_with(|| super::multigrid::Multigrid::build(g, kinds, sys))
+            .vcycle(r, z)
+    })
+}
+
+/// Solves `A p = b` by CG preconditioned with the diagonal, from `p`.
+pub fn solve_jpcg(sys: &Poisson, p: &mut [f64], params: &PressureParams) -> SolveStats {
+    solve_pcg(sys, p, params, |r, z| {
+        for ((zk, &rk), &d) in z.iter_mut().zip(r).zip(&sys.diag) {
+            *zk = if d > 0.0 { rk / d } else { 0.0 };
+        }
+    })
+}
+
+/// `sweeps` plain Jacobi sweeps `p ← p + (b − A p)/diag` from `p`; the stats carry the
+/// final residual, `converged` only if it reached the tolerance.
+pub fn solve_jacobi(
+    sys: &Poisson,
+    p: &mut [f64],
+    sweeps: usize,
+    params: &PressureParams,
+) -> SolveStats {
     let n = sys.diag.len();
     let mut stats = SolveStats {
         unknowns: sys.unknowns,
         ..Default::default()
     };
-    // non-liquid entries of the guess must be 0
+    zero_inactive(sys, p);
+    let bnorm = max_abs(&sys.rhs);
+    if sys.unknowns == 0 || bnorm == 0.0 {
+        p.iter_mut().for_each(|x| *x = 0.0);
+        stats.converged = true;
+        return stats;
+    }
+    let mut ap = vec![0.0; n];
+    for _ in 0..sweeps {
+        sys.apply(p, &mut ap);
+        for k in 0..n {
+            let d = sys.diag[k];
+            if d > 0.0 {
+                p[k] += (sys.rhs[k] - ap[k]) / d;
+            }
+        }
+    }
+    sys.apply(p, &mut ap);
+    let rnorm = sys
+        .rhs
+        .iter()
+        .zip(&ap)
+        .zip(&sys.diag)
+        .filter(|(_, &d)| d > 0.0)
+        .fold(0.0f64, |m, ((b, a), _)| m.max((b - a).abs()));
+    stats.iterations = sweeps;
+    stats.residual = rnorm / bnorm;
+    stats.converged = stats.residual <= params.tolerance;
+    stats
+}
+
+/// Non-liquid entries of a guess must be 0.
+fn zero_inactive(sys: &Poisson, p: &mut [f64]) {
     for (pk, &d) in p.iter_mut().zip(&sys.diag) {
         if d == 0.0 {
             *pk = 0.0;
         }
     }
+}
+
+/// Preconditioned conjugate gradients on `A p = b` from the guess `p`, stopping when
+/// `max|r| ≤ tolerance·max|b|` (Bridson 2nd ed., Figure 5.5). `precond(r, z)` writes
+/// `z = M⁻¹ r` and is first called only once the warm start is known not to be converged.
+pub fn solve_pcg(
+    sys: &Poisson,
+    p: &mut [f64],
+    params: &PressureParams,
+    mut precond: impl FnMut(&[f64], &mut [f64]),
+) -> SolveStats {
+    let n = sys.diag.len();
+    let mut stats = SolveStats {
+        unknowns: sys.unknowns,
+        ..Default::default()
+    };
+    zero_inactive(sys, p);
     let bnorm = max_abs(&sys.rhs);
     if sys.unknowns == 0 || bnorm == 0.0 {
         p.iter_mut().for_each(|x| *x = 0.0);
@@ -337,10 +484,8 @@ pub fn solve_miccg(sys: &Poisson, p: &mut [f64], params: &PressureParams) -> Sol
         stats.converged = true;
         return stats;
     }
-    let pc = sys.mic0(params.tau, params.sigma);
-    let mut q = vec![0.0; n];
     let mut z = vec![0.0; n];
-    sys.apply_mic(&pc, &r, &mut q, &mut z);
+    precond(&r, &mut z);
     let mut s = z.clone();
     let mut t = vec![0.0; n];
     let mut sigma = dot(&r, &z);
@@ -360,7 +505,7 @@ pub fn solve_miccg(sys: &Poisson, p: &mut [f64], params: &PressureParams) -> Sol
             stats.converged = true;
             break;
         }
-        sys.apply_mic(&pc, &r, &mut q, &mut z);
+        precond(&r, &mut z);
         let sigma_new = dot(&r, &z);
         let beta = sigma_new / sigma;
         xpby(&z, beta, &mut s);
@@ -573,6 +718,55 @@ mod tests {
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
         assert!(err < 1e-3, "max error {err}");
+        // every solver on the same system
+        let params = PressureParams::default();
+        let mut its = vec![];
+        for solver in [
+            PressureSolver::Miccg,
+            PressureSolver::Mgpcg,
+            PressureSolver::Jpcg,
+            PressureSolver::Jacobi(50),
+            PressureSolver::Jacobi(500),
+        ] {
+            let mut p = vec![0.0; n];
+            let st = match solver {
+                PressureSolver::Miccg => solve_miccg(&sys, &mut p, &params),
+                PressureSolver::Mgpcg => solve_mgpcg(&g, &kinds, &sys, &mut p, &params),
+                PressureSolver::Jpcg => solve_jpcg(&sys, &mut p, &params),
+                PressureSolver::Jacobi(k) => solve_jacobi(&sys, &mut p, k, &params),
+            };
+            let err = exact
+                .iter()
+                .zip(&p)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            eprintln!("{solver}: {st:?}, max error {err:.2e}");
+            its.push((st.iterations, st.residual));
+            if let PressureSolver::Jacobi(_) = solver {
+                assert!(!st.converged && st.residual > 1e-6, "{solver}: {st:?}");
+            } else {
+                assert!(st.converged && st.residual <= 1e-6, "{solver}: {st:?}");
+                assert!(err < 1e-3, "{solver}: max error {err}");
+            }
+        }
+        // the multigrid preconditioner beats the diagonal one and MIC(0); more Jacobi
+        // sweeps reduce the residual
+        assert!(its[1].0 < its[0].0 && its[1].0 < its[2].0, "{its:?}");
+        assert!(its[4].1 < its[3].1, "{its:?}");
+    }
+
+    #[test]
+    fn solver_names_round_trip_and_bad_ones_are_named() {
+        for s in ["miccg", "mgpcg", "jpcg", "jacobi:7"] {
+            assert_eq!(s.parse::<PressureSolver>().unwrap().to_string(), s);
+        }
+        for bad in ["jacobi:0", "jacobi:x", "cg", ""] {
+            let e = bad.parse::<PressureSolver>().unwrap_err();
+            assert!(
+                e.contains(&format!("'{bad}'")) && e.contains("mgpcg"),
+                "{e}"
+            );
+        }
     }
 }
 

@@ -12,6 +12,7 @@
 //!   mid-step finishes that step and then exits cleanly.
 
 use super::render::{pressure_colour, read_texture, speed_colour, Source, ViewRenderer, ViewStyle};
+use crate::cpu::pressure::PressureSolver;
 use crate::gpu::{context, AdapterChoice, GpuBackend, GpuContext, GpuSolver};
 use crate::sim::{FrameMetrics, SimConfig, Simulation, STAGES};
 use crate::{Method, Scene};
@@ -49,7 +50,7 @@ pub struct ViewOptions {
     /// Adapter for drawing (and the GPU backend): `hardware`, `lavapipe` or a name filter;
     /// `None`: a hardware adapter if there is one, else any.
     pub adapter: Option<String>,
-    /// Pressure solver (`miccg` on the CPU; `mgpcg`, `jpcg`, `jacobi:N` on the GPU).
+    /// Pressure solver (`miccg` on the CPU only; `mgpcg`, `jpcg`, `jacobi:N` on both).
     pub pressure: Option<String>,
     /// Quit after this many drawn frames.
     pub frames: Option<u64>,
@@ -486,10 +487,9 @@ impl App {
                 Simulation::from_state_on(&scene, cfg, st, Some(Box::new(be)))
                     .map_err(|e| e.to_string())?
             } else {
-                if !matches!(solver, "" | "miccg") {
-                    return Err(format!(
-                        "pressure solver {solver} needs the GPU backend (the CPU solves with miccg)"
-                    ));
+                let mut cfg = cfg;
+                if !solver.is_empty() {
+                    cfg.pressure.solver = solver.parse::<PressureSolver>()?;
                 }
                 Simulation::new(&scene, cfg).map_err(|e| e.to_string())?
             };
@@ -751,7 +751,7 @@ impl App {
         let solvers: &[&str] = if self.sim_on_gpu {
             &["mgpcg", "jpcg", "jacobi:50"]
         } else {
-            &["miccg"]
+            &["miccg", "mgpcg", "jpcg", "jacobi:50"]
         };
         let shown = if self.settings.pressure.is_empty() {
             solvers[0].to_string()
