@@ -30,29 +30,15 @@ pub enum Toggle {
     Off,
 }
 
-/// Arguments of `wavetank run`.
-#[derive(Args, Debug)]
-pub struct RunArgs {
-    /// A built-in scene name (see `wavetank scenes`) or a path to a scene .toml file.
-    #[arg(default_value = "dam-break")]
-    pub scene: String,
+/// The scene overrides `run`, `view` (and the commands built on them) share.
+#[derive(Args, Clone, Debug, Default)]
+pub struct SceneArgs {
     /// Advection method [default: the scene's, usually flip]: sl | pic | flip | apic.
     #[arg(long, value_name = "METHOD")]
     pub method: Option<String>,
     /// FLIP fraction of the PIC/FLIP blend, 0..=1 [default: the scene's, 0.95].
     #[arg(long, value_name = "R", allow_negative_numbers = true)]
     pub flip_ratio: Option<f64>,
-    /// Backend.
-    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
-    pub backend: BackendChoice,
-    /// GPU adapter for `--backend gpu`: hardware (default) | lavapipe | a name filter
-    /// [env: WAVETANK_ADAPTER].
-    #[arg(long, value_name = "ADAPTER")]
-    pub adapter: Option<String>,
-    /// Pressure solver: miccg (MIC(0)-PCG, CPU default; CPU only) | mgpcg (multigrid-PCG,
-    /// GPU default) | jpcg (Jacobi-PCG) | jacobi:N (N plain Jacobi sweeps, approximate).
-    #[arg(long, value_name = "SOLVER")]
-    pub pressure: Option<String>,
     /// Grid cells along x (the physical box is kept; dx = width / N).
     #[arg(long, value_name = "N")]
     pub grid: Option<usize>,
@@ -65,6 +51,34 @@ pub struct RunArgs {
     /// Cap on substeps per frame (1 = one step per frame, as the seed paper).
     #[arg(long, value_name = "N")]
     pub max_substeps: Option<u32>,
+    /// Seed of the particle jitter [default: the scene's].
+    #[arg(long, value_name = "N")]
+    pub seed: Option<u64>,
+    /// Worker threads [default: all cores]; results are identical for any count.
+    #[arg(long, value_name = "N")]
+    pub threads: Option<usize>,
+}
+
+/// Arguments of `wavetank run`.
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    /// A built-in scene name (see `wavetank scenes`) or a path to a scene .toml file.
+    #[arg(default_value = "dam-break")]
+    pub scene: String,
+    /// Scene overrides.
+    #[command(flatten)]
+    pub sim: SceneArgs,
+    /// Backend.
+    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
+    pub backend: BackendChoice,
+    /// GPU adapter for `--backend gpu`: hardware (default) | lavapipe | a name filter
+    /// [env: WAVETANK_ADAPTER].
+    #[arg(long, value_name = "ADAPTER")]
+    pub adapter: Option<String>,
+    /// Pressure solver: miccg (MIC(0)-PCG, CPU default; CPU only) | mgpcg (multigrid-PCG,
+    /// GPU default) | jpcg (Jacobi-PCG) | jacobi:N (N plain Jacobi sweeps, approximate).
+    #[arg(long, value_name = "SOLVER")]
+    pub pressure: Option<String>,
     /// Number of frames to simulate.
     #[arg(long, value_name = "N", conflicts_with = "duration")]
     pub steps: Option<u64>,
@@ -86,12 +100,6 @@ pub struct RunArgs {
     /// Draw the particles in the frames.
     #[arg(long)]
     pub particles: bool,
-    /// Seed of the particle jitter [default: the scene's].
-    #[arg(long, value_name = "N")]
-    pub seed: Option<u64>,
-    /// Worker threads [default: all cores]; results are identical for any count.
-    #[arg(long, value_name = "N")]
-    pub threads: Option<usize>,
     /// Relative residual the pressure solve must reach.
     #[arg(long, value_name = "TOL", default_value_t = 1e-6)]
     pub tolerance: f64,
@@ -132,10 +140,10 @@ fn positive(name: &str, v: f64, unit: &str) -> Result<f64, CmdError> {
     }
 }
 
-/// Builds the scene and configuration the arguments ask for.
-pub fn resolve(a: &RunArgs) -> Result<(Scene, SimConfig, u64), CmdError> {
-    let mut scene = Scene::load(&a.scene).map_err(|e| CmdError::Input(e.to_string()))?;
-    if let Some(n) = a.grid {
+/// Loads `scene` and applies the overrides of `s` (not yet validated).
+pub fn load_scene(scene: &str, s: &SceneArgs) -> Result<Scene, CmdError> {
+    let mut scene = Scene::load(scene).map_err(|e| CmdError::Input(e.to_string()))?;
+    if let Some(n) = s.grid {
         if n == 0 {
             return Err(CmdError::Input(
                 "--grid must be at least 1 cell (got 0)".into(),
@@ -145,12 +153,12 @@ pub fn resolve(a: &RunArgs) -> Result<(Scene, SimConfig, u64), CmdError> {
             .with_cells_x(n)
             .map_err(|e| CmdError::Input(e.to_string()))?;
     }
-    if let Some(m) = &a.method {
+    if let Some(m) = &s.method {
         scene.method.name = m
             .parse::<Method>()
             .map_err(|e| CmdError::Input(format!("--method: {e}")))?;
     }
-    if let Some(r) = a.flip_ratio {
+    if let Some(r) = s.flip_ratio {
         if !(0.0..=1.0).contains(&r) {
             return Err(CmdError::Input(format!(
                 "--flip-ratio must be between 0 and 1 (got {r})"
@@ -158,13 +166,13 @@ pub fn resolve(a: &RunArgs) -> Result<(Scene, SimConfig, u64), CmdError> {
         }
         scene.method.flip_ratio = r;
     }
-    if let Some(dt) = a.dt {
+    if let Some(dt) = s.dt {
         scene.time.dt = positive("dt", dt, " of seconds")?;
     }
-    if let Some(c) = a.cfl {
+    if let Some(c) = s.cfl {
         scene.time.cfl = positive("cfl", c, " of cells per substep")?;
     }
-    if let Some(n) = a.max_substeps {
+    if let Some(n) = s.max_substeps {
         if n == 0 {
             return Err(CmdError::Input(
                 "--max-substeps must be at least 1 (got 0)".into(),
@@ -172,26 +180,39 @@ pub fn resolve(a: &RunArgs) -> Result<(Scene, SimConfig, u64), CmdError> {
         }
         scene.time.max_substeps = n;
     }
-    if let Some(d) = a.duration {
-        scene.time.duration = positive("duration", d, " of seconds")?;
-    }
-    if a.threads == Some(0) {
+    if s.threads == Some(0) {
         return Err(CmdError::Input(
             "--threads must be at least 1 (got 0)".into(),
         ));
     }
-    positive("tolerance", a.tolerance, "")?;
-    let origin = format!("{} (with command-line overrides)", a.scene);
+    Ok(scene)
+}
+
+/// Validates `scene` (named `arg` on the command line) and builds its default
+/// configuration with the thread count and seed of `s`.
+pub fn scene_config(scene: &Scene, arg: &str, s: &SceneArgs) -> Result<SimConfig, CmdError> {
+    let origin = format!("{arg} (with command-line overrides)");
     scene
         .validate(&origin)
         .map_err(|e| CmdError::Input(e.to_string()))?;
-    let mut cfg = SimConfig::from_scene(&scene);
-    if let Some(t) = a.threads {
+    let mut cfg = SimConfig::from_scene(scene);
+    if let Some(t) = s.threads {
         cfg.threads = t;
     }
-    if let Some(s) = a.seed {
-        cfg.seed = s;
+    if let Some(seed) = s.seed {
+        cfg.seed = seed;
     }
+    Ok(cfg)
+}
+
+/// Builds the scene and configuration the arguments ask for.
+pub fn resolve(a: &RunArgs) -> Result<(Scene, SimConfig, u64), CmdError> {
+    let mut scene = load_scene(&a.scene, &a.sim)?;
+    if let Some(d) = a.duration {
+        scene.time.duration = positive("duration", d, " of seconds")?;
+    }
+    positive("tolerance", a.tolerance, "")?;
+    let mut cfg = scene_config(&scene, &a.scene, &a.sim)?;
     cfg.pressure.tolerance = a.tolerance;
     if a.fixes == Toggle::Off {
         cfg.fixes = wavetank::sim::Fixes::off();

@@ -1,6 +1,6 @@
 //! `wavetank view`: the interactive window (see `wavetank::view`).
 
-use super::run::{resolve, BackendChoice, RunArgs};
+use super::run::{load_scene, scene_config, BackendChoice, SceneArgs};
 use super::CmdError;
 use clap::Args;
 use std::path::PathBuf;
@@ -14,12 +14,9 @@ pub struct ViewArgs {
     /// A built-in scene name (see `wavetank scenes`) or a path to a scene .toml file.
     #[arg(default_value = "dam-break")]
     pub scene: String,
-    /// Advection method [default: the scene's]: sl | pic | flip | apic.
-    #[arg(long, value_name = "METHOD")]
-    pub method: Option<String>,
-    /// FLIP fraction of the PIC/FLIP blend, 0..=1 [default: the scene's].
-    #[arg(long, value_name = "R", allow_negative_numbers = true)]
-    pub flip_ratio: Option<f64>,
+    /// Scene overrides.
+    #[command(flatten)]
+    pub sim: SceneArgs,
     /// Backend: auto runs on the drawing adapter when it is a hardware GPU, else the CPU.
     #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
     pub backend: BackendChoice,
@@ -30,24 +27,6 @@ pub struct ViewArgs {
     /// Pressure solver: miccg (CPU) | mgpcg (GPU default) | jpcg | jacobi:N.
     #[arg(long, value_name = "SOLVER")]
     pub pressure: Option<String>,
-    /// Grid cells along x (the physical box is kept).
-    #[arg(long, value_name = "N")]
-    pub grid: Option<usize>,
-    /// Frame length in seconds [default: the scene's].
-    #[arg(long, value_name = "S", allow_negative_numbers = true)]
-    pub dt: Option<f64>,
-    /// Cells the fastest particle or face may travel per substep [default: the scene's].
-    #[arg(long, value_name = "C", allow_negative_numbers = true)]
-    pub cfl: Option<f64>,
-    /// Cap on substeps per frame.
-    #[arg(long, value_name = "N")]
-    pub max_substeps: Option<u32>,
-    /// Seed of the particle jitter [default: the scene's].
-    #[arg(long, value_name = "N")]
-    pub seed: Option<u64>,
-    /// Worker threads of the CPU backend [default: all cores].
-    #[arg(long, value_name = "N")]
-    pub threads: Option<usize>,
     /// Quit after drawing N frames (and print the frame rate).
     #[arg(long, value_name = "N")]
     pub frames: Option<u64>,
@@ -70,36 +49,8 @@ pub fn execute(a: ViewArgs) -> Result<ExitCode, CmdError> {
         ));
     }
     let window = parse_size(&a.size)?;
-    let run_args = RunArgs {
-        scene: a.scene.clone(),
-        method: a.method.clone(),
-        flip_ratio: a.flip_ratio,
-        backend: a.backend,
-        adapter: a.adapter.clone(),
-        pressure: a.pressure.clone(),
-        grid: a.grid,
-        dt: a.dt,
-        cfl: a.cfl,
-        max_substeps: a.max_substeps,
-        steps: None,
-        duration: None,
-        out: PathBuf::from("out"),
-        frames_every: 1,
-        no_frames: true,
-        save_fields: false,
-        particles: false,
-        seed: a.seed,
-        threads: a.threads,
-        tolerance: 1e-6,
-        fixes: super::run::Toggle::On,
-        density_correction: None,
-        separation: None,
-        no_reseed: false,
-        no_volume_control: false,
-        no_timings: false,
-        quiet: true,
-    };
-    let (scene, cfg, _) = resolve(&run_args)?;
+    let scene = load_scene(&a.scene, &a.sim)?;
+    let cfg = scene_config(&scene, &a.scene, &a.sim)?;
     let backend = match a.backend {
         BackendChoice::Auto => ViewBackend::Auto,
         BackendChoice::Cpu => ViewBackend::Cpu,
