@@ -235,6 +235,8 @@ pub struct Simulation {
     measure_params: MeasureParams,
     /// Whether phi and the cell kinds match the particles (no substep since the last build).
     level_set_fresh: bool,
+    /// Whether the note on an approximate (`jacobi:N`) solve was printed.
+    said_approximate: bool,
     /// Particle maintenance settings (count target = the initial count).
     maintain: MaintainParams,
     /// Volume controller: integral of the relative volume error (s).
@@ -385,6 +387,7 @@ impl Simulation {
             volume0: 0.0,
             measure_params,
             level_set_fresh: true,
+            said_approximate: false,
             maintain: MaintainParams {
                 per_cell: scene.particles.per_cell as usize,
                 separation: cfg.fixes.separation,
@@ -643,10 +646,22 @@ impl Simulation {
         self.last_volume = m.volume;
         times.0[Stage::Measure as usize] += t0.elapsed().as_secs_f64() * 1e3;
         if !worst.converged {
-            eprintln!(
-                "warning: frame {}: pressure solve stopped at its iteration cap ({} iterations, relative residual {:.2e} > {:.0e})",
-                self.frame, worst.iterations, worst.residual, self.cfg.pressure.tolerance
-            );
+            match self.cfg.pressure.solver {
+                // approximate by request: said once, the residuals are in metrics.csv
+                crate::cpu::pressure::PressureSolver::Jacobi(n) => {
+                    if !self.said_approximate {
+                        self.said_approximate = true;
+                        eprintln!(
+                            "note: --pressure jacobi:{n} is approximate (frame {}: relative residual {:.2e} > {:.0e}); every frame's residual is in metrics.csv",
+                            self.frame, worst.residual, self.cfg.pressure.tolerance
+                        );
+                    }
+                }
+                _ => eprintln!(
+                    "warning: frame {}: pressure solve stopped at its iteration cap ({} iterations, relative residual {:.2e} > {:.0e})",
+                    self.frame, worst.iterations, worst.residual, self.cfg.pressure.tolerance
+                ),
+            }
         }
         let mut f = FrameMetrics {
             step: self.frame,
