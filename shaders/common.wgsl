@@ -33,6 +33,8 @@ const CTL_PRES: u32 = 20u;    // region the last pressure solve wrote
 const CTL_MAXBITS: u32 = 24u; // f32 bits of a max-abs reduction (atomicMax on u32)
 // 25: post-projection max divergence bits; 26: redistancing 'a value changed' flag
 const CTL_CHANGED: u32 = 26u;
+// 27: coincident-particle count; 28: redistancing chunks opened in this build
+const CTL_RD_CHUNKS: u32 = 28u;
 const CTL_WORDS: u32 = 32u;
 
 const BIG: u32 = 0xffffffffu;

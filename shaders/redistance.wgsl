@@ -2,13 +2,18 @@
 // keeping the cells at the zero crossing (cpu/level_set.rs fast_sweep). Instead of
 // Gauss–Seidel sweeps the same upwind update (Zhao 2005) is iterated Jacobi-style,
 // ping-pong D0 → D1; the update is monotone, so it converges to the same fixed point.
-// Sweeps run in chunks until a chunk changes nothing (CTL[CTL_CHANGED]).
-// P.f0 = cap (m).
+// Sweeps run in chunks, each opened by `gate`: the sweeps are indirect dispatches whose
+// workgroup counts `gate` writes — the grid's while the previous chunk changed a value
+// (CTL[CTL_CHANGED]), else 0, so the chunks after the fixed point are no-ops.
+// P.f0 = cap (m); gate: P.u1, P.u2 = the sweeps' workgroups along x, y.
 
 @group(0) @binding(2) var<storage, read_write> PHI: array<f32>;
 @group(0) @binding(3) var<storage, read> D0: array<f32>;
 @group(0) @binding(4) var<storage, read_write> D1: array<f32>;
 @group(0) @binding(5) var<storage, read_write> FLAGS: array<u32>;  // bit 0: negative, bit 1: fixed
+// indirect dispatch arguments (x, y, z workgroups) of the sweeps: bound by `gate` only
+// (the sweeps read them as dispatch arguments and bind a spare buffer here)
+@group(0) @binding(6) var<storage, read_write> ARGS: array<u32>;
 
 const FAR: f32 = 1e30;
 
@@ -68,6 +73,31 @@ fn sweep(@builtin(global_invocation_id) id: vec3<u32>) {
 // Single thread: clear the 'changed' flag before a chunk of sweeps.
 @compute @workgroup_size(1)
 fn clear_changed() {
+    atomicStore(&CTL[CTL_CHANGED], 0u);
+}
+
+// Single thread, once per build: the first gate opens, no chunk counted yet.
+@compute @workgroup_size(1)
+fn arm() {
+    atomicStore(&CTL[CTL_CHANGED], 1u);
+    atomicStore(&CTL[CTL_RD_CHUNKS], 0u);
+}
+
+// Single thread, before each chunk of sweeps: opens the chunk (the sweeps' workgroup
+// counts) if the previous one changed a value, else closes it (0 workgroups: the fixed
+// point is reached and stays); counts the opened chunks; clears the flag.
+@compute @workgroup_size(1)
+fn gate() {
+    if (atomicLoad(&CTL[CTL_CHANGED]) != 0u) {
+        ARGS[0] = P.u1;
+        ARGS[1] = P.u2;
+        ARGS[2] = 1u;
+        atomicAdd(&CTL[CTL_RD_CHUNKS], 1u);
+    } else {
+        ARGS[0] = 0u;
+        ARGS[1] = 0u;
+        ARGS[2] = 0u;
+    }
     atomicStore(&CTL[CTL_CHANGED], 0u);
 }
 

@@ -101,6 +101,15 @@ pub trait Backend: Send {
     fn fault(&self) -> Option<String> {
         None
     }
+    /// Tags the work recorded from now on with a pipeline stage (an index into
+    /// [`crate::sim::STAGES`]), or with none; a backend that times its stages on a device
+    /// uses it (default: ignored).
+    fn set_stage(&mut self, _stage: Option<usize>) {}
+    /// The device time per stage (ms) since the last call, when the backend measures it
+    /// itself (GPU timestamp queries); `None`: the caller's wall-clock stage timings stand.
+    fn device_stage_times(&mut self) -> Option<crate::sim::StageTimes> {
+        None
+    }
     /// The device buffers the interactive view can draw from directly, when the state
     /// lives on a GPU (see [`crate::view::render::FieldBuffers`]); `None` on the host.
     fn view_buffers(&self) -> Option<crate::view::render::FieldBuffers<'_>> {

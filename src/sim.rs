@@ -212,7 +212,8 @@ pub struct FrameMetrics {
     pub particles: usize,
     /// Wall time of the frame (ms).
     pub step_ms: f64,
-    /// Per-stage wall time of the frame (ms).
+    /// Per-stage time of the frame (ms): the backend's device time where it measures it
+    /// (GPU timestamp queries), else wall time.
     pub stages: StageTimes,
     /// Uniform divergence target of the volume controller this frame (1/s).
     pub volume_divergence: f64,
@@ -454,7 +455,9 @@ impl Simulation {
     pub fn measure_now(&mut self) -> FrameMetrics {
         let mp = self.measure_params;
         let t0 = Instant::now();
+        self.backend.set_stage(Some(Stage::Measure as usize));
         let m = self.pool.install(|| self.backend.measure(&mp));
+        self.backend.set_stage(None);
         if self.frame == 0 {
             self.volume0 = m.volume;
             self.energy0 = m.kinetic_energy + m.potential_energy;
@@ -462,6 +465,9 @@ impl Simulation {
         self.last_volume = m.volume;
         let mut stages = StageTimes::default();
         stages.0[Stage::Measure as usize] = t0.elapsed().as_secs_f64() * 1e3;
+        if let Some(device) = self.backend.device_stage_times() {
+            stages = device;
+        }
         let mut f = FrameMetrics {
             step: self.frame,
             time: self.time,
@@ -617,6 +623,8 @@ impl Simulation {
         let frame = self.frame;
         let mut reseeded = ReseedStats::default();
         let t0 = Instant::now();
+        self.backend
+            .set_stage(Some(Stage::SeparateParticles as usize));
         self.pool.install(|| {
             if mp.separation > 0.0 && self.cfg.method != Method::Sl {
                 self.backend.separate_particles(&mp);
@@ -624,6 +632,7 @@ impl Simulation {
         });
         times.0[Stage::SeparateParticles as usize] += t0.elapsed().as_secs_f64() * 1e3;
         let t0 = Instant::now();
+        self.backend.set_stage(Some(Stage::BuildLevelSet as usize));
         self.pool.install(|| {
             self.backend.build_level_set(band);
             self.backend.classify_cells();
@@ -631,6 +640,8 @@ impl Simulation {
         self.level_set_fresh = true;
         times.0[Stage::BuildLevelSet as usize] += t0.elapsed().as_secs_f64() * 1e3;
         let t0 = Instant::now();
+        self.backend
+            .set_stage(Some(Stage::ReseedParticles as usize));
         self.pool.install(|| {
             if mp.reseed {
                 reseeded = self.backend.reseed_particles(&mp, frame);
@@ -639,9 +650,16 @@ impl Simulation {
         times.0[Stage::ReseedParticles as usize] += t0.elapsed().as_secs_f64() * 1e3;
         let mparams = self.measure_params;
         let t0 = Instant::now();
+        self.backend.set_stage(Some(Stage::Measure as usize));
         let m = self.pool.install(|| self.backend.measure(&mparams));
+        self.backend.set_stage(None);
         self.last_volume = m.volume;
         times.0[Stage::Measure as usize] += t0.elapsed().as_secs_f64() * 1e3;
+        // a backend that times its stages on the device (GPU timestamp queries) reports
+        // those; the wall-clock times above are the fallback
+        if let Some(device) = self.backend.device_stage_times() {
+            times = device;
+        }
         if !worst.converged {
             eprintln!(
                 "warning: frame {}: pressure solve stopped at its iteration cap ({} iterations, relative residual {:.2e} > {:.0e})",
@@ -689,7 +707,9 @@ impl Simulation {
         let be = &mut self.backend;
         let mut timed = |stage: Stage, f: &mut dyn FnMut(&mut Box<dyn Backend>)| {
             let t0 = Instant::now();
+            be.set_stage(Some(stage as usize));
             f(be);
+            be.set_stage(None);
             times.0[stage as usize] += t0.elapsed().as_secs_f64() * 1e3;
         };
         let mut stats = SolveStats::default();

@@ -256,3 +256,64 @@ fn asynchronous_stages_give_identical_results() {
     assert_eq!(runs[0].0, runs[1].0);
     assert_eq!(runs[0].1, runs[1].1);
 }
+
+/// With timestamp queries (lavapipe has them) the stages are batched — one submit per
+/// readback — and the `ms_<stage>` columns are device times; without them (the fallback:
+/// a submit and a wait per stage, wall-clock stage times) every metric and the final state
+/// are the same.
+#[test]
+fn timestamped_batched_stages_match_the_synchronous_fallback() {
+    let sc = scene("dam-break", 32);
+    let mut cfg = SimConfig::from_scene(&sc);
+    cfg.method = Method::Flip;
+    cfg.max_substeps = 4;
+    let mut runs = vec![];
+    for timestamps in [true, false] {
+        let Some(ctx) = context() else { return };
+        let has = ctx.timestamps;
+        let st = wavetank::sim::initial_state(&sc, cfg.method, cfg.seed);
+        let mut gpu = GpuBackend::with_context(ctx, &st).unwrap();
+        if !timestamps {
+            gpu.disable_timestamps();
+        } else if !has {
+            eprintln!("adapter without TIMESTAMP_QUERY: only the fallback is tested");
+        }
+        let on = gpu.timestamps();
+        let counters = gpu.counters();
+        let mut sim = Simulation::from_state_on(&sc, cfg.clone(), st, Some(Box::new(gpu))).unwrap();
+        let c0 = counters.snapshot();
+        let f: Vec<_> = (0..6).map(|_| sim.step_frame()).collect();
+        let c1 = counters.snapshot();
+        let (submits, readbacks) = (c1.2 - c0.2, c1.3 - c0.3);
+        if on {
+            // batched: every submit is a readback's
+            assert_eq!(
+                submits, readbacks,
+                "batched stages submit only with readbacks"
+            );
+            for fr in &f[1..] {
+                let s = &fr.stages.0;
+                let ms = |st: wavetank::sim::Stage| s[st as usize];
+                use wavetank::sim::Stage;
+                assert!(ms(Stage::SolvePressure) > 0.0, "{s:?}");
+                assert!(ms(Stage::BuildLevelSet) > 0.0, "{s:?}");
+                assert!(ms(Stage::Measure) > 0.0, "{s:?}");
+                assert_eq!(
+                    ms(Stage::AdvectVelocity),
+                    0.0,
+                    "flip has no velocity advection"
+                );
+                assert!(
+                    fr.stages.total() <= fr.step_ms * 1.05 + 1.0,
+                    "{s:?} vs {}",
+                    fr.step_ms
+                );
+            }
+        } else {
+            assert!(submits > readbacks, "a submit per stage");
+        }
+        runs.push((f.iter().map(|x| x.m).collect::<Vec<_>>(), sim.state()));
+    }
+    assert_eq!(runs[0].0, runs[1].0);
+    assert_eq!(runs[0].1, runs[1].1);
+}

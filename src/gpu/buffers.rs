@@ -22,6 +22,8 @@ pub const CTL_LIQ: usize = 16;
 pub const CTL_MAXBITS: usize = 24;
 /// Index of the redistancing 'a value changed' flag.
 pub const CTL_CHANGED: usize = 26;
+/// Index of the count of redistancing chunks the gates opened in the last build.
+pub const CTL_RD_CHUNKS: usize = 28;
 
 /// All device state of a run.
 #[allow(missing_docs)]
@@ -68,6 +70,8 @@ pub struct Buffers {
     pub aff_tmp: wgpu::Buffer,
     pub pcell: wgpu::Buffer,
     pub order: wgpu::Buffer,
+    /// Indirect dispatch arguments of the redistancing sweeps (3 × u32 workgroups).
+    pub rd_args: wgpu::Buffer,
     /// The measures' outputs (4 vec4) and partials.
     pub meas: wgpu::Buffer,
     /// Partial-sum slots of the 256-wide reductions.
@@ -210,6 +214,12 @@ impl Buffers {
             aff_tmp: zeroed(device, "aff_tmp", aff.len() * f),
             pcell: zeroed(device, "pcell", np * f),
             order: zeroed(device, "order", np * f),
+            rd_args: device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("rd_args"),
+                size: 16,
+                usage: usage() | wgpu::BufferUsages::INDIRECT,
+                mapped_at_creation: false,
+            }),
             meas: {
                 let cells = ((g.nx + 1).div_ceil(8) * (g.ny + 1).div_ceil(8)) as u32;
                 let (px, py) = groups256(np);

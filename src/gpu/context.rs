@@ -145,8 +145,15 @@ fn summary(a: &wgpu::Adapter) -> AdapterSummary {
     }
 }
 
+/// The wgpu instance: default flags (then the `WGPU_*` environment) less the validation of
+/// indirect dispatch arguments, which wgpu does with an extra compute dispatch per indirect
+/// dispatch: wavetank's only indirect arguments are written by its own kernels and never
+/// exceed the grid's workgroup counts (`WGPU_VALIDATION_INDIRECT_CALL=1` turns it back on).
 fn instance() -> wgpu::Instance {
-    wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env())
+    let mut d = wgpu::InstanceDescriptor::new_without_display_handle();
+    d.flags
+        .remove(wgpu::InstanceFlags::VALIDATION_INDIRECT_CALL);
+    wgpu::Instance::new(d.with_env())
 }
 
 /// Every adapter wgpu finds, in its order.

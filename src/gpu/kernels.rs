@@ -49,7 +49,7 @@ pub const FAMILIES: &[(&str, &str, Spec)] = &[
     (
         "redistance",
         include_str!("../../shaders/redistance.wgsl"),
-        &[false, true, false, false],
+        &[false, true, false, false, false],
     ),
     (
         "p2g",
@@ -291,6 +291,8 @@ kernels! {
     rd_finish: "redistance"::"finish",
     rd_clear: "redistance"::"clear_changed",
     rd_tiled: "redistance"::"sweep_tiled",
+    rd_arm: "redistance"::"arm",
+    rd_gate: "redistance"::"gate",
     p2g: "p2g"::"gather",
     g2p_blend: "g2p"::"blend",
     g2p_apic: "g2p"::"apic",

@@ -10,12 +10,18 @@
 //! * Pressure: the same ghost-fluid matrix, solved by multigrid-preconditioned CG (default;
 //!   see [`GpuSolver`]) with device reductions; α and β are computed on the device, the
 //!   host reads the small scalar buffer once per batch of iterations to stop.
-//! * Each stage is one command encoder and one submit, then a wait (unless
-//!   [`GpuBackend::set_stage_sync`] turns it off), so the wall-clock stage timings of
-//!   [`crate::sim::Simulation`] are the device's. Readbacks: the control
-//!   words after binning and after each chunk of redistancing sweeps (128 bytes, to stop
-//!   at the fixed point), the CG scalars per batch,
-//!   `max_speed` (4 bytes) and the measures (64 bytes) per frame (see [`reduce`]).
+//! * Stage timings: with `TIMESTAMP_QUERY`, every compute pass of a stage writes device
+//!   timestamps ([`timing`]), read back with the frame's measures, and the stages are
+//!   *batched*: their commands go into one pending command encoder that the next readback
+//!   submits, so a substep is as many submits as it has readbacks. Without timestamps each
+//!   stage is one submit and a wait, so the wall-clock stage timings of
+//!   [`crate::sim::Simulation`] are the device's ([`GpuBackend::set_stage_sync`]).
+//! * Readbacks per substep: the control words once after the level set (the redistancing
+//!   runs a fixed number of gated chunks of sweeps, made no-ops on the device once one
+//!   changes nothing, and is checked once), the CG scalars after the first batch of
+//!   iterations (more batches only if it did not converge), `max_speed` (4 bytes); per
+//!   frame: reseeding's download (one readback), the measures, the coincident count and
+//!   the timestamps (one readback).
 //!
 //! Faults (validation errors, a lost device, a failed map) are recorded and reported by
 //! [`Backend::fault`]; after one, stages do nothing and the run ends with the message.
@@ -25,6 +31,7 @@ pub mod check;
 pub mod context;
 pub mod kernels;
 pub mod reduce;
+pub mod timing;
 
 use crate::backend::{Backend, MeasureParams, Measures};
 use crate::cpu::level_set::{self, LevelSetParams};
@@ -36,11 +43,12 @@ use crate::state::{Particles, State};
 use buffers::{fold, groups256, Buffers, CTL_ACTIVE, CTL_LIQ, CTL_MAXBITS};
 pub use context::{AdapterChoice, GpuContext, GpuError};
 use kernels::{Kernel, Kernels, Params};
+use std::cell::{Cell, RefCell};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use wgpu::util::DeviceExt;
 
-/// Redistancing dispatches per submit between checks of the 'changed' flag (even).
+/// Redistancing sweeps per gated chunk (even, so the result stays in `d0`).
 pub const REDIST_CHUNK: usize = 8;
 /// Jacobi iterations inside each 8×8 tile per redistancing dispatch.
 pub const REDIST_INNER: u32 = 8;
@@ -96,9 +104,9 @@ pub struct GpuCounters {
     /// Σ over dispatches of the sizes of the buffers bound to them (bytes): an upper bound of
     /// the memory traffic (a dispatch restricted to the active region touches less).
     pub bytes_bound: AtomicU64,
-    /// Submits.
+    /// Queue submits (every one: stages' and readbacks').
     pub submits: AtomicU64,
-    /// Host readbacks (each a wait for the device).
+    /// Host readbacks (each one submit and a wait for the device).
     pub readbacks: AtomicU64,
 }
 
@@ -121,14 +129,33 @@ pub(crate) struct Bound {
     bytes: u64,
 }
 
-/// Environment variable: `1` makes stages submit without waiting (see
-/// [`GpuBackend::set_stage_sync`]).
+/// Environment variable: `1` batches the stages into one pending command encoder per
+/// readback even without timestamp queries, `0` makes every stage one submit and a wait
+/// even with them (see [`GpuBackend::set_stage_sync`]).
 pub const ASYNC_ENV: &str = "WAVETANK_GPU_ASYNC";
+
+/// One dispatch of a recorded pass: workgroups, or an indirect-arguments buffer (offset 0)
+/// written on the device.
+#[derive(Clone, Copy)]
+pub(crate) enum Groups<'a> {
+    Direct(u32, u32),
+    Indirect(&'a wgpu::Buffer),
+}
 
 /// The GPU backend.
 pub struct GpuBackend {
-    /// Whether each stage waits for the device after its submit.
+    /// Whether each stage is submitted and waited for on its own (else its commands wait
+    /// in `pending` for the next readback).
     stage_sync: bool,
+    /// Commands recorded but not submitted yet (batched mode): the next readback submits
+    /// them together with its copy.
+    pending: RefCell<Option<wgpu::CommandEncoder>>,
+    /// The stage ([`crate::sim::STAGES`] index) passes are timed under, if any.
+    stage: Option<usize>,
+    /// Timestamp queries, when the device has them.
+    timer: Option<timing::Timer>,
+    /// Gated redistancing chunks recorded per build (the last build's count + 1).
+    redist_chunks: Cell<usize>,
     /// Iterations of the last pressure solve (sizes the next solve's first batch).
     last_iterations: std::cell::Cell<usize>,
     counters: Arc<GpuCounters>,
@@ -146,8 +173,6 @@ pub struct GpuBackend {
     has_solid: bool,
     time: f64,
     level_set: LevelSetParams,
-    /// Host copy of the active region (read back after binning).
-    active: Region,
     /// Whether FLIP's snapshot exists (as `CpuBackend::old_vel.is_some()`).
     old_saved: bool,
 }
@@ -174,8 +199,18 @@ impl GpuBackend {
             buffers::zeroed(&ctx.device, "spare1", 16),
             buffers::zeroed(&ctx.device, "spare2", 16),
         ];
+        let timer = ctx.timestamps.then(|| timing::Timer::new(&ctx.queue));
+        let stage_sync = match std::env::var(ASYNC_ENV).as_deref() {
+            Ok("1") => false,
+            Ok("0") => true,
+            _ => timer.is_none(),
+        };
         let mut be = GpuBackend {
-            stage_sync: std::env::var(ASYNC_ENV).map_or(true, |v| v != "1"),
+            stage_sync,
+            pending: RefCell::new(None),
+            stage: None,
+            timer,
+            redist_chunks: Cell::new(4),
             last_iterations: std::cell::Cell::new(0),
             counters: Arc::new(GpuCounters::default()),
             solver: GpuSolver::Mgpcg,
@@ -191,7 +226,6 @@ impl GpuBackend {
             has_solid: false,
             time: 0.0,
             level_set: LevelSetParams::default(),
-            active: Region::full(&g),
             old_saved: false,
         };
         be.upload(state);
@@ -220,13 +254,28 @@ impl GpuBackend {
         }
     }
 
-    /// Whether each stage waits for the device after its submit (default: yes, so the
-    /// simulation's per-stage wall times are device times). Off (`WAVETANK_GPU_ASYNC=1`),
-    /// stages only queue their work and the device runs ahead until the next readback
-    /// (binning, CG batches, `max_speed`, measures); results are identical, the stage
-    /// timings then show where the host waited.
+    /// Whether each stage is one submit and a wait for the device (default without
+    /// timestamp queries, so the simulation's per-stage wall times are device times). Off
+    /// (the default with timestamp queries, or `WAVETANK_GPU_ASYNC=1`), stages record into
+    /// one pending command encoder that the next readback (level-set check, CG batch,
+    /// `max_speed`, measures) submits; results are identical either way.
     pub fn set_stage_sync(&mut self, on: bool) {
+        self.flush();
         self.stage_sync = on;
+    }
+
+    /// Whether the stage times come from device timestamps.
+    pub fn timestamps(&self) -> bool {
+        self.timer.is_some()
+    }
+
+    /// Drops the timestamp queries, as on a device without `TIMESTAMP_QUERY`: the stages
+    /// then submit and wait one by one and the simulation's wall-clock stage timings stand
+    /// (tests of the fallback).
+    pub fn disable_timestamps(&mut self) {
+        self.flush();
+        self.timer = None;
+        self.stage_sync = true;
     }
 
     /// The work counters (dispatches, bytes bound, submits, readbacks).
@@ -367,15 +416,36 @@ impl GpuBackend {
     /// Records `items` (kernel, bind group, workgroups) as one compute pass; wgpu orders
     /// the dispatches and inserts the barriers between them.
     fn record(&self, enc: &mut wgpu::CommandEncoder, items: &[(&Kernel, &Bound, (u32, u32))]) {
+        let list: Vec<_> = items
+            .iter()
+            .map(|&(k, b, g)| (k, b, Groups::Direct(g.0, g.1)))
+            .collect();
+        self.record_groups(enc, &list);
+    }
+
+    /// [`Self::record`] with direct or indirect dispatches. While a stage is set and the
+    /// device has timestamp queries, the pass writes its beginning and end timestamps.
+    fn record_groups(&self, enc: &mut wgpu::CommandEncoder, items: &[(&Kernel, &Bound, Groups)]) {
+        let ts = match (&self.timer, self.stage) {
+            (Some(t), Some(s)) => Some(t.next_pass(&self.ctx.device, s)),
+            _ => None,
+        };
         let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
             label: None,
-            timestamp_writes: None,
+            timestamp_writes: ts.as_ref().map(|(qs, i)| wgpu::ComputePassTimestampWrites {
+                query_set: qs,
+                beginning_of_pass_write_index: Some(*i),
+                end_of_pass_write_index: Some(*i + 1),
+            }),
         });
         let mut bytes = 0u64;
         for (k, b, g) in items {
             pass.set_pipeline(&k.pipeline);
             pass.set_bind_group(0, &b.bg, &[]);
-            pass.dispatch_workgroups(g.0, g.1, 1);
+            match g {
+                Groups::Direct(x, y) => pass.dispatch_workgroups(*x, *y, 1),
+                Groups::Indirect(buf) => pass.dispatch_workgroups_indirect(buf, 0),
+            }
             bytes += b.bytes;
         }
         let c = &self.counters;
@@ -398,17 +468,38 @@ impl GpuBackend {
         }
     }
 
+    /// The encoder to record into: the pending one (batched mode), else a new one.
     fn encoder(&self) -> wgpu::CommandEncoder {
-        self.ctx
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None })
+        self.pending.borrow_mut().take().unwrap_or_else(|| {
+            self.ctx
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None })
+        })
     }
 
+    /// Ends a stage's recording: submits and waits (stage sync), else keeps the commands
+    /// pending for the next readback.
     fn submit(&self, enc: wgpu::CommandEncoder) {
+        if self.stage_sync {
+            self.queue_submit(enc);
+            self.ctx.wait();
+        } else {
+            let mut p = self.pending.borrow_mut();
+            debug_assert!(p.is_none(), "two encoders recorded at once");
+            *p = Some(enc);
+        }
+    }
+
+    fn queue_submit(&self, enc: wgpu::CommandEncoder) {
         self.counters.submits.fetch_add(1, Ordering::Relaxed);
         self.ctx.queue.submit(Some(enc.finish()));
-        if self.stage_sync {
-            self.ctx.wait();
+    }
+
+    /// Submits the pending commands, if any (before a `queue.write_buffer`, which would
+    /// otherwise overtake them).
+    fn flush(&self) {
+        if let Some(enc) = self.pending.borrow_mut().take() {
+            self.queue_submit(enc);
         }
     }
 
@@ -418,20 +509,54 @@ impl GpuBackend {
 
     /// Reads `bytes` bytes of `buf` from `offset` (blocking; zeros after a fault).
     fn read_bytes(&self, buf: &wgpu::Buffer, offset: u64, bytes: u64) -> Vec<u8> {
-        let bytes4 = bytes.div_ceil(4) * 4;
-        if bytes4 == 0 || self.faulted() {
-            return vec![0; bytes as usize];
+        self.read_many(&[(buf, offset, bytes)], false)
+            .pop()
+            .unwrap_or_default()
+    }
+
+    /// Reads several buffer ranges `(buffer, offset, bytes)` in one readback: the pending
+    /// commands, the copies (and, with `timestamps`, the resolve of the timed passes) in one
+    /// submit, one map, one wait. Zeros after a fault.
+    fn read_many(&self, parts: &[(&wgpu::Buffer, u64, u64)], timestamps: bool) -> Vec<Vec<u8>> {
+        let zeros = || parts.iter().map(|p| vec![0u8; p.2 as usize]).collect();
+        if self.faulted() {
+            return zeros();
+        }
+        let mut enc = self.encoder();
+        let resolved = match (&self.timer, timestamps) {
+            (Some(t), true) => t.resolve(&self.ctx.device, &mut enc),
+            _ => None,
+        };
+        let ts_bytes = resolved.as_ref().map_or(0, |r| r.bytes);
+        let mut offsets = vec![];
+        let mut total = 0u64;
+        for &(_, _, bytes) in parts {
+            offsets.push(total);
+            total += bytes.div_ceil(4) * 4;
+        }
+        let ts_offset = total;
+        total += ts_bytes;
+        if total == 0 {
+            self.submit(enc);
+            return zeros();
         }
         self.counters.readbacks.fetch_add(1, Ordering::Relaxed);
         let staging = self.ctx.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("readback"),
-            size: bytes4,
+            size: total,
             usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        let mut enc = self.encoder();
-        enc.copy_buffer_to_buffer(buf, offset, &staging, 0, bytes4);
-        self.ctx.queue.submit(Some(enc.finish()));
+        for (&(buf, offset, bytes), &o) in parts.iter().zip(&offsets) {
+            let b4 = bytes.div_ceil(4) * 4;
+            if b4 > 0 {
+                enc.copy_buffer_to_buffer(buf, offset, &staging, o, b4);
+            }
+        }
+        if let (Some(t), Some(r)) = (&self.timer, &resolved) {
+            enc.copy_buffer_to_buffer(&t.resolve_buffer(), 0, &staging, ts_offset, r.bytes);
+        }
+        self.queue_submit(enc);
         let done: Arc<Mutex<Option<Result<(), wgpu::BufferAsyncError>>>> =
             Arc::new(Mutex::new(None));
         {
@@ -445,25 +570,31 @@ impl GpuBackend {
         match status {
             Some(Ok(())) => match staging.get_mapped_range(..) {
                 Ok(view) => {
-                    let mut out = view.to_vec();
+                    let out = parts
+                        .iter()
+                        .zip(&offsets)
+                        .map(|(p, &o)| view[o as usize..(o + p.2) as usize].to_vec())
+                        .collect();
+                    if let (Some(t), Some(r)) = (&self.timer, &resolved) {
+                        t.accumulate(r, &view[ts_offset as usize..]);
+                    }
                     drop(view);
                     staging.unmap();
-                    out.truncate(bytes as usize);
                     out
                 }
                 Err(e) => {
                     self.ctx.set_fault(format!("reading back a buffer: {e}"));
-                    vec![0; bytes as usize]
+                    zeros()
                 }
             },
             Some(Err(e)) => {
                 self.ctx.set_fault(format!("mapping a buffer failed: {e}"));
-                vec![0; bytes as usize]
+                zeros()
             }
             None => {
                 self.ctx
                     .set_fault("mapping a buffer did not complete (device hung or lost)".into());
-                vec![0; bytes as usize]
+                zeros()
             }
         }
     }
@@ -611,6 +742,8 @@ impl GpuBackend {
             let (px, py) = groups256(np);
             b.meas = buffers::zeroed(dev, "measures", (4 + 2 * cells.max(px * py) as usize) * 16);
         }
+        // earlier recorded work first: a queue write overtakes unsubmitted commands
+        self.flush();
         let q = &self.ctx.queue;
         if np > 0 {
             q.write_buffer(&self.b.pos, 0, bytemuck::cast_slice(&pos));
@@ -628,49 +761,23 @@ impl GpuBackend {
         self.np = np;
     }
 
-    /// Host copy of the particles only.
-    fn download_particles(&self) -> Particles {
-        let n = self.np;
-        let pos = self.read_f32(&self.b.pos, 2 * n);
-        let mut p = Particles {
-            x: pos.iter().step_by(2).copied().collect(),
-            y: pos.iter().skip(1).step_by(2).copied().collect(),
-            ..Default::default()
-        };
-        if self.has_vel {
-            let v = self.read_f32(&self.b.vel, 2 * n);
-            p.vx = v.iter().step_by(2).copied().collect();
-            p.vy = v.iter().skip(1).step_by(2).copied().collect();
-        }
-        if self.has_aff {
-            let a = self.read_f32(&self.b.aff, 4 * n);
-            for c in 0..4 {
-                p.c[c] = a.iter().skip(c).step_by(4).copied().collect();
-            }
-        }
-        p
-    }
-
-    /// Particles sharing a snapped position with another (the failure detector's
-    /// coincident count; needs the particles binned).
-    pub(crate) fn coincident_count(&self) -> usize {
-        if self.np == 0 || self.faulted() {
-            return 0;
-        }
-        let mut enc = self.encoder();
+    /// Records the count of particles sharing a snapped position with another (the failure
+    /// detector's coincident count, into control word 27; needs the particles binned).
+    pub(crate) fn record_coincident(&self, enc: &mut wgpu::CommandEncoder) {
         enc.clear_buffer(&self.b.ctl, 27 * 4, Some(4));
+        if self.np == 0 {
+            return;
+        }
         let mut p = self.params();
         p.f0 = 1e-3 * self.grid.dx;
         let b = &self.b;
         self.run(
-            &mut enc,
+            enc,
             &self.k.coincident,
             p,
             &[&b.pos, &b.start, &b.solid_phi, &b.pos_tmp],
             Self::lin_groups(self.np),
         );
-        self.submit(enc);
-        self.read_ctl()[27] as usize
     }
 
     fn comp(&self, c: usize) -> (&wgpu::Buffer, &wgpu::Buffer, &wgpu::Buffer) {
@@ -742,7 +849,6 @@ impl Backend for GpuBackend {
         };
         self.b = Buffers::new(&self.ctx.device, state, &solid_phi);
         self.build_levels();
-        self.active = Region::full(&g);
         self.old_saved = false;
     }
 
@@ -788,6 +894,13 @@ impl Backend for GpuBackend {
         st
     }
 
+    /// Bins, the Zhu–Bridson gather, then redistancing without a host round trip per
+    /// chunk: `REDIST_CHUNK` sweeps per chunk, each chunk opened by a one-thread `gate`
+    /// that writes the sweeps' indirect workgroup counts — the grid's, or 0 once the
+    /// previous chunk changed no value (the fixed point), so later chunks are no-ops. As many
+    /// chunks are recorded as the last build executed + 1; one readback of the control
+    /// words at the end checks the fixed point was reached (more chunks, one readback each,
+    /// if not) and brings the active region to the host.
     fn build_level_set(&mut self, band: usize) {
         if self.faulted() {
             return;
@@ -813,56 +926,72 @@ impl Backend for GpuBackend {
             q.u0 = ls.kernel_radius.ceil() as u32;
             self.run(&mut enc, &self.k.phi_particles, q, &lsb, gg);
         }
-        self.submit(enc);
-        let ctl = self.read_ctl();
-        self.active = Self::region_at(&ctl, CTL_ACTIVE);
-        let a = self.active;
-        if a.cells() == 0 {
-            return;
-        }
-        // redistancing: init, Jacobi sweeps until the fixed point, write back
-        let mut enc = self.encoder();
+        // redistancing: init (arms the first gate), gated chunks of sweeps, write back
         let mut r = self.params();
         r.f0 = far;
-        self.run(
-            &mut enc,
-            &self.k.rd_init,
-            r,
-            &[&self.b.phi, &self.b.d0, &self.b.d1, &self.b.flags],
-            gg,
-        );
+        let spare = &self.spare[0];
+        {
+            let b = &self.b;
+            let rb = [&b.phi, &b.d0, &b.d1, &b.flags, spare];
+            self.run(&mut enc, &self.k.rd_init, r, &rb, gg);
+            self.run(&mut enc, &self.k.rd_arm, r, &rb, (1, 1));
+        }
         std::mem::swap(&mut self.b.d0, &mut self.b.d1);
-        // sweeps in even chunks (the result stays in d0) until one changes nothing; the
-        // fixed point needs about the region's Manhattan depth, at most its cell count
-        let cap = a.cells().max(2);
         let b = &self.b;
         r.u0 = REDIST_INNER;
-        let (Some(fwd), Some(back), Some(clear)) = (
-            self.bind(&self.k.rd_tiled, r, &[&b.phi, &b.d0, &b.d1, &b.flags]),
-            self.bind(&self.k.rd_tiled, r, &[&b.phi, &b.d1, &b.d0, &b.flags]),
-            self.bind(&self.k.rd_clear, r, &[&b.phi, &b.d0, &b.d1, &b.flags]),
+        r.u1 = gg.0;
+        r.u2 = gg.1;
+        // the gate binds the indirect arguments as storage; the sweeps, which read them as
+        // dispatch arguments, bind a spare buffer in that slot
+        let (Some(fwd), Some(back), Some(gate)) = (
+            self.bind(
+                &self.k.rd_tiled,
+                r,
+                &[&b.phi, &b.d0, &b.d1, &b.flags, spare],
+            ),
+            self.bind(
+                &self.k.rd_tiled,
+                r,
+                &[&b.phi, &b.d1, &b.d0, &b.flags, spare],
+            ),
+            self.bind(
+                &self.k.rd_gate,
+                r,
+                &[&b.phi, &b.d0, &b.d1, &b.flags, &b.rd_args],
+            ),
         ) else {
             return;
         };
-        let mut chunk: Vec<_> = vec![(&self.k.rd_clear, &clear, (1, 1))];
+        let mut chunk: Vec<_> = vec![(&self.k.rd_gate, &gate, Groups::Direct(1, 1))];
         for s in 0..REDIST_CHUNK {
-            chunk.push((&self.k.rd_tiled, if s % 2 == 0 { &fwd } else { &back }, gg));
+            let bg = if s % 2 == 0 { &fwd } else { &back };
+            chunk.push((&self.k.rd_tiled, bg, Groups::Indirect(&b.rd_args)));
         }
-        self.record(&mut enc, &chunk);
+        let first = self.redist_chunks.get().max(1);
+        let list: Vec<_> = (0..first).flat_map(|_| chunk.iter().copied()).collect();
+        self.record_groups(&mut enc, &list);
         self.submit(enc);
-        let mut done = REDIST_CHUNK;
-        while self.read_ctl()[buffers::CTL_CHANGED] != 0 && done < cap && !self.faulted() {
+        let mut ctl = self.read_ctl();
+        // the fixed point needs about the region's Manhattan depth in sweeps, at most its
+        // cell count
+        let cap = Self::region_at(&ctl, CTL_ACTIVE).cells().max(2);
+        let mut done = first * REDIST_CHUNK;
+        let mut executed = ctl[buffers::CTL_RD_CHUNKS] as usize;
+        while ctl[buffers::CTL_CHANGED] != 0 && done < cap && !self.faulted() {
             let mut e = self.encoder();
-            self.record(&mut e, &chunk);
+            self.record_groups(&mut e, &chunk);
             self.submit(e);
             done += REDIST_CHUNK;
+            ctl = self.read_ctl();
+            executed = ctl[buffers::CTL_RD_CHUNKS] as usize;
         }
+        self.redist_chunks.set(executed + 1);
         let mut enc = self.encoder();
         self.run(
             &mut enc,
             &self.k.rd_finish,
             r,
-            &[&self.b.phi, &self.b.d0, &self.b.d1, &self.b.flags],
+            &[&self.b.phi, &self.b.d0, &self.b.d1, &self.b.flags, spare],
             gg,
         );
         self.submit(enc);
@@ -1148,25 +1277,58 @@ impl Backend for GpuBackend {
             return ReseedStats::default();
         }
         let g = self.grid;
-        let nc = g.cells();
-        let mut src = self.download_particles();
+        let nc = g.cells() as u64;
+        let n = self.np as u64;
+        let b = &self.b;
+        // one readback: particles, phi, kinds, faces
+        let mut parts = vec![
+            (&b.phi, 0, nc * 4),
+            (&b.kinds, 0, nc * 4),
+            (&b.u, 0, ((g.nx + 1) * g.ny) as u64 * 4),
+            (&b.v, 0, (g.nx * (g.ny + 1)) as u64 * 4),
+            (&b.pos, 0, n * 8),
+        ];
+        if self.has_vel {
+            parts.push((&b.vel, 0, n * 8));
+        }
+        if self.has_aff {
+            parts.push((&b.aff, 0, n * 16));
+        }
+        let data = self.read_many(&parts, false);
+        let f32s = |i: usize| -> Vec<f32> { bytemuck::pod_collect_to_vec(&data[i]) };
         let phi = Field2 {
             w: g.nx,
             h: g.ny,
-            data: self.read_f32(&self.b.phi, nc),
+            data: f32s(0),
         };
         let kinds = Field2 {
             w: g.nx,
             h: g.ny,
-            data: self
-                .read_u32(&self.b.kinds, nc)
+            data: bytemuck::pod_collect_to_vec::<u8, u32>(&data[1])
                 .into_iter()
                 .map(buffers::kind_of)
                 .collect(),
         };
         let mut vel = MacVel::zeros(&g);
-        vel.u.data = self.read_f32(&self.b.u, (g.nx + 1) * g.ny);
-        vel.v.data = self.read_f32(&self.b.v, g.nx * (g.ny + 1));
+        vel.u.data = f32s(2);
+        vel.v.data = f32s(3);
+        let pos = f32s(4);
+        let mut src = Particles {
+            x: pos.iter().step_by(2).copied().collect(),
+            y: pos.iter().skip(1).step_by(2).copied().collect(),
+            ..Default::default()
+        };
+        if self.has_vel {
+            let v = f32s(5);
+            src.vx = v.iter().step_by(2).copied().collect();
+            src.vy = v.iter().skip(1).step_by(2).copied().collect();
+        }
+        if self.has_aff {
+            let a = f32s(parts.len() - 1);
+            for c in 0..4 {
+                src.c[c] = a.iter().skip(c).step_by(4).copied().collect();
+            }
+        }
         let mut bins = crate::cpu::bins::Bins::default();
         let mut tmp = Particles::default();
         crate::cpu::bins::sort_by_cell(&g, &mut src, &mut tmp, &mut bins);
@@ -1235,6 +1397,21 @@ impl Backend for GpuBackend {
 
     fn fault(&self) -> Option<String> {
         self.ctx.fault()
+    }
+
+    fn set_stage(&mut self, stage: Option<usize>) {
+        self.stage = stage;
+    }
+
+    /// With timestamp queries: the device time per stage since the last call, resolved and
+    /// read back with the frame's measures (a readback of its own only if passes were
+    /// timed after them).
+    fn device_stage_times(&mut self) -> Option<crate::sim::StageTimes> {
+        let t = self.timer.as_ref()?;
+        if t.has_unresolved() {
+            self.read_many(&[], true);
+        }
+        Some(t.take())
     }
 
     fn view_buffers(&self) -> Option<crate::view::render::FieldBuffers<'_>> {

@@ -259,6 +259,7 @@ pub fn solve_pressure(
     let k = &be.k;
     let solver = be.solver;
     let mut sweeps_done = 0usize;
+    let mut scal = vec![];
     match solver {
         GpuSolver::Jacobi(n) => {
             let one = [(&k.cg_jacobi, &bg, cg), (&k.cg_copy_sx, &bg, cg)];
@@ -288,7 +289,7 @@ pub fn solve_pressure(
                 (&k.cg_finish_beta, &bg, (1, 1)),
                 (&k.cg_update_dir, &bg, cg),
             ];
-            iterate(
+            scal = iterate(
                 be,
                 &one,
                 (8, super::CG_BATCH * 4),
@@ -324,7 +325,7 @@ pub fn solve_pressure(
                 (&k.cg_finish_beta, &bg, (1, 1)),
                 (&k.cg_update_dir_z, &bg, cg),
             ]);
-            iterate(
+            scal = iterate(
                 be,
                 &one,
                 (4, 8 * MG_BATCH),
@@ -333,7 +334,10 @@ pub fn solve_pressure(
             );
         }
     }
-    let scal = be.read_f32(&be.b.scal, 16);
+    let scal = match solver {
+        GpuSolver::Jacobi(_) => be.read_f32(&be.b.scal, 16),
+        _ => scal,
+    };
     let b = &be.b;
     let warm = [
         &b.sys,
@@ -370,31 +374,35 @@ pub fn solve_pressure(
     }
 }
 
-/// Submits iterations (`one` is one iteration's dispatches) until the device says the solve
-/// stopped: first as many as the previous solve needed (warm-started solves of
-/// consecutive substeps need similar counts; within `first_range`), then `then` at a time.
-/// Iterations past convergence are no-ops on the device; sizing the batches this way keeps
-/// their number, and the readbacks, small.
+/// Records iterations (`one` is one iteration's dispatches) and reads the scalars after
+/// each batch until the device says the solve stopped: first as many as the previous solve
+/// needed (warm-started solves of consecutive substeps need similar counts; within
+/// `first_range`), then `then` at a time. The first batch goes with the pending work of the
+/// substep, without a readback before it; iterations past convergence are no-ops on the
+/// device, so a solve is usually one readback. Returns the last scalars read.
 fn iterate(
     be: &GpuBackend,
     one: &[Item],
     first_range: (usize, usize),
     then: usize,
     max_iterations: usize,
-) {
-    let mut scal = be.read_f32(&be.b.scal, 16);
+) -> Vec<f32> {
     let mut done = 0usize;
     let mut n = be.last_iterations.get().clamp(first_range.0, first_range.1);
-    while scal[S_STATE] == 0.0 && done < max_iterations && !be.faulted() {
+    let scal = loop {
         let batch: Vec<Item> = (0..n).flat_map(|_| one.iter().copied()).collect();
         let mut enc = be.encoder();
         be.record(&mut enc, &batch);
         be.submit(enc);
         done += n;
         n = then;
-        scal = be.read_f32(&be.b.scal, 16);
-    }
+        let scal = be.read_f32(&be.b.scal, 16);
+        if scal[S_STATE] != 0.0 || done >= max_iterations || be.faulted() {
+            break scal;
+        }
+    };
     be.last_iterations.set(scal[S_ITER] as usize);
+    scal
 }
 
 /// The frame's measures, reduced on the device (`shaders/measure.wgsl`,
@@ -425,9 +433,14 @@ pub fn measure(be: &mut GpuBackend, mp: &MeasureParams) -> Measures {
     let pb = [&b.pos, &b.vel, &b.u, &b.v, &b.meas];
     be.run(&mut enc, &be.k.mp_particles, q, &pb, pg);
     be.run(&mut enc, &be.k.mp_finish, q, &pb, (1, 1));
+    be.record_coincident(&mut enc);
     be.submit(enc);
-    let o = be.read_f32(&b.meas, 16);
-    let ctl = be.read_ctl();
+    // one readback: the measures, the control words (divergence, coincident count) and the
+    // frame's timestamps
+    let words = super::buffers::CTL_WORDS as u64 * 4;
+    let data = be.read_many(&[(&be.b.meas, 0, 64), (&be.b.ctl, 0, words)], true);
+    let o: Vec<f32> = bytemuck::pod_collect_to_vec(&data[0]);
+    let ctl: Vec<u32> = bytemuck::pod_collect_to_vec(&data[1]);
     let projected_divergence = f32::from_bits(ctl[CTL_MAXBITS + 1]) as f64;
     let cell_area = (g.dx as f64).powi(2);
     let n_liq = o[6] as usize;
@@ -445,7 +458,7 @@ pub fn measure(be: &mut GpuBackend, mp: &MeasureParams) -> Measures {
         surface_left: o[9] as f64,
         surface_right: o[10] as f64,
         max_particles_per_cell: o[7] as usize,
-        coincident_particles: be.coincident_count(),
+        coincident_particles: ctl[27] as usize,
         liquid_cells: n_liq,
     }
 }
