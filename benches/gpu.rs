@@ -1,11 +1,13 @@
 //! GPU step bench: ms per frame, dispatches, submits and readbacks per frame, bytes bound
 //! per frame (Σ over dispatches of the bound buffers' sizes: an upper bound of the memory
-//! traffic) and the implied GB/s, per method and grid size.
+//! traffic) and the implied GB/s, per method and grid size; `rd extra`: redistancing chunks
+//! per frame recorded after a level-set check (each one more readback).
 //!
 //! `cargo bench --bench gpu` (sizes: `WAVETANK_BENCH_SIZES=128,256,512`, frames:
 //! `WAVETANK_BENCH_FRAMES=5`, adapter: `WAVETANK_ADAPTER`, default hardware then lavapipe).
 //! Never asserted on time.
 
+use std::sync::atomic::Ordering;
 use std::time::Instant;
 use wavetank::gpu::{AdapterChoice, GpuBackend, GpuContext, GpuSolver};
 use wavetank::{Method, Scene, SimConfig, Simulation};
@@ -39,7 +41,7 @@ fn main() {
     );
     drop(probe);
     println!(
-        "{:>6} {:>6} {:>8} {:>11} {:>10} {:>9} {:>10} {:>11} {:>7}",
+        "{:>6} {:>6} {:>8} {:>11} {:>10} {:>9} {:>10} {:>11} {:>7} {:>8}",
         "grid",
         "method",
         "substeps",
@@ -48,7 +50,8 @@ fn main() {
         "submits",
         "readbacks",
         "MB bound",
-        "GB/s"
+        "GB/s",
+        "rd extra"
     );
     for &n in &sizes {
         for method in [Method::Flip, Method::Apic] {
@@ -72,6 +75,7 @@ fn main() {
             let mut sim = Simulation::from_state_on(&scene, cfg, st, Some(Box::new(gpu))).unwrap();
             sim.step_frame(); // warm-up
             let c0 = counters.snapshot();
+            let x0 = counters.redistance_extra_chunks.load(Ordering::Relaxed);
             let t0 = Instant::now();
             let mut subs = 0u32;
             for _ in 0..frames {
@@ -79,10 +83,11 @@ fn main() {
             }
             let secs = t0.elapsed().as_secs_f64();
             let c1 = counters.snapshot();
+            let x1 = counters.redistance_extra_chunks.load(Ordering::Relaxed);
             let f = frames as f64;
             let bytes = (c1.1 - c0.1) as f64 / f;
             println!(
-                "{:>6} {:>6} {:>8.1} {:>11.2} {:>10.0} {:>9.0} {:>10.0} {:>11.1} {:>7.2}",
+                "{:>6} {:>6} {:>8.1} {:>11.2} {:>10.0} {:>9.0} {:>10.0} {:>11.1} {:>7.2} {:>8.1}",
                 format!("{n}²"),
                 method.to_string(),
                 subs as f64 / f,
@@ -91,7 +96,8 @@ fn main() {
                 (c1.2 - c0.2) as f64 / f,
                 (c1.3 - c0.3) as f64 / f,
                 bytes / 1e6,
-                bytes / (secs / f) / 1e9
+                bytes / (secs / f) / 1e9,
+                (x1 - x0) as f64 / f
             );
             if let Some(e) = sim.fault() {
                 println!("fault: {e}");

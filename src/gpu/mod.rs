@@ -108,6 +108,9 @@ pub struct GpuCounters {
     pub submits: AtomicU64,
     /// Host readbacks (each one submit and a wait for the device).
     pub readbacks: AtomicU64,
+    /// Redistancing chunks recorded after the level set's check found no fixed point yet
+    /// (each one more readback; 0 while the chunk count holds from build to build).
+    pub redistance_extra_chunks: AtomicU64,
 }
 
 impl GpuCounters {
@@ -134,6 +137,10 @@ pub(crate) struct Bound {
 /// even with them (see [`GpuBackend::set_stage_sync`]).
 pub const ASYNC_ENV: &str = "WAVETANK_GPU_ASYNC";
 
+/// Environment variable: `0` leaves the timestamp queries unused (the stage times are then
+/// wall-clock, each stage a submit and a wait, as on a device without `TIMESTAMP_QUERY`).
+pub const TIMESTAMPS_ENV: &str = "WAVETANK_GPU_TIMESTAMPS";
+
 /// One dispatch of a recorded pass: workgroups, or an indirect-arguments buffer (offset 0)
 /// written on the device.
 #[derive(Clone, Copy)]
@@ -154,7 +161,7 @@ pub struct GpuBackend {
     stage: Option<usize>,
     /// Timestamp queries, when the device has them.
     timer: Option<timing::Timer>,
-    /// Gated redistancing chunks recorded per build (the last build's count + 1).
+    /// Gated redistancing chunks recorded per build (the last build's count).
     redist_chunks: Cell<usize>,
     /// Iterations of the last pressure solve (sizes the next solve's first batch).
     last_iterations: std::cell::Cell<usize>,
@@ -199,7 +206,8 @@ impl GpuBackend {
             buffers::zeroed(&ctx.device, "spare1", 16),
             buffers::zeroed(&ctx.device, "spare2", 16),
         ];
-        let timer = ctx.timestamps.then(|| timing::Timer::new(&ctx.queue));
+        let timer = (ctx.timestamps && std::env::var(TIMESTAMPS_ENV).map_or(true, |v| v != "0"))
+            .then(|| timing::Timer::new(&ctx.queue));
         let stage_sync = match std::env::var(ASYNC_ENV).as_deref() {
             Ok("1") => false,
             Ok("0") => true,
@@ -898,7 +906,8 @@ impl Backend for GpuBackend {
     /// chunk: `REDIST_CHUNK` sweeps per chunk, each chunk opened by a one-thread `gate`
     /// that writes the sweeps' indirect workgroup counts — the grid's, or 0 once the
     /// previous chunk changed no value (the fixed point), so later chunks are no-ops. As many
-    /// chunks are recorded as the last build executed + 1; one readback of the control
+    /// chunks are recorded as the last build executed (the last of them, changing nothing,
+    /// confirms the fixed point when the count holds); one readback of the control
     /// words at the end checks the fixed point was reached (more chunks, one readback each,
     /// if not) and brings the active region to the host.
     fn build_level_set(&mut self, band: usize) {
@@ -982,10 +991,13 @@ impl Backend for GpuBackend {
             self.record_groups(&mut e, &chunk);
             self.submit(e);
             done += REDIST_CHUNK;
+            self.counters
+                .redistance_extra_chunks
+                .fetch_add(1, Ordering::Relaxed);
             ctl = self.read_ctl();
             executed = ctl[buffers::CTL_RD_CHUNKS] as usize;
         }
-        self.redist_chunks.set(executed + 1);
+        self.redist_chunks.set(executed.max(1));
         let mut enc = self.encoder();
         self.run(
             &mut enc,
