@@ -197,6 +197,7 @@ pub fn execute(a: BenchArgs) -> Result<ExitCode, CmdError> {
             "--backends/--pressure: no configuration left (gpu × miccg does not exist)".into(),
         ));
     }
+    let mut gpu_ctx: Option<wavetank::gpu::GpuContext> = None;
     if points.iter().any(|p| p.backend == "gpu") {
         // a missing adapter is an input error before anything runs
         let probe = wavetank::scene::Scene::builtin("tilted")
@@ -211,6 +212,13 @@ pub fn execute(a: BenchArgs) -> Result<ExitCode, CmdError> {
             a.adapter.as_deref(),
             Some("mgpcg"),
         )?;
+        // one device for every gpu run of the sweep
+        gpu_ctx = Some(
+            wavetank::gpu::GpuContext::new(&wavetank::gpu::AdapterChoice::resolve(
+                a.adapter.as_deref(),
+            ))
+            .map_err(|e| CmdError::Failed(format!("--backends gpu: {e}")))?,
+        );
         if !a.quiet {
             eprintln!("gpu backend: {}", sim.backend_name());
         }
@@ -264,8 +272,15 @@ pub fn execute(a: BenchArgs) -> Result<ExitCode, CmdError> {
             } else {
                 super::run::BackendChoice::Cpu
             };
-            super::run::make_simulation(sc, c, backend, a.adapter.as_deref(), Some(&p.solver))
-                .map_err(|e| e.to_string())
+            super::run::make_simulation_on(
+                sc,
+                c,
+                backend,
+                a.adapter.as_deref(),
+                Some(&p.solver),
+                gpu_ctx.as_ref(),
+            )
+            .map_err(|e| e.to_string())
         };
         let Some(row) = run_point_on(p, &settings, &mut refs, &interrupt, &make).map_err(fail)?
         else {

@@ -257,6 +257,18 @@ pub fn make_simulation(
     adapter: Option<&str>,
     pressure: Option<&str>,
 ) -> Result<Simulation, CmdError> {
+    make_simulation_on(scene, cfg, backend, adapter, pressure, None)
+}
+
+/// [`make_simulation`], with the GPU backend on an existing device when `ctx` is given.
+pub fn make_simulation_on(
+    scene: &Scene,
+    cfg: SimConfig,
+    backend: BackendChoice,
+    adapter: Option<&str>,
+    pressure: Option<&str>,
+    ctx: Option<&wavetank::gpu::GpuContext>,
+) -> Result<Simulation, CmdError> {
     use wavetank::gpu::{context, AdapterChoice, GpuBackend, GpuSolver};
     let use_gpu = match backend {
         BackendChoice::Cpu => false,
@@ -294,7 +306,11 @@ pub fn make_simulation(
     };
     let choice = AdapterChoice::resolve(adapter);
     let st = wavetank::sim::initial_state(scene, cfg.method, cfg.seed);
-    let mut gpu = GpuBackend::new(&st, &choice).map_err(|e| match e {
+    let made = match ctx {
+        Some(c) => GpuBackend::with_context(c.clone(), &st),
+        None => GpuBackend::new(&st, &choice),
+    };
+    let mut gpu = made.map_err(|e| match e {
         wavetank::gpu::GpuError::TooLarge { .. }
         | wavetank::gpu::GpuError::TooManyWorkgroups { .. } => CmdError::Input(e.to_string()),
         e => CmdError::Failed(format!("--backend gpu: {e}")),

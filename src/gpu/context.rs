@@ -238,7 +238,10 @@ pub fn check_fits(
 }
 
 /// A device, its queue, and the first fault reported by wgpu (validation error, out of
-/// memory, device lost), which the backend turns into a clear error.
+/// memory, device lost), which the backend turns into a clear error. Clones share the
+/// device (e.g. one device for the many runs of a bench sweep: lavapipe's JIT runs out of
+/// memory after some dozens of devices in one process).
+#[derive(Clone)]
 pub struct GpuContext {
     /// The device.
     pub device: wgpu::Device,
