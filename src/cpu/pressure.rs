@@ -407,17 +407,10 @@ pub fn solve_jacobi(
     params: &PressureParams,
 ) -> SolveStats {
     let n = sys.diag.len();
-    let mut stats = SolveStats {
-        unknowns: sys.unknowns,
-        ..Default::default()
+    let (mut stats, bnorm) = match start(sys, p) {
+        Ok(v) => v,
+        Err(done) => return done,
     };
-    zero_inactive(sys, p);
-    let bnorm = max_abs(&sys.rhs);
-    if sys.unknowns == 0 || bnorm == 0.0 {
-        p.iter_mut().for_each(|x| *x = 0.0);
-        stats.converged = true;
-        return stats;
-    }
     let mut ap = vec![0.0; n];
     for _ in 0..sweeps {
         sys.apply(p, &mut ap);
@@ -442,13 +435,28 @@ pub fn solve_jacobi(
     stats
 }
 
-/// Non-liquid entries of a guess must be 0.
-fn zero_inactive(sys: &Poisson, p: &mut [f64]) {
+/// The start of every solve: non-liquid entries of the guess set to 0, and the stats and
+/// `max|b|`; `Err` with the finished stats (and `p = 0`) when there is nothing to solve
+/// (no unknowns, or `b = 0`).
+fn start(sys: &Poisson, p: &mut [f64]) -> Result<(SolveStats, f64), SolveStats> {
     for (pk, &d) in p.iter_mut().zip(&sys.diag) {
         if d == 0.0 {
             *pk = 0.0;
         }
     }
+    let stats = SolveStats {
+        unknowns: sys.unknowns,
+        ..Default::default()
+    };
+    let bnorm = max_abs(&sys.rhs);
+    if sys.unknowns == 0 || bnorm == 0.0 {
+        p.iter_mut().for_each(|x| *x = 0.0);
+        return Err(SolveStats {
+            converged: true,
+            ..stats
+        });
+    }
+    Ok((stats, bnorm))
 }
 
 /// Preconditioned conjugate gradients on `A p = b` from the guess `p`, stopping when
@@ -461,17 +469,10 @@ pub fn solve_pcg(
     mut precond: impl FnMut(&[f64], &mut [f64]),
 ) -> SolveStats {
     let n = sys.diag.len();
-    let mut stats = SolveStats {
-        unknowns: sys.unknowns,
-        ..Default::default()
+    let (mut stats, bnorm) = match start(sys, p) {
+        Ok(v) => v,
+        Err(done) => return done,
     };
-    zero_inactive(sys, p);
-    let bnorm = max_abs(&sys.rhs);
-    if sys.unknowns == 0 || bnorm == 0.0 {
-        p.iter_mut().for_each(|x| *x = 0.0);
-        stats.converged = true;
-        return stats;
-    }
     let mut r = vec![0.0; n];
     sys.apply(p, &mut r);
     for (rk, &b) in r.iter_mut().zip(&sys.rhs) {
