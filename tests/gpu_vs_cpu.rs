@@ -305,6 +305,7 @@ fn cpu_and_gpu_run_the_same_solvers() {
         );
         assert!(d < 1e-4, "{cpu_solver}: pressures differ by {d}");
     }
+}
 
 /// With timestamp queries (lavapipe has them) the stages are batched — one submit per
 /// readback — and the `ms_<stage>` columns are device times; without them (the fallback:
