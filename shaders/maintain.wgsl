@@ -29,40 +29,6 @@ fn pair_hash(a: u32, b: u32) -> f32 {
     return f32(h >> 8u) / 16777216.0;
 }
 
-fn push_inside_box(x: f32, y: f32) -> vec2<f32> {
-    let w = f32(P.nx) * P.dx;
-    let h = f32(P.ny) * P.dx;
-    let m = P.dx * (0.01 + 0.04 * hash01(x, y));
-    var ox = x;
-    if (x < m) { ox = m; } else if (x > w - m) { ox = w - m; }
-    var oy = y;
-    if (y < m) { oy = m; } else if (y > h - m) { oy = h - m; }
-    return vec2<f32>(ox, oy);
-}
-
-fn push_out_of_solid(x0: f32, y0: f32) -> vec2<f32> {
-    var x = x0;
-    var y = y0;
-    for (var it = 0; it < 3; it++) {
-        let s = bilinear(P.nx, P.ny, 0.5, 0.5, x, y);
-        let a = SPHI[s.k.x]; let b = SPHI[s.k.y]; let c = SPHI[s.k.z]; let e = SPHI[s.k.w];
-        let d = s.w.x * a + s.w.y * b + s.w.z * c + s.w.w * e;
-        let gx = ((b - a) * (1.0 - s.f.y) + (e - c) * s.f.y) * P.inv_dx;
-        let gy = ((c - a) * (1.0 - s.f.x) + (e - b) * s.f.x) * P.inv_dx;
-        let margin = P.dx * (0.01 + 0.04 * hash01(x, y));
-        if (d >= margin) { break; }
-        let len = sqrt(gx * gx + gy * gy);
-        if (len < 1e-6) { break; }
-        let step = margin - d;
-        x += step * gx / len;
-        y += step * gy / len;
-        let q = push_inside_box(x, y);
-        x = q.x;
-        y = q.y;
-    }
-    return vec2<f32>(x, y);
-}
-
 // P.f0 = separation radius r (m), P.u0 = 1 when the scene has solid cells.
 @compute @workgroup_size(64)
 fn separate(@builtin(global_invocation_id) gid: vec3<u32>,

@@ -1,15 +1,29 @@
 //! Compute pipelines from `shaders/*.wgsl` and their bind group layouts.
 //!
 //! Every stage file is compiled as `common.wgsl` + the file (shared indexing and sampling
-//! by concatenation). Each file declares one bind group: binding 0 is the [`Params`]
-//! uniform, binding 1 the control words (regions, max reductions), bindings 2.. the file's
-//! storage buffers in the order listed in [`FAMILIES`]. A file's entry points share its
-//! explicit layout, so a dispatch binds the file's full buffer list.
+//! by concatenation); the two families that move particles (particles, maintain) also get
+//! `push.wgsl` (box and solid push-out) in front of their file. Each file declares one
+//! bind group: binding 0 is the [`Params`] uniform, binding 1 the control words (regions,
+//! max reductions), bindings 2.. the file's storage buffers in the order listed in
+//! [`FAMILIES`]. A file's entry points share its explicit layout, so a dispatch binds the
+//! file's full buffer list.
 
 use bytemuck::{Pod, Zeroable};
 
 /// `shaders/common.wgsl`, prepended to every stage file.
 pub const COMMON: &str = include_str!("../../shaders/common.wgsl");
+
+/// `shaders/push.wgsl` + a stage file: the box and solid push-out helpers for the families
+/// that move particles (the stage file declares `SPHI`, which they read).
+macro_rules! with_push {
+    ($file:literal) => {
+        concat!(
+            include_str!("../../shaders/push.wgsl"),
+            "\n",
+            include_str!($file)
+        )
+    };
+}
 
 /// Storage bindings of a family after the two common ones: `true` = read-only.
 pub type Spec = &'static [bool];
@@ -63,7 +77,7 @@ pub const FAMILIES: &[(&str, &str, Spec)] = &[
     ),
     (
         "particles",
-        include_str!("../../shaders/particles.wgsl"),
+        with_push!("../../shaders/particles.wgsl"),
         &[false, true, true, true],
     ),
     (
@@ -78,7 +92,7 @@ pub const FAMILIES: &[(&str, &str, Spec)] = &[
     ),
     (
         "maintain",
-        include_str!("../../shaders/maintain.wgsl"),
+        with_push!("../../shaders/maintain.wgsl"),
         &[true, true, true, false],
     ),
     (
