@@ -1,7 +1,10 @@
 //! The per-frame reductions: volume from the level set with sub-cell accuracy, energies,
 //! divergence, surface probes. Sums accumulate in `f64`.
 
+use super::{maintain, transfer, u_window, v_window};
+use crate::backend::{MeasureParams, Measures};
 use crate::grid::{CellKind, Field2, GridSize, MacVel, Region};
+use crate::state::State;
 
 /// Fraction of a triangle where a linear function with corner values `a, b, c` is negative.
 #[inline]
@@ -142,6 +145,109 @@ pub fn liquid_stats(
     }
     let nn = n.max(1) as f64;
     (sum_s / nn, max_s, max_d, sum_p / nn, n)
+}
+
+/// The frame's measures with the reference formulas (f64 sums in a fixed order) over a
+/// host copy of the state: the CPU backend's `measure`, and the GPU backend's host check of
+/// its device reduction. Volume and energies sum over the cells (and faces) of `active`,
+/// the liquid statistics over `liquid_region`; `div_target` is the divergence the
+/// projection aimed for. The projected divergence and the fullest bin's particle count are
+/// the caller's (each backend keeps them its own way).
+pub fn frame_measures(
+    st: &State,
+    active: Region,
+    liquid_region: Region,
+    div_target: &Field2<f32>,
+    projected_divergence: f64,
+    max_particles_per_cell: usize,
+    mp: &MeasureParams,
+) -> Measures {
+    let g = st.grid;
+    let a = active;
+    let dx = g.dx as f64;
+    let frac = liquid_fractions(&g, &st.phi, a);
+    let aw = a.i1 - a.i0;
+    let fr = |i: usize, j: usize| -> f64 {
+        if a.contains(i, j) {
+            frac[(j - a.j0) * aw + (i - a.i0)]
+        } else {
+            0.0
+        }
+    };
+    // potential measured from the box corner lowest along gravity
+    let (w, h) = (g.width() as f64, g.height() as f64);
+    let gv = mp.gravity;
+    let x_low = [
+        if gv[0] > 0.0 { w } else { 0.0 },
+        if gv[1] > 0.0 { h } else { 0.0 },
+    ];
+    let pot = |x: f64, y: f64| -(gv[0] * (x - x_low[0]) + gv[1] * (y - x_low[1]));
+    let (mut vol, mut pe) = (0.0f64, 0.0f64);
+    for j in a.j0..a.j1 {
+        for i in a.i0..a.i1 {
+            let f = fr(i, j);
+            if f > 0.0 {
+                vol += f;
+                pe += f * pot((i as f64 + 0.5) * dx, (j as f64 + 0.5) * dx);
+            }
+        }
+    }
+    let cell_area = dx * dx;
+    // kinetic energy on faces, weighted by the liquid fraction beside each face
+    let mut ke = 0.0f64;
+    let (wu, wv) = (u_window(&g, a), v_window(&g, a));
+    for j in wu.2..wu.3 {
+        for i in wu.0..wu.1 {
+            let f = 0.5
+                * (if i > 0 { fr(i - 1, j) } else { 0.0 } + if i < g.nx { fr(i, j) } else { 0.0 });
+            let u = st.vel.u.at(i, j) as f64;
+            ke += f * u * u;
+        }
+    }
+    for j in wv.2..wv.3 {
+        for i in wv.0..wv.1 {
+            let f = 0.5
+                * (if j > 0 { fr(i, j - 1) } else { 0.0 } + if j < g.ny { fr(i, j) } else { 0.0 });
+            let v = st.vel.v.at(i, j) as f64;
+            ke += f * v * v;
+        }
+    }
+    let p = &st.particles;
+    let inv_dx = 1.0 / g.dx;
+    let mut pe_p = 0.0f64;
+    for k in 0..p.len() {
+        let (u, v) = if p.has_velocity() {
+            (p.vx[k], p.vy[k])
+        } else {
+            transfer::grid_velocity(&st.vel, inv_dx, p.x[k], p.y[k])
+        };
+        pe_p +=
+            0.5 * (u as f64 * u as f64 + v as f64 * v as f64) + pot(p.x[k] as f64, p.y[k] as f64);
+    }
+    let (mean_s, max_s, _, mean_p, n_liq) = liquid_stats(
+        &g,
+        &st.kinds,
+        &st.vel,
+        &st.pressure,
+        div_target,
+        liquid_region,
+    );
+    Measures {
+        volume: vol * cell_area,
+        kinetic_energy: 0.5 * mp.rho * ke * cell_area,
+        potential_energy: mp.rho * pe * cell_area,
+        particle_energy: mp.particle_mass * pe_p,
+        mean_pressure: mean_p,
+        mean_speed: mean_s,
+        max_speed: max_s,
+        max_divergence: projected_divergence,
+        front_x: front_x(&g, &st.phi),
+        surface_left: surface_height(&g, &st.phi, 0),
+        surface_right: surface_height(&g, &st.phi, g.nx - 1),
+        max_particles_per_cell,
+        coincident_particles: maintain::coincident_particles(p, 1e-3 * g.dx),
+        liquid_cells: n_liq,
+    }
 }
 
 #[cfg(test)]

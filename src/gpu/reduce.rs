@@ -13,7 +13,6 @@ use super::{Bound, GpuBackend, GpuSolver, MgLevel};
 use crate::backend::{Backend, MeasureParams, Measures};
 use crate::cpu::measure;
 use crate::cpu::pressure::{PressureParams, SolveStats};
-use crate::cpu::transfer;
 
 /// Scalars the host reads from the CG (indices into the `SCAL` buffer of cg.wgsl).
 const S_STATE: usize = 6;
@@ -463,95 +462,24 @@ pub fn measure(be: &mut GpuBackend, mp: &MeasureParams) -> Measures {
     }
 }
 
-/// The frame's measures with the CPU's formulas (f64 sums) over a download of the device
-/// state: the reference the device reduction is tested against.
+/// The frame's measures with the CPU's formulas (`cpu::measure::frame_measures`, f64 sums)
+/// over a download of the device state: the reference the device reduction is tested
+/// against.
 pub fn measure_on_host(be: &GpuBackend, mp: &MeasureParams) -> Measures {
     let st = be.download();
-    let g = st.grid;
     let ctl = be.read_ctl();
     let a = GpuBackend::region_at(&ctl, super::CTL_ACTIVE);
     let lr = GpuBackend::region_at(&ctl, super::CTL_LIQ);
     let projected_divergence = f32::from_bits(ctl[CTL_MAXBITS + 1]) as f64;
     let counts = be.cell_counts();
     let div_target = be.div_target();
-    let dx = g.dx as f64;
-    let frac = measure::liquid_fractions(&g, &st.phi, a);
-    let aw = a.i1 - a.i0;
-    let fr = |i: usize, j: usize| -> f64 {
-        if a.contains(i, j) {
-            frac[(j - a.j0) * aw + (i - a.i0)]
-        } else {
-            0.0
-        }
-    };
-    let (w, h) = (g.width() as f64, g.height() as f64);
-    let gv = mp.gravity;
-    let x_low = [
-        if gv[0] > 0.0 { w } else { 0.0 },
-        if gv[1] > 0.0 { h } else { 0.0 },
-    ];
-    let pot = |x: f64, y: f64| -(gv[0] * (x - x_low[0]) + gv[1] * (y - x_low[1]));
-    let (mut vol, mut pe) = (0.0f64, 0.0f64);
-    for j in a.j0..a.j1 {
-        for i in a.i0..a.i1 {
-            let f = fr(i, j);
-            if f > 0.0 {
-                vol += f;
-                pe += f * pot((i as f64 + 0.5) * dx, (j as f64 + 0.5) * dx);
-            }
-        }
-    }
-    let cell_area = dx * dx;
-    let mut ke = 0.0f64;
-    let wu = (a.i0, (a.i1 + 1).min(g.nx + 1), a.j0, a.j1);
-    let wv = (a.i0, a.i1, a.j0, (a.j1 + 1).min(g.ny + 1));
-    for j in wu.2..wu.3 {
-        for i in wu.0..wu.1 {
-            let f = 0.5
-                * (if i > 0 { fr(i - 1, j) } else { 0.0 } + if i < g.nx { fr(i, j) } else { 0.0 });
-            let u = st.vel.u.at(i, j) as f64;
-            ke += f * u * u;
-        }
-    }
-    for j in wv.2..wv.3 {
-        for i in wv.0..wv.1 {
-            let f = 0.5
-                * (if j > 0 { fr(i, j - 1) } else { 0.0 } + if j < g.ny { fr(i, j) } else { 0.0 });
-            let v = st.vel.v.at(i, j) as f64;
-            ke += f * v * v;
-        }
-    }
-    let p = &st.particles;
-    let inv_dx = 1.0 / g.dx;
-    let mut pe_p = 0.0f64;
-    for k in 0..p.len() {
-        let (u, v) = if p.has_velocity() {
-            (p.vx[k], p.vy[k])
-        } else {
-            transfer::grid_velocity(&st.vel, inv_dx, p.x[k], p.y[k])
-        };
-        pe_p +=
-            0.5 * (u as f64 * u as f64 + v as f64 * v as f64) + pot(p.x[k] as f64, p.y[k] as f64);
-    }
-    let (mean_s, max_s, _, mean_p, n_liq) =
-        measure::liquid_stats(&g, &st.kinds, &st.vel, &st.pressure, &div_target, lr);
-    Measures {
-        volume: vol * cell_area,
-        kinetic_energy: 0.5 * mp.rho * ke * cell_area,
-        potential_energy: mp.rho * pe * cell_area,
-        particle_energy: mp.particle_mass * pe_p,
-        mean_pressure: mean_p,
-        mean_speed: mean_s,
-        max_speed: max_s,
-        max_divergence: projected_divergence,
-        front_x: measure::front_x(&g, &st.phi),
-        surface_left: measure::surface_height(&g, &st.phi, 0),
-        surface_right: measure::surface_height(&g, &st.phi, g.nx - 1),
-        max_particles_per_cell: counts.iter().copied().max().unwrap_or(0) as usize,
-        coincident_particles: crate::cpu::maintain::coincident_particles(
-            &st.particles,
-            1e-3 * g.dx,
-        ),
-        liquid_cells: n_liq,
-    }
+    measure::frame_measures(
+        &st,
+        a,
+        lr,
+        &div_target,
+        projected_divergence,
+        counts.iter().copied().max().unwrap_or(0) as usize,
+        mp,
+    )
 }
