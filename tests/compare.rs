@@ -98,8 +98,8 @@ fn compare_bad_flags_exit_2() {
             "--methods: unknown method `foo`",
         ),
         (
-            &["tilted", "--backend", "cpu", "--pressure", "mgpcg"],
-            "--pressure mgpcg needs --backend gpu",
+            &["tilted", "--backend", "cpu", "--pressure", "sor"],
+            "--pressure: unknown pressure solver 'sor'",
         ),
         (&["tilted", "--grid", "2"], "--grid must be at least 4"),
         (

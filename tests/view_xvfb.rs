@@ -162,7 +162,7 @@ fn bad_view_arguments_exit_2() {
         &["view", "tilted", "--frames", "0"][..],
         &["view", "tilted", "--size", "12"],
         &["view", "no-such-scene"],
-        &["view", "tilted", "--backend", "cpu", "--pressure", "mgpcg"],
+        &["view", "tilted", "--backend", "cpu", "--pressure", "sor"],
     ] {
         let out = Command::new(assert_cmd::cargo::cargo_bin("wavetank"))
             .args(args)

@@ -5,6 +5,7 @@
 
 use super::transfer::{UNKNOWN, VALID};
 use crate::grid::Field2;
+use rayon::prelude::*;
 
 /// Extrapolates `f` over `layers` layers inside the face window `[ia, ib) × [ja, jb)`.
 /// Faces marked `FIXED` are neither read nor written. `scratch_*` are reused buffers.
@@ -32,40 +33,52 @@ pub fn extrapolate(
             scratch_f.data[r.clone()].copy_from_slice(&f.data[r.clone()]);
             scratch_v[r.clone()].copy_from_slice(&valid[r]);
         }
-        let mut changed = false;
-        for j in ja..jb {
-            for i in ia..ib {
-                let k = j * w + i;
-                if valid[k] != UNKNOWN {
-                    continue;
-                }
-                let mut sum = 0.0f32;
-                let mut n = 0u32;
-                let mut take = |kk: usize| {
-                    if valid[kk] == VALID {
-                        sum += f.data[kk];
-                        n += 1;
+        // rows in parallel: a row writes only its own destination faces and reads only the
+        // source layer, so the result does not depend on the thread count
+        let (fd, vd, h) = (&f.data, &*valid, f.h);
+        let changed = scratch_f
+            .data
+            .par_chunks_mut(w)
+            .zip(scratch_v.par_chunks_mut(w))
+            .enumerate()
+            .skip(ja)
+            .take(jb - ja)
+            .map(|(j, (frow, vrow))| {
+                let mut changed = false;
+                for i in ia..ib {
+                    let k = j * w + i;
+                    if vd[k] != UNKNOWN {
+                        continue;
                     }
-                };
-                if i > 0 {
-                    take(k - 1);
+                    let mut sum = 0.0f32;
+                    let mut n = 0u32;
+                    let mut take = |kk: usize| {
+                        if vd[kk] == VALID {
+                            sum += fd[kk];
+                            n += 1;
+                        }
+                    };
+                    if i > 0 {
+                        take(k - 1);
+                    }
+                    if i + 1 < w {
+                        take(k + 1);
+                    }
+                    if j > 0 {
+                        take(k - w);
+                    }
+                    if j + 1 < h {
+                        take(k + w);
+                    }
+                    if n > 0 {
+                        frow[i] = sum / n as f32;
+                        vrow[i] = VALID;
+                        changed = true;
+                    }
                 }
-                if i + 1 < w {
-                    take(k + 1);
-                }
-                if j > 0 {
-                    take(k - w);
-                }
-                if j + 1 < f.h {
-                    take(k + w);
-                }
-                if n > 0 {
-                    scratch_f.data[k] = sum / n as f32;
-                    scratch_v[k] = VALID;
-                    changed = true;
-                }
-            }
-        }
+                changed
+            })
+            .reduce(|| false, |a, b| a || b);
         std::mem::swap(f, scratch_f);
         std::mem::swap(valid, scratch_v);
         if !changed {

@@ -18,6 +18,14 @@ pub struct Stencil4 {
     pub frac: (f32, f32),
 }
 
+/// `x.floor() as isize` without a libm call (the x86-64 baseline has no `roundss`); the
+/// same value for every finite, infinite or NaN `x`.
+#[inline]
+pub fn floor_isize(x: f32) -> isize {
+    let t = x as isize;
+    t.saturating_sub((x < t as f32) as isize)
+}
+
 /// Lower stencil index and fraction along one axis of `n` samples for grid coordinate `g`.
 #[inline]
 fn axis(g: f32, n: usize) -> (usize, f32) {
@@ -25,7 +33,9 @@ fn axis(g: f32, n: usize) -> (usize, f32) {
         return (0, 0.0);
     }
     let gc = g.clamp(0.0, (n - 1) as f32);
-    let i0 = (gc.floor() as usize).min(n - 2);
+    // gc ≥ 0 (or NaN → 0): truncation is floor, without a libm `floorf` call on targets
+    // without SSE4.1
+    let i0 = (gc as usize).min(n - 2);
     (i0, gc - i0 as f32)
 }
 
@@ -156,6 +166,34 @@ pub fn sample_cubic_clamped(f: &Field2<f32>, s: Stagger, inv_dx: f32, x: f32, y:
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn floor_isize_is_floor() {
+        for x in [
+            0.0f32,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            2.999_999_8,
+            -2.999_999_8,
+            1e7 + 1.0,
+            -1e7,
+            f32::NAN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::MIN_POSITIVE,
+            -f32::MIN_POSITIVE,
+        ] {
+            assert_eq!(floor_isize(x), x.floor() as isize, "{x}");
+        }
+        let mut v = 0.123_f32;
+        for _ in 0..10_000 {
+            v = (v * 7.31 + 0.77) % 513.0 - 256.0;
+            assert_eq!(floor_isize(v), v.floor() as isize, "{v}");
+        }
+    }
     use crate::grid::{CENTRE, U_FACE, V_FACE};
 
     fn linear_field(w: usize, h: usize, s: Stagger, dx: f32) -> Field2<f32> {

@@ -71,6 +71,21 @@ pub fn phi_from_particles(
                 let (mut sw, mut sx, mut sy) = (0.0f32, 0.0f32, 0.0f32);
                 for jj in (j - reach)..=(j + reach) {
                     let range = bins.row_range(i as isize - reach, i as isize + reach, jj);
+                    if nx_img == 1 && ny_img == 1 {
+                        // away from the walls: no images (the same sums as the loop below)
+                        for (&px, &py) in p.x[range.clone()].iter().zip(&p.y[range]) {
+                            let (ddx, ddy) = (px - cx, py - cy);
+                            let s2 = (ddx * ddx + ddy * ddy) * inv_r2;
+                            if s2 < 1.0 {
+                                let t = 1.0 - s2;
+                                let w = t * t * t;
+                                sw += w;
+                                sx += w * px;
+                                sy += w * py;
+                            }
+                        }
+                        continue;
+                    }
                     for k in range {
                         for ox in &mx[..nx_img] {
                             for oy in &my[..ny_img] {

@@ -10,7 +10,7 @@
 //! these two fix); Ando & Tsuruno 2011 for the pairwise push used in separation.
 
 use super::bins::Bins;
-use super::interp::sample_bilinear_grad;
+use super::interp::{floor_isize, sample_bilinear_grad};
 use super::particles::{push_inside_box, push_out_of_solid};
 use super::transfer::grid_velocity;
 use crate::grid::{CellKind, Field2, GridSize, MacVel, U_FACE, V_FACE};
@@ -111,8 +111,8 @@ pub fn separate_particles(
         .enumerate()
         .for_each(|(k, (ox, oy))| {
             let (px, py) = (xs[k], ys[k]);
-            let ci = (px * inv_dx).floor() as isize;
-            let cj = (py * inv_dx).floor() as isize;
+            let ci = floor_isize(px * inv_dx);
+            let cj = floor_isize(py * inv_dx);
             let (mut dx, mut dy) = (0.0f32, 0.0f32);
             for jj in cj - 1..=cj + 1 {
                 for l in bins.row_range(ci - 1, ci + 1, jj) {
@@ -279,14 +279,15 @@ pub fn reseed_particles(
 /// O(n log n), so a total collapse (the seed's failure) is cheap to detect.
 pub fn coincident_particles(p: &Particles, eps: f32) -> usize {
     let inv = 1.0 / eps;
-    let mut keys: Vec<(i64, i64)> =
+    // one u64 per lattice point (32 bits per axis: positions inside the box are far below
+    // 2³¹ lattice steps); only equality matters, so the sort order is free
+    let mut keys: Vec<u64> =
         p.x.iter()
             .zip(&p.y)
             .map(|(&x, &y)| {
-                (
-                    (x * inv + 0.5).floor() as i64,
-                    (y * inv + 0.5).floor() as i64,
-                )
+                let kx = floor_isize(x * inv + 0.5) as i32 as u32 as u64;
+                let ky = floor_isize(y * inv + 0.5) as i32 as u32 as u64;
+                (kx << 32) | ky
             })
             .collect();
     keys.par_sort_unstable();
