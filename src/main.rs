@@ -38,7 +38,20 @@ enum Command {
     View(commands::view::ViewArgs),
 }
 
+/// Mesa's Vulkan drivers (lavapipe included) print `error: XDG_RUNTIME_DIR is invalid or
+/// not set in the environment.` on every adapter probe when the variable is missing, as on
+/// headless machines and CI; `--backend auto` probes on every run. The message is harmless
+/// but reads like a failure of wavetank, so where the variable is unset it is pointed at
+/// the temporary directory before any thread exists (a desktop session sets it, and a
+/// Wayland window needs the real one, so a set value is never touched).
+fn quiet_vulkan_probe() {
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
+        std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir());
+    }
+}
+
 fn main() -> ExitCode {
+    quiet_vulkan_probe();
     let cli = Cli::parse();
     let result = match cli.command {
         Some(Command::Run(a)) => commands::run::execute(a),
