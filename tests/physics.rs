@@ -77,11 +77,11 @@ fn projection_leaves_no_divergence() {
 /// CFL substepping and the stability fixes on): 900 frames of `hat`, `tilted`, `block` and
 /// `shake`; the volume ends within ±0.5 % (issue 5; issue 2 asks for 3 %) and the energy
 /// of the scenes without work input never rises above 1.01× the start (grid energy per
-/// unit liquid area, and particle energy). About 20 minutes
+/// unit liquid area, and particle energy). About 12 minutes (idle)
 /// on 2 cores, so CI runs the 64² version below; run this one with
 /// `cargo test --release -- --ignored`. Measured figures are in the README.
 #[test]
-#[ignore = "20 minutes on 2 cores; CI runs the 64² version"]
+#[ignore = "12 minutes on 2 idle cores; CI runs the 64² version"]
 fn paper_scenes_hold_volume_and_energy_over_900_frames_128() {
     check_volume_and_energy(None, 900, 0.5);
 }
