@@ -107,6 +107,30 @@ fn gpu_runs_are_deterministic() {
     }
 }
 
+/// Pressure (Pa) and solve statistics of one substep's solve from `st` on `be`: level set,
+/// classification and gravity first, as a substep does.
+fn solve_from(
+    be: &mut dyn Backend,
+    rho: f32,
+    dt: f32,
+    params: &PressureParams,
+) -> (wavetank::cpu::pressure::SolveStats, Vec<f32>) {
+    be.build_level_set(6);
+    be.classify_cells();
+    be.apply_forces([0.0, -9.81], dt);
+    let stats = be.solve_pressure(dt, rho, params);
+    (stats, be.download().pressure.data)
+}
+
+/// max |a − b| / max |a|.
+fn rel_diff(a: &[f32], b: &[f32]) -> f32 {
+    let amax = a.iter().fold(0.0f32, |m, x| m.max(x.abs()));
+    a.iter()
+        .zip(b)
+        .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()))
+        / amax
+}
+
 /// Every GPU solver from the same assembled state: MGPCG and Jacobi-PCG reach the requested
 /// residual and agree with the CPU's MICCG to it; `jacobi:N` reduces the residual with N.
 #[test]
@@ -119,13 +143,7 @@ fn gpu_pressure_solvers_reach_the_tolerance_and_agree_with_miccg() {
         tolerance: 1e-6,
         ..PressureParams::default()
     };
-    let mut cpu = CpuBackend::new(&st, 2);
-    cpu.build_level_set(6);
-    cpu.classify_cells();
-    cpu.apply_forces([0.0, -9.81], dt);
-    let sc_cpu = cpu.solve_pressure(dt, rho, &params);
-    let pc = cpu.download().pressure.data;
-    let pmax = pc.iter().fold(0.0f32, |m, x| m.max(x.abs()));
+    let (sc_cpu, pc) = solve_from(&mut CpuBackend::new(&st, 2), rho, dt, &params);
     let mut jacobi_res = vec![];
     for solver in [
         GpuSolver::Mgpcg,
@@ -136,16 +154,8 @@ fn gpu_pressure_solvers_reach_the_tolerance_and_agree_with_miccg() {
         let Some(ctx) = context() else { return };
         let mut gpu = GpuBackend::with_context(ctx, &st).unwrap();
         gpu.set_solver(solver);
-        gpu.build_level_set(6);
-        gpu.classify_cells();
-        gpu.apply_forces([0.0, -9.81], dt);
-        let sg = gpu.solve_pressure(dt, rho, &params);
-        let pg = gpu.download().pressure.data;
-        let d = pc
-            .iter()
-            .zip(&pg)
-            .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()))
-            / pmax;
+        let (sg, pg) = solve_from(&mut gpu, rho, dt, &params);
+        let d = rel_diff(&pc, &pg);
         eprintln!("{solver:?}: {sg:?}, max |p − p_miccg| / max p = {d:.2e} (MICCG: {sc_cpu:?})");
         match solver {
             GpuSolver::Jacobi(_) => jacobi_res.push(sg.residual),
@@ -276,26 +286,12 @@ fn cpu_and_gpu_run_the_same_solvers() {
             tolerance: 1e-6,
             ..PressureParams::default()
         };
-        let mut cpu = CpuBackend::new(&st, 2);
-        cpu.build_level_set(6);
-        cpu.classify_cells();
-        cpu.apply_forces([0.0, -9.81], dt);
-        let sc_cpu = cpu.solve_pressure(dt, rho, &params);
-        let pc = cpu.download().pressure.data;
+        let (sc_cpu, pc) = solve_from(&mut CpuBackend::new(&st, 2), rho, dt, &params);
         let Some(ctx) = context() else { return };
         let mut gpu = GpuBackend::with_context(ctx, &st).unwrap();
         gpu.set_solver(gpu_solver);
-        gpu.build_level_set(6);
-        gpu.classify_cells();
-        gpu.apply_forces([0.0, -9.81], dt);
-        let sg = gpu.solve_pressure(dt, rho, &params);
-        let pg = gpu.download().pressure.data;
-        let pmax = pc.iter().fold(0.0f32, |m, x| m.max(x.abs()));
-        let d = pc
-            .iter()
-            .zip(&pg)
-            .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()))
-            / pmax;
+        let (sg, pg) = solve_from(&mut gpu, rho, dt, &params);
+        let d = rel_diff(&pc, &pg);
         eprintln!("{cpu_solver}: cpu {sc_cpu:?}, gpu {sg:?}, max |Δp| / max p = {d:.2e}");
         assert!(sc_cpu.converged && sg.converged, "{cpu_solver}");
         let (a, b) = (sc_cpu.iterations as f64, sg.iterations as f64);

@@ -68,42 +68,40 @@ pub fn phi_from_particles(
             for (i, out) in row.iter_mut().enumerate().take(i1).skip(i0) {
                 let cx = (i as f32 + 0.5) * dx;
                 let (mx, nx_img) = mirror_planes(cx, rk, width);
-                let (mut sw, mut sx, mut sy) = (0.0f32, 0.0f32, 0.0f32);
+                // Σw, Σw·x, Σw·y over the particles (and wall images) within R
+                let mut acc = [0.0f32; 3];
+                let mut add = |px: f32, py: f32| {
+                    let (ddx, ddy) = (px - cx, py - cy);
+                    let s2 = (ddx * ddx + ddy * ddy) * inv_r2;
+                    if s2 < 1.0 {
+                        let t = 1.0 - s2;
+                        let w = t * t * t;
+                        acc[0] += w;
+                        acc[1] += w * px;
+                        acc[2] += w * py;
+                    }
+                };
                 for jj in (j - reach)..=(j + reach) {
                     let range = bins.row_range(i as isize - reach, i as isize + reach, jj);
                     if nx_img == 1 && ny_img == 1 {
-                        // away from the walls: no images (the same sums as the loop below)
+                        // away from the walls: no images, no image loop
                         for (&px, &py) in p.x[range.clone()].iter().zip(&p.y[range]) {
-                            let (ddx, ddy) = (px - cx, py - cy);
-                            let s2 = (ddx * ddx + ddy * ddy) * inv_r2;
-                            if s2 < 1.0 {
-                                let t = 1.0 - s2;
-                                let w = t * t * t;
-                                sw += w;
-                                sx += w * px;
-                                sy += w * py;
-                            }
+                            add(px, py);
                         }
                         continue;
                     }
                     for k in range {
                         for ox in &mx[..nx_img] {
                             for oy in &my[..ny_img] {
-                                let px = ox.map_or(p.x[k], |w| 2.0 * w - p.x[k]);
-                                let py = oy.map_or(p.y[k], |h| 2.0 * h - p.y[k]);
-                                let (ddx, ddy) = (px - cx, py - cy);
-                                let s2 = (ddx * ddx + ddy * ddy) * inv_r2;
-                                if s2 < 1.0 {
-                                    let t = 1.0 - s2;
-                                    let w = t * t * t;
-                                    sw += w;
-                                    sx += w * px;
-                                    sy += w * py;
-                                }
+                                add(
+                                    ox.map_or(p.x[k], |w| 2.0 * w - p.x[k]),
+                                    oy.map_or(p.y[k], |h| 2.0 * h - p.y[k]),
+                                );
                             }
                         }
                     }
                 }
+                let [sw, sx, sy] = acc;
                 *out = if sw > 0.0 {
                     let (mx, my) = (sx / sw - cx, sy / sw - cy);
                     (mx * mx + my * my).sqrt() - r

@@ -299,6 +299,7 @@ fn prolong_add(c: &Level, f: &mut Level) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::cpu::pressure::tests::lcg;
     use crate::cpu::vecops::dot;
     use crate::grid::{MacVel, Region};
 
@@ -345,11 +346,9 @@ mod tests {
         let mut rv = || -> Vec<f64> {
             (0..n)
                 .map(|k| {
-                    seed = seed
-                        .wrapping_mul(6364136223846793005)
-                        .wrapping_add(1442695040888963407);
+                    let v = lcg(&mut seed);
                     if sys.diag[k] > 0.0 {
-                        (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+                        v
                     } else {
                         0.0
                     }

@@ -580,7 +580,7 @@ pub fn project(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     fn column(
@@ -645,7 +645,8 @@ mod tests {
         }
     }
 
-    fn lcg(seed: &mut u64) -> f64 {
+    /// A deterministic pseudo-random value in [−0.5, 0.5) (test vectors).
+    pub(crate) fn lcg(seed: &mut u64) -> f64 {
         *seed = seed
             .wrapping_mul(6364136223846793005)
             .wrapping_add(1442695040888963407);
