@@ -47,6 +47,8 @@ pub struct CpuBackend {
     st: State,
     scratch_particles: Particles,
     bins: Bins,
+    /// Whether `bins` (and the particle order) matches the current particle positions.
+    binned: bool,
     level_set: LevelSetParams,
     /// Cells every stage works on this step.
     active: Region,
@@ -86,6 +88,7 @@ impl CpuBackend {
             st: State::empty(g),
             scratch_particles: Particles::default(),
             bins: Bins::default(),
+            binned: false,
             level_set: LevelSetParams::default(),
             active: Region::full(&g),
             prev_active: Region::full(&g),
@@ -107,6 +110,22 @@ impl CpuBackend {
         };
         b.upload(state);
         b
+    }
+
+    /// Bins the particles by cell (a stable counting sort, `bins::sort_by_cell`) unless the
+    /// bins already describe their positions: separation and reseeding leave them binned,
+    /// so the level set that follows them does not sort again.
+    fn bin_particles(&mut self) {
+        if !self.binned {
+            let g = self.st.grid;
+            bins::sort_by_cell(
+                &g,
+                &mut self.st.particles,
+                &mut self.scratch_particles,
+                &mut self.bins,
+            );
+            self.binned = true;
+        }
     }
 
     /// The level-set parameters in use.
@@ -246,6 +265,7 @@ impl Backend for CpuBackend {
         self.prev_active = self.active;
         self.old_vel = None;
         self.bins = Bins::default();
+        self.binned = false;
     }
 
     fn download(&self) -> State {
@@ -254,12 +274,7 @@ impl Backend for CpuBackend {
 
     fn build_level_set(&mut self, band: usize) {
         let g = self.st.grid;
-        bins::sort_by_cell(
-            &g,
-            &mut self.st.particles,
-            &mut self.scratch_particles,
-            &mut self.bins,
-        );
+        self.bin_particles();
         let new_active = if self.st.particles.is_empty() {
             Region::default()
         } else {
@@ -545,16 +560,12 @@ impl Backend for CpuBackend {
             dt,
             &mut self.st.particles,
         );
+        self.binned = false;
     }
 
     fn separate_particles(&mut self, params: &MaintainParams) {
         let g = self.st.grid;
-        bins::sort_by_cell(
-            &g,
-            &mut self.st.particles,
-            &mut self.scratch_particles,
-            &mut self.bins,
-        );
+        self.bin_particles();
         maintain::separate_particles(
             &g,
             &self.st.particles,
@@ -564,12 +575,8 @@ impl Backend for CpuBackend {
             &mut self.scratch_particles,
         );
         std::mem::swap(&mut self.st.particles, &mut self.scratch_particles);
-        bins::sort_by_cell(
-            &g,
-            &mut self.st.particles,
-            &mut self.scratch_particles,
-            &mut self.bins,
-        );
+        self.binned = false;
+        self.bin_particles();
     }
 
     fn reseed_particles(&mut self, params: &MaintainParams, frame: u64) -> ReseedStats {
@@ -586,12 +593,8 @@ impl Backend for CpuBackend {
             &mut self.scratch_particles,
         );
         std::mem::swap(&mut self.st.particles, &mut self.scratch_particles);
-        bins::sort_by_cell(
-            &g,
-            &mut self.st.particles,
-            &mut self.scratch_particles,
-            &mut self.bins,
-        );
+        self.binned = false;
+        self.bin_particles();
         stats
     }
 
