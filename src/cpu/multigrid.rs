@@ -299,32 +299,13 @@ fn prolong_add(c: &Level, f: &mut Level) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::cpu::pressure::tests::lcg;
+    use crate::cpu::pressure::tests::{lcg, wavy_pool};
     use crate::cpu::vecops::dot;
     use crate::grid::{MacVel, Region};
 
-    /// A wavy pool with a solid block, as the MICCG test.
+    /// The MICCG test's wavy pool, assembled on a region that is not aligned to 2.
     fn pool(nx: usize, ny: usize) -> (GridSize, Field2<CellKind>, Poisson) {
-        let g = GridSize { nx, ny, dx: 0.05 };
-        let mut kinds = Field2::new(nx, ny, CellKind::Air);
-        let mut phi = Field2::new(nx, ny, 0.0);
-        for j in 0..ny {
-            for i in 0..nx {
-                let x = (i as f32 + 0.5) * g.dx;
-                let y = (j as f32 + 0.5) * g.dx;
-                let f = y - (1.0 + 0.2 * (3.0 * x).sin());
-                phi.set(i, j, f);
-                let solid = (15..20).contains(&i) && (4..8).contains(&j);
-                let k = if solid {
-                    CellKind::Solid
-                } else if f < 0.0 {
-                    CellKind::Liquid
-                } else {
-                    CellKind::Air
-                };
-                kinds.set(i, j, k);
-            }
-        }
+        let (g, kinds, phi) = wavy_pool(nx, ny);
         let vel = MacVel::zeros(&g);
         let region = Region {
             i0: 1,

@@ -653,10 +653,9 @@ pub(crate) mod tests {
         ((*seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
     }
 
-    #[test]
-    fn matrix_is_symmetric_and_manufactured_problem_solves() {
-        // a wavy free surface with a solid block inside
-        let (nx, ny) = (40, 32);
+    /// A wavy free surface (y = 1 + 0.2 sin 3x, m) over `nx × ny` cells of 0.05 m with a
+    /// solid block inside: kinds and phi (shared by the solver and multigrid tests).
+    pub(crate) fn wavy_pool(nx: usize, ny: usize) -> (GridSize, Field2<CellKind>, Field2<f32>) {
         let g = GridSize { nx, ny, dx: 0.05 };
         let mut kinds = Field2::new(nx, ny, CellKind::Air);
         let mut phi = Field2::new(nx, ny, 0.0);
@@ -667,19 +666,22 @@ pub(crate) mod tests {
                 let f = y - (1.0 + 0.2 * (3.0 * x).sin());
                 phi.set(i, j, f);
                 let solid = (15..20).contains(&i) && (4..8).contains(&j);
-                kinds.set(
-                    i,
-                    j,
-                    if solid {
-                        CellKind::Solid
-                    } else if f < 0.0 {
-                        CellKind::Liquid
-                    } else {
-                        CellKind::Air
-                    },
-                );
+                let k = if solid {
+                    CellKind::Solid
+                } else if f < 0.0 {
+                    CellKind::Liquid
+                } else {
+                    CellKind::Air
+                };
+                kinds.set(i, j, k);
             }
         }
+        (g, kinds, phi)
+    }
+
+    #[test]
+    fn matrix_is_symmetric_and_manufactured_problem_solves() {
+        let (g, kinds, phi) = wavy_pool(40, 32);
         let vel = MacVel::zeros(&g);
         let region = Region::full(&g);
         let mut sys = Poisson::assemble(&g, &kinds, &phi, &vel, 0.01, 1000.0, region);
