@@ -9,6 +9,7 @@
 //!   `|∇phi| = 1`.
 
 use super::bins::Bins;
+use super::interp::floor_isize;
 use crate::grid::{Field2, GridSize, Region};
 use crate::state::Particles;
 use rayon::prelude::*;
@@ -34,6 +35,10 @@ impl Default for LevelSetParams {
     }
 }
 
+/// Cell rows per band of the level-set scatter (fixed, so the work split does not depend
+/// on the thread count).
+const BAND_ROWS: usize = 16;
+
 /// Zhu–Bridson estimate at every cell centre of `region`; cells with no particle within
 /// `R` get `R − r` (a lower bound on their distance). Cells outside `region` are not written.
 ///
@@ -41,6 +46,14 @@ impl Default for LevelSetParams {
 /// weighted mean `x̄` of a cell beside a wall is not pulled away from the wall. Without the
 /// ghosts, wall and corner cells full of particles read as air (p = 0), become pressure
 /// sinks, and particles pile up there (the seed's corner collapse, its §3.2).
+///
+/// Computed as a *scatter* in bands of [`BAND_ROWS`] cell rows: each band walks the
+/// cell-sorted particles that can reach it, in index order, and adds each one (and its
+/// images) to the cells within `R`. Every cell therefore sums the same terms in the same
+/// order as a gather over its `(2⌈R⌉+1)²` neighbouring bins (the GPU's
+/// `level_set.wgsl`), bit for bit, for any thread count — at a third of the kernel
+/// evaluations, since a gather tests every particle of 25 bins and the scatter only the
+/// ≤ 16 cells around each particle.
 pub fn phi_from_particles(
     g: &GridSize,
     p: &Particles,
@@ -50,64 +63,113 @@ pub fn phi_from_particles(
     phi: &mut Field2<f32>,
 ) {
     let dx = g.dx;
+    let inv_dx = 1.0 / dx;
     let rk = params.kernel_radius * dx;
     let inv_r2 = 1.0 / (rk * rk);
     let r = params.particle_radius * dx;
     let reach = params.kernel_radius.ceil() as isize;
+    let kr = params.kernel_radius;
     let nx = g.nx;
     let (width, height) = (g.width(), g.height());
     let (i0, i1) = (region.i0, region.i1);
+    if i0 >= i1 || region.j0 >= region.j1 {
+        return;
+    }
+    let rw = i1 - i0;
+    // mirror planes per column and per row of the region (they depend on the cell only)
+    let planes_x: Vec<_> = (i0..i1)
+        .map(|i| mirror_planes((i as f32 + 0.5) * dx, rk, width))
+        .collect();
+    let br = bins.region;
     phi.data[region.j0 * nx..region.j1 * nx]
-        .par_chunks_mut(nx)
+        .par_chunks_mut(BAND_ROWS * nx)
         .enumerate()
-        .for_each(|(jr, row)| {
-            let j = (region.j0 + jr) as isize;
-            let cy = (j as f32 + 0.5) * dx;
-            // mirror planes of the box walls within the kernel (ghost particles)
-            let (my, ny_img) = mirror_planes(cy, rk, height);
-            for (i, out) in row.iter_mut().enumerate().take(i1).skip(i0) {
-                let cx = (i as f32 + 0.5) * dx;
-                let (mx, nx_img) = mirror_planes(cx, rk, width);
-                // Σw, Σw·x, Σw·y over the particles (and wall images) within R
-                let mut acc = [0.0f32; 3];
-                let mut add = |px: f32, py: f32| {
-                    let (ddx, ddy) = (px - cx, py - cy);
-                    let s2 = (ddx * ddx + ddy * ddy) * inv_r2;
-                    if s2 < 1.0 {
-                        let t = 1.0 - s2;
-                        let w = t * t * t;
-                        acc[0] += w;
-                        acc[1] += w * px;
-                        acc[2] += w * py;
-                    }
-                };
-                for jj in (j - reach)..=(j + reach) {
-                    let range = bins.row_range(i as isize - reach, i as isize + reach, jj);
-                    if nx_img == 1 && ny_img == 1 {
-                        // away from the walls: no images, no image loop
-                        for (&px, &py) in p.x[range.clone()].iter().zip(&p.y[range]) {
-                            add(px, py);
-                        }
+        .for_each(|(b, rows)| {
+            let ja = region.j0 + b * BAND_ROWS;
+            let jb = (ja + BAND_ROWS).min(region.j1);
+            let planes_y: Vec<_> = (ja..jb)
+                .map(|j| mirror_planes((j as f32 + 0.5) * dx, rk, height))
+                .collect();
+            // Σw, Σw·x, Σw·y per cell of the band
+            let mut acc = vec![[0.0f32; 3]; (jb - ja) * rw];
+            let add = |a: &mut [f32; 3], cx: f32, cy: f32, px: f32, py: f32| {
+                let (ddx, ddy) = (px - cx, py - cy);
+                let s2 = (ddx * ddx + ddy * ddy) * inv_r2;
+                if s2 < 1.0 {
+                    let t = 1.0 - s2;
+                    let w = t * t * t;
+                    a[0] += w;
+                    a[1] += w * px;
+                    a[2] += w * py;
+                }
+            };
+            // bin rows whose particles can reach the band, walked cell by cell in
+            // index order (so each cell's sum has a gather's order)
+            let cj0 = (ja as isize - reach).max(br.j0 as isize);
+            let cj1 = (jb as isize - 1 + reach).min(br.j1 as isize - 1);
+            for cj in cj0..=cj1 {
+                for ci in br.i0 as isize..br.i1 as isize {
+                    let range = bins.row_range(ci, ci, cj);
+                    if range.is_empty() {
                         continue;
                     }
+                    // cells a gather would visit for this bin: within `reach` bins,
+                    // inside the region and the band
+                    let ia_c = (ci - reach).max(i0 as isize);
+                    let ib_c = (ci + reach).min(i1 as isize - 1);
+                    let ja_c = (cj - reach).max(ja as isize);
+                    let jb_c = (cj + reach).min(jb as isize - 1);
                     for k in range {
-                        for ox in &mx[..nx_img] {
-                            for oy in &my[..ny_img] {
-                                add(
-                                    ox.map_or(p.x[k], |w| 2.0 * w - p.x[k]),
-                                    oy.map_or(p.y[k], |h| 2.0 * h - p.y[k]),
-                                );
+                        let (px, py) = (p.x[k], p.y[k]);
+                        // cells whose centre can lie within R (a margin past the bound;
+                        // the s² < 1 test decides)
+                        let fx = px * inv_dx - 0.5;
+                        let fy = py * inv_dx - 0.5;
+                        let ia = ia_c.max(floor_isize(fx - kr - 1e-3) + 1);
+                        let ib = ib_c.min(floor_isize(fx + kr + 1e-3));
+                        let jlo = ja_c.max(floor_isize(fy - kr - 1e-3) + 1);
+                        let jhi = jb_c.min(floor_isize(fy + kr + 1e-3));
+                        for j in jlo..=jhi {
+                            let jl = j as usize - ja;
+                            let cy = (j as f32 + 0.5) * dx;
+                            let (my, ny_img) = planes_y[jl];
+                            for i in ia..=ib {
+                                let il = i as usize - i0;
+                                let cx = (i as f32 + 0.5) * dx;
+                                let (mx, nx_img) = planes_x[il];
+                                let a = &mut acc[jl * rw + il];
+                                if nx_img == 1 && ny_img == 1 {
+                                    add(a, cx, cy, px, py);
+                                    continue;
+                                }
+                                for ox in &mx[..nx_img] {
+                                    for oy in &my[..ny_img] {
+                                        add(
+                                            a,
+                                            cx,
+                                            cy,
+                                            ox.map_or(px, |w| 2.0 * w - px),
+                                            oy.map_or(py, |h| 2.0 * h - py),
+                                        );
+                                    }
+                                }
                             }
                         }
                     }
                 }
-                let [sw, sx, sy] = acc;
-                *out = if sw > 0.0 {
-                    let (mx, my) = (sx / sw - cx, sy / sw - cy);
-                    (mx * mx + my * my).sqrt() - r
-                } else {
-                    rk - r
-                };
+            }
+            for (jl, row) in rows.chunks_mut(nx).enumerate() {
+                let cy = ((ja + jl) as f32 + 0.5) * dx;
+                for (il, out) in row[i0..i1].iter_mut().enumerate() {
+                    let cx = ((i0 + il) as f32 + 0.5) * dx;
+                    let [sw, sx, sy] = acc[jl * rw + il];
+                    *out = if sw > 0.0 {
+                        let (mx, my) = (sx / sw - cx, sy / sw - cy);
+                        (mx * mx + my * my).sqrt() - r
+                    } else {
+                        rk - r
+                    };
+                }
             }
         });
 }
@@ -232,6 +294,93 @@ mod tests {
             }
         }
         p
+    }
+
+    /// The gather the scatter replaces (and `level_set.wgsl` runs): per cell, the
+    /// particles of the `(2⌈R⌉+1)²` bins around it in index order, with wall images.
+    fn gathered(g: &GridSize, p: &Particles, bins: &Bins, prm: &LevelSetParams) -> Vec<f32> {
+        let dx = g.dx;
+        let rk = prm.kernel_radius * dx;
+        let inv_r2 = 1.0 / (rk * rk);
+        let reach = prm.kernel_radius.ceil() as isize;
+        let mut out = vec![0.0; g.cells()];
+        for j in 0..g.ny {
+            let cy = (j as f32 + 0.5) * dx;
+            let (my, nyi) = mirror_planes(cy, rk, g.height());
+            for i in 0..g.nx {
+                let cx = (i as f32 + 0.5) * dx;
+                let (mx, nxi) = mirror_planes(cx, rk, g.width());
+                let mut acc = [0.0f32; 3];
+                for jj in j as isize - reach..=j as isize + reach {
+                    for k in bins.row_range(i as isize - reach, i as isize + reach, jj) {
+                        for ox in &mx[..nxi] {
+                            for oy in &my[..nyi] {
+                                let px = ox.map_or(p.x[k], |w| 2.0 * w - p.x[k]);
+                                let py = oy.map_or(p.y[k], |h| 2.0 * h - p.y[k]);
+                                let (ddx, ddy) = (px - cx, py - cy);
+                                let s2 = (ddx * ddx + ddy * ddy) * inv_r2;
+                                if s2 < 1.0 {
+                                    let t = 1.0 - s2;
+                                    let w = t * t * t;
+                                    acc[0] += w;
+                                    acc[1] += w * px;
+                                    acc[2] += w * py;
+                                }
+                            }
+                        }
+                    }
+                }
+                let [sw, sx, sy] = acc;
+                out[j * g.nx + i] = if sw > 0.0 {
+                    let (mx, my) = (sx / sw - cx, sy / sw - cy);
+                    (mx * mx + my * my).sqrt() - prm.particle_radius * dx
+                } else {
+                    rk - prm.particle_radius * dx
+                };
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn scatter_equals_the_gather_bit_for_bit() {
+        let g = GridSize {
+            nx: 37,
+            ny: 29,
+            dx: 0.02,
+        };
+        // random particles over the whole box (walls and corners included), some
+        // clustered, some exactly on cell edges
+        let mut seed = 7u64;
+        let mut p = Particles::default();
+        for n in 0..3000 {
+            let a = crate::cpu::pressure::tests::lcg(&mut seed) as f32 + 0.5;
+            let b = crate::cpu::pressure::tests::lcg(&mut seed) as f32 + 0.5;
+            let (x, y) = match n % 3 {
+                0 => (a * g.width(), b * g.height()),
+                1 => (0.3 + 0.05 * a, 0.02 * b),
+                _ => ((a * 37.0).floor() * g.dx, (b * 29.0).floor() * g.dx),
+            };
+            p.x.push(x);
+            p.y.push(y);
+        }
+        let mut tmp = Particles::default();
+        let mut bins = Bins::default();
+        sort_by_cell(&g, &mut p, &mut tmp, &mut bins);
+        for prm in [
+            LevelSetParams::default(),
+            LevelSetParams {
+                kernel_radius: 1.0,
+                particle_radius: 0.3,
+            },
+        ] {
+            let want = gathered(&g, &p, &bins, &prm);
+            let mut phi = Field2::new(g.nx, g.ny, 0.0f32);
+            phi_from_particles(&g, &p, &bins, &prm, Region::full(&g), &mut phi);
+            for (k, (a, b)) in phi.data.iter().zip(&want).enumerate() {
+                assert_eq!(a.to_bits(), b.to_bits(), "cell {k}: {a} vs {b} ({prm:?})");
+            }
+        }
     }
 
     #[test]

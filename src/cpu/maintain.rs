@@ -16,6 +16,7 @@ use super::transfer::grid_velocity;
 use crate::grid::{CellKind, Field2, GridSize, MacVel, U_FACE, V_FACE};
 use crate::state::Particles;
 use rayon::prelude::*;
+use wide::{f32x4, CmpLt};
 
 /// Settings of the maintenance stages.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -114,28 +115,47 @@ pub fn separate_particles(
             let ci = floor_isize(px * inv_dx);
             let cj = floor_isize(py * inv_dx);
             let (mut dx, mut dy) = (0.0f32, 0.0f32);
+            let mut push = |l: usize| {
+                if l == k {
+                    return;
+                }
+                let (ex, ey) = (px - xs[l], py - ys[l]);
+                let d2 = ex * ex + ey * ey;
+                if d2 >= r2 {
+                    return;
+                }
+                let d = d2.sqrt();
+                let (nx, ny) = if d > 1e-6 * g.dx {
+                    (ex / d, ey / d)
+                } else {
+                    // on one point: a direction from the pair, opposite for the two
+                    let (a, b) = if k < l { (k, l) } else { (l, k) };
+                    let ang = std::f32::consts::TAU * pair_hash(a as u32, b as u32);
+                    let s = if k < l { 1.0 } else { -1.0 };
+                    (s * ang.cos(), s * ang.sin())
+                };
+                dx += 0.25 * (r - d) * nx;
+                dy += 0.25 * (r - d) * ny;
+            };
+            let (vpx, vpy, vr2) = (f32x4::splat(px), f32x4::splat(py), f32x4::splat(r2));
             for jj in cj - 1..=cj + 1 {
-                for l in bins.row_range(ci - 1, ci + 1, jj) {
-                    if l == k {
-                        continue;
+                // four neighbours at a time are tested for d² < r² (the same IEEE
+                // operations as the scalar test); the few within r are pushed in index
+                // order, so the sums are those of a plain loop
+                let range = bins.row_range(ci - 1, ci + 1, jj);
+                let mut l = range.start;
+                while l + 4 <= range.end {
+                    let ex = vpx - f32x4::from(<[f32; 4]>::try_from(&xs[l..l + 4]).unwrap());
+                    let ey = vpy - f32x4::from(<[f32; 4]>::try_from(&ys[l..l + 4]).unwrap());
+                    let mut near = (ex * ex + ey * ey).cmp_lt(vr2).move_mask();
+                    while near != 0 {
+                        push(l + near.trailing_zeros() as usize);
+                        near &= near - 1;
                     }
-                    let (ex, ey) = (px - xs[l], py - ys[l]);
-                    let d2 = ex * ex + ey * ey;
-                    if d2 >= r2 {
-                        continue;
-                    }
-                    let d = d2.sqrt();
-                    let (nx, ny) = if d > 1e-6 * g.dx {
-                        (ex / d, ey / d)
-                    } else {
-                        // on one point: a direction from the pair, opposite for the two
-                        let (a, b) = if k < l { (k, l) } else { (l, k) };
-                        let ang = std::f32::consts::TAU * pair_hash(a as u32, b as u32);
-                        let s = if k < l { 1.0 } else { -1.0 };
-                        (s * ang.cos(), s * ang.sin())
-                    };
-                    dx += 0.25 * (r - d) * nx;
-                    dy += 0.25 * (r - d) * ny;
+                    l += 4;
+                }
+                for l in l..range.end {
+                    push(l);
                 }
             }
             let (mut nx, mut ny) = push_inside_box(g, px + dx, py + dy);

@@ -337,40 +337,124 @@ impl Poisson {
         pc
     }
 
-    /// `z = M⁻¹ r` with the MIC(0) factors: forward then backward substitution.
-    pub fn apply_mic(&self, pc: &[f64], r: &[f64], q: &mut [f64], z: &mut [f64]) {
+    /// The substitution coefficients of the MIC(0) factors `pc` ([`MicFactors`]).
+    pub fn mic_factors(&self, pc: Vec<f64>) -> MicFactors {
         let w = self.w;
-        let n = r.len();
+        let n = pc.len();
+        let mut f = MicFactors {
+            lx: vec![0.0; n],
+            ly: vec![0.0; n],
+            ux: vec![0.0; n],
+            uy: vec![0.0; n],
+            w,
+            h: self.h,
+            pc,
+        };
+        let pc = &f.pc;
         for k in w + 1..n - w - 1 {
-            if pc[k] == 0.0 {
-                q[k] = 0.0;
-                continue;
-            }
-            let t = r[k]
-                - self.ax[k - 1] * pc[k - 1] * q[k - 1]
-                - self.ay[k - w] * pc[k - w] * q[k - w];
-            q[k] = t * pc[k];
+            let d = pc[k];
+            f.lx[k] = self.ax[k - 1] * pc[k - 1] * d;
+            f.ly[k] = self.ay[k - w] * pc[k - w] * d;
+            f.ux[k] = self.ax[k] * d * d;
+            f.uy[k] = self.ay[k] * d * d;
         }
-        for k in (w + 1..n - w - 1).rev() {
-            if pc[k] == 0.0 {
-                z[k] = 0.0;
-                continue;
+        f
+    }
+}
+
+/// Rows the MIC(0) substitutions advance together (skewed by one entry per row, so the
+/// rows' recurrences are independent and overlap in the pipeline).
+const MIC_ROWS: usize = 4;
+
+/// Visits `(d, s)` for rows `d < m` and steps `s` in `1..w-1`, row `d` trailing row
+/// `d − 1` by one step: at time `t` row `d` does step `t − d`. The steady state (all `m`
+/// rows inside) runs without bounds tests.
+#[inline(always)]
+fn skewed_sweep(w: usize, m: usize, mut f: impl FnMut(usize, usize)) {
+    if w < 3 {
+        return;
+    }
+    let last = w - 2; // steps are 1..=last
+    let t_end = last + m - 1;
+    let mut t = 1;
+    while t <= t_end {
+        if m == MIC_ROWS && t >= m && t <= last {
+            // steady state
+            f(0, t);
+            f(1, t - 1);
+            f(2, t - 2);
+            f(3, t - 3);
+        } else {
+            for d in 0..m {
+                if t > d && t - d <= last {
+                    f(d, t - d);
+                }
             }
-            let t = q[k] - self.ax[k] * pc[k] * z[k + 1] - self.ay[k] * pc[k] * z[k + w];
-            z[k] = t * pc[k];
+        }
+        t += 1;
+    }
+}
+
+/// MIC(0) preconditioner `M = (F + E) E⁻¹ (F + E)ᵀ` (Bridson 2nd ed., §5.3, Figure 5.7)
+/// in the form the substitutions use: with `pc = 1/√e` per entry, the forward solve is
+/// `q_k = pc_k r_k − ly_k q_{k−w} − lx_k q_{k−1}` and the backward one
+/// `z_k = pc_k q_k − uy_k z_{k+w} − ux_k z_{k+1}`. Entries that are not unknowns (and the
+/// padding ring) have every coefficient 0, so the sweeps need no branch.
+#[derive(Clone, Debug, Default)]
+pub struct MicFactors {
+    /// `1/√e` per entry (0 off the unknowns).
+    pub pc: Vec<f64>,
+    /// `A_{k−1,k} pc_{k−1} pc_k`.
+    pub lx: Vec<f64>,
+    /// `A_{k−w,k} pc_{k−w} pc_k`.
+    pub ly: Vec<f64>,
+    /// `A_{k,k+1} pc_k²`.
+    pub ux: Vec<f64>,
+    /// `A_{k,k+w} pc_k²`.
+    pub uy: Vec<f64>,
+    w: usize,
+    h: usize,
+}
+
+impl MicFactors {
+    /// `z = M⁻¹ r`: forward then backward substitution. `q` is scratch. Both sweeps run
+    /// [`MIC_ROWS`] rows at a time, row `j + m` one entry behind row `j + m − 1`, so each
+    /// entry still reads finished neighbours below/left (forward) or above/right
+    /// (backward); every entry uses the same expression, so the result does not depend on
+    /// the grouping. The padding ring of `q` and `z` must be (and stays) zero.
+    pub fn apply(&self, r: &[f64], q: &mut [f64], z: &mut [f64]) {
+        let (w, h) = (self.w, self.h);
+        let (pc, lx, ly, ux, uy) = (&self.pc, &self.lx, &self.ly, &self.ux, &self.uy);
+        // forward: rows 1..h-1 upwards, columns 1..w-1 rightwards
+        let fwd = |q: &mut [f64], k: usize| {
+            q[k] = (pc[k] * r[k] - ly[k] * q[k - w]) - lx[k] * q[k - 1];
+        };
+        let mut j = 1;
+        while j + 1 < h {
+            let m = MIC_ROWS.min(h - 1 - j);
+            skewed_sweep(w, m, |d, i| fwd(q, (j + d) * w + i));
+            j += m;
+        }
+        // backward: rows h-2..1 downwards, columns w-2..1 leftwards
+        let bwd = |z: &mut [f64], k: usize| {
+            z[k] = (pc[k] * q[k] - uy[k] * z[k + w]) - ux[k] * z[k + 1];
+        };
+        let mut top = h - 1; // one past the highest row not yet done
+        while top > 1 {
+            let m = MIC_ROWS.min(top - 1);
+            skewed_sweep(w, m, |d, s| bwd(z, (top - 1 - d) * w + (w - 1 - s)));
+            top -= m;
         }
     }
 }
 
 /// Solves `A p = b` by MICCG(0), starting from `p` (warm start).
 pub fn solve_miccg(sys: &Poisson, p: &mut [f64], params: &PressureParams) -> SolveStats {
-    let mut pc = Vec::new();
+    let mut mic: Option<MicFactors> = None;
     let mut q = vec![0.0; sys.diag.len()];
     solve_pcg(sys, p, params, |r, z| {
-        if pc.is_empty() {
-            pc = sys.mic0(params.tau, params.sigma);
-        }
-        sys.apply_mic(&pc, r, &mut q, z);
+        mic.get_or_insert_with(|| sys.mic_factors(sys.mic0(params.tau, params.sigma)))
+            .apply(r, &mut q, z);
     })
 }
 

@@ -24,15 +24,25 @@ pub const UNKNOWN: u8 = 0;
 /// A solid face: velocity fixed at 0, never a source.
 pub const FIXED: u8 = 2;
 
-/// Which face component a gather works on.
+/// Face rows per band of the particle→grid scatter (fixed, so the work split does not
+/// depend on the thread count).
+const BAND_ROWS: usize = 8;
+
+/// Which face component a transfer works on.
 #[derive(Clone, Copy)]
 enum Comp {
     U,
     V,
 }
 
-/// Gathers particle velocities onto the faces of one component inside `region`
-/// (cell region; faces on its border included). `affine` selects APIC.
+/// Particle velocities onto the faces of one component inside `region` (cell region;
+/// faces on its border included). `affine` selects APIC.
+///
+/// A scatter in bands of [`BAND_ROWS`] face rows: each band walks the cell-sorted
+/// particles that reach it in index order and adds each to the faces of its bin cell's
+/// stencil, so every face sums the same terms in the same order as a gather over the
+/// 2×3 bins around it (the GPU's `p2g.wgsl`) — bit for bit, with each particle visited
+/// once per face it can touch instead of once per face of six bins.
 #[allow(clippy::too_many_arguments)]
 fn gather_component(
     g: &GridSize,
@@ -65,46 +75,79 @@ fn gather_component(
         Comp::U => (U_FACE, &p.vx, &p.c[0], &p.c[1]),
         Comp::V => (V_FACE, &p.vy, &p.c[2], &p.c[3]),
     };
+    // Faces of bin cell (ci, cj) that a gather would visit: u faces ci..=ci+1 in rows
+    // cj-1..=cj+1; v faces ci-1..=ci+1 in rows cj..=cj+1.
+    let (di0, di1, dj0, dj1): (isize, isize, isize, isize) = match comp {
+        Comp::U => (0, 1, -1, 1),
+        Comp::V => (-1, 1, 0, 1),
+    };
+    let br = bins.region;
+    let rows = jb.saturating_sub(ja);
     field.data[ja * w..jb * w]
-        .par_chunks_mut(w)
-        .zip(valid[ja * w..jb * w].par_chunks_mut(w))
+        .par_chunks_mut(BAND_ROWS * w)
+        .zip(valid[ja * w..jb * w].par_chunks_mut(BAND_ROWS * w))
         .enumerate()
-        .for_each(|(jr, (row, vrow))| {
-            let j = ja + jr;
-            let fy = (j as f32 + s.oy) * dx;
-            for i in ia..ib {
-                let fx = (i as f32 + s.ox) * dx;
-                // cells whose particles can reach this face with a 1-cell tent kernel
-                let (ci0, ci1, cj0, cj1) = match comp {
-                    Comp::U => (i as isize - 1, i as isize, j as isize - 1, j as isize + 1),
-                    Comp::V => (i as isize - 1, i as isize + 1, j as isize - 1, j as isize),
-                };
-                let (mut sw, mut su) = (0.0f32, 0.0f32);
-                for cj in cj0..=cj1 {
-                    for k in bins.row_range(ci0, ci1, cj) {
-                        let ddx = fx - p.x[k];
-                        let ddy = fy - p.y[k];
-                        let wx = 1.0 - (ddx * inv_dx).abs();
-                        let wy = 1.0 - (ddy * inv_dx).abs();
-                        if wx > 0.0 && wy > 0.0 {
-                            let wgt = wx * wy;
-                            let mut val = vel[k];
-                            if affine {
-                                val += cx[k] * ddx + cy[k] * ddy;
+        .for_each(|(band, (frows, vrows))| {
+            let fa = ja + band * BAND_ROWS;
+            let fb = (fa + BAND_ROWS).min(ja + rows);
+            // Σw and Σw·u per face of the band
+            let mut sw = vec![0.0f32; (fb - fa) * w];
+            let mut su = vec![0.0f32; (fb - fa) * w];
+            let cj0 = (fa as isize - dj1).max(br.j0 as isize);
+            let cj1 = (fb as isize - 1 - dj0).min(br.j1 as isize - 1);
+            for cj in cj0..=cj1 {
+                let fj0 = (cj + dj0).max(fa as isize);
+                let fj1 = (cj + dj1).min(fb as isize - 1);
+                for ci in br.i0 as isize..br.i1 as isize {
+                    let fi0 = (ci + di0).max(ia as isize);
+                    let fi1 = (ci + di1).min(ib as isize - 1);
+                    for k in bins.row_range(ci, ci, cj) {
+                        let (px, py) = (p.x[k], p.y[k]);
+                        for fj in fj0..=fj1 {
+                            let fy = (fj as f32 + s.oy) * dx;
+                            let ddy = fy - py;
+                            let wy = 1.0 - (ddy * inv_dx).abs();
+                            // (NaN is skipped too, as the gather's `wy > 0` test does)
+                            if wy.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
+                                continue;
                             }
-                            sw += wgt;
-                            su += wgt * val;
+                            let row = (fj as usize - fa) * w;
+                            for fi in fi0..=fi1 {
+                                let fx = (fi as f32 + s.ox) * dx;
+                                let ddx = fx - px;
+                                let wx = 1.0 - (ddx * inv_dx).abs();
+                                if wx > 0.0 {
+                                    let wgt = wx * wy;
+                                    let mut val = vel[k];
+                                    if affine {
+                                        val += cx[k] * ddx + cy[k] * ddy;
+                                    }
+                                    sw[row + fi as usize] += wgt;
+                                    su[row + fi as usize] += wgt * val;
+                                }
+                            }
                         }
                     }
                 }
-                if vrow[i] == FIXED {
-                    row[i] = 0.0;
-                } else if sw > 1e-6 {
-                    row[i] = su / sw;
-                    vrow[i] = VALID;
+            }
+            for (f, ((out, v), (&w, &u))) in frows
+                .iter_mut()
+                .zip(vrows.iter_mut())
+                .zip(sw.iter().zip(&su))
+                .enumerate()
+            {
+                let fi = f % field.w;
+                if fi < ia || fi >= ib {
+                    continue;
+                }
+                if *v == FIXED {
+                    *out = 0.0;
+                } else if w > 1e-6 {
+                    *out = u / w;
+                    *v = VALID;
                 } else {
-                    row[i] = 0.0;
-                    vrow[i] = UNKNOWN;
+                    *out = 0.0;
+                    *v = UNKNOWN;
                 }
             }
         });
@@ -224,6 +267,113 @@ mod tests {
             nx: 16,
             ny: 16,
             dx: 0.1,
+        }
+    }
+
+    /// The gather the scatter replaces (and `p2g.wgsl` runs): per face, the particles of
+    /// the 2×3 bins around it in index order.
+    fn gathered(g: &GridSize, p: &Particles, bins: &Bins, affine: bool) -> (Vec<f32>, Vec<f32>) {
+        let inv_dx = 1.0 / g.dx;
+        let face = |fx: f32, fy: f32, cells: (isize, isize, isize, isize), u: bool| {
+            let (vel, cx, cy) = if u {
+                (&p.vx, &p.c[0], &p.c[1])
+            } else {
+                (&p.vy, &p.c[2], &p.c[3])
+            };
+            let (mut sw, mut su) = (0.0f32, 0.0f32);
+            for cj in cells.2..=cells.3 {
+                for k in bins.row_range(cells.0, cells.1, cj) {
+                    let (ddx, ddy) = (fx - p.x[k], fy - p.y[k]);
+                    let wx = 1.0 - (ddx * inv_dx).abs();
+                    let wy = 1.0 - (ddy * inv_dx).abs();
+                    if wx > 0.0 && wy > 0.0 {
+                        let mut val = vel[k];
+                        if affine {
+                            val += cx[k] * ddx + cy[k] * ddy;
+                        }
+                        sw += wx * wy;
+                        su += wx * wy * val;
+                    }
+                }
+            }
+            if sw > 1e-6 {
+                su / sw
+            } else {
+                0.0
+            }
+        };
+        let mut u = vec![];
+        for j in 0..g.ny {
+            for i in 0..=g.nx {
+                let (fx, fy) = (i as f32 * g.dx, (j as f32 + 0.5) * g.dx);
+                let (i, j) = (i as isize, j as isize);
+                u.push(face(fx, fy, (i - 1, i, j - 1, j + 1), true));
+            }
+        }
+        let mut v = vec![];
+        for j in 0..=g.ny {
+            for i in 0..g.nx {
+                let (fx, fy) = ((i as f32 + 0.5) * g.dx, j as f32 * g.dx);
+                let (i, j) = (i as isize, j as isize);
+                v.push(face(fx, fy, (i - 1, i + 1, j - 1, j), false));
+            }
+        }
+        (u, v)
+    }
+
+    #[test]
+    fn scatter_equals_the_gather_bit_for_bit() {
+        let g = GridSize {
+            nx: 23,
+            ny: 19,
+            dx: 0.05,
+        };
+        for affine in [false, true] {
+            let mut seed = 11u64;
+            let mut rnd = || crate::cpu::pressure::tests::lcg(&mut seed) as f32 + 0.5;
+            let mut p = Particles::default();
+            for n in 0..2500 {
+                let (a, b) = (rnd(), rnd());
+                let (x, y) = if n % 4 == 3 {
+                    // on face lines and cell corners
+                    ((a * 23.0).floor() * g.dx, (b * 19.0).floor() * g.dx * 0.5)
+                } else {
+                    (a * g.width(), b * g.height())
+                };
+                p.x.push(x);
+                p.y.push(y);
+                p.vx.push(rnd() - 0.5);
+                p.vy.push(rnd() - 0.5);
+                if affine {
+                    for c in 0..4 {
+                        p.c[c].push(rnd() - 0.5);
+                    }
+                }
+            }
+            let mut tmp = Particles::default();
+            let mut bins = Bins::default();
+            sort_by_cell(&g, &mut p, &mut tmp, &mut bins);
+            let (wu, wv) = gathered(&g, &p, &bins, affine);
+            let mut vel = MacVel::zeros(&g);
+            let mut valid_u = vec![UNKNOWN; vel.u.data.len()];
+            let mut valid_v = vec![UNKNOWN; vel.v.data.len()];
+            let region = Region::full(&g);
+            particles_to_grid(
+                &g,
+                &p,
+                &bins,
+                affine,
+                region,
+                &mut vel,
+                &mut valid_u,
+                &mut valid_v,
+            );
+            for (k, (a, b)) in vel.u.data.iter().zip(&wu).enumerate() {
+                assert_eq!(a.to_bits(), b.to_bits(), "u face {k}: {a} vs {b}");
+            }
+            for (k, (a, b)) in vel.v.data.iter().zip(&wv).enumerate() {
+                assert_eq!(a.to_bits(), b.to_bits(), "v face {k}: {a} vs {b}");
+            }
         }
     }
 
