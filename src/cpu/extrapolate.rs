@@ -1,88 +1,111 @@
 //! Velocity extrapolation into the air band by valid-weight masks (Bridson 2nd ed., §4.4
 //! sweeping replaced by Jacobi-style layers, as Jet and most GPU codes do): each layer, every
 //! unknown face that touches known faces takes their mean and becomes known. Double
-//! buffered: a layer reads only the previous layer's values.
+//! buffered: a layer computes all its new values from the previous layer before any is
+//! stored.
+//!
+//! The first layer scans the window; each later one visits only the unknown neighbours of
+//! the faces the layer before it filled (its frontier), so the cost follows the faces
+//! extrapolated, not the window times the layers. A face's new value is the same
+//! expression either way (neighbours in the order left, right, below, above).
 
 use super::transfer::{UNKNOWN, VALID};
 use crate::grid::Field2;
 use rayon::prelude::*;
 
+/// The mean of the known neighbours of face `k` (left, right, below, above), if any.
+#[inline]
+fn layer_value(f: &Field2<f32>, valid: &[u8], k: usize) -> Option<f32> {
+    let (w, h) = (f.w, f.h);
+    let (i, j) = (k % w, k / w);
+    let mut sum = 0.0f32;
+    let mut n = 0u32;
+    let mut take = |kk: usize| {
+        if valid[kk] == VALID {
+            sum += f.data[kk];
+            n += 1;
+        }
+    };
+    if i > 0 {
+        take(k - 1);
+    }
+    if i + 1 < w {
+        take(k + 1);
+    }
+    if j > 0 {
+        take(k - w);
+    }
+    if j + 1 < h {
+        take(k + w);
+    }
+    (n > 0).then(|| sum / n as f32)
+}
+
 /// Extrapolates `f` over `layers` layers inside the face window `[ia, ib) × [ja, jb)`.
-/// Faces marked `FIXED` are neither read nor written. `scratch_*` are reused buffers.
-#[allow(clippy::too_many_arguments)]
+/// Faces marked `FIXED` are neither read nor written; faces outside the window are read
+/// (as sources) but never written.
 pub fn extrapolate(
     f: &mut Field2<f32>,
-    valid: &mut Vec<u8>,
+    valid: &mut [u8],
     (ia, ib, ja, jb): (usize, usize, usize, usize),
     layers: usize,
-    scratch_f: &mut Field2<f32>,
-    scratch_v: &mut Vec<u8>,
 ) {
     let w = f.w;
-    if ia >= ib || ja >= jb {
+    if ia >= ib || ja >= jb || layers == 0 {
         return;
     }
-    if scratch_f.data.len() != f.data.len() {
-        *scratch_f = f.clone();
-        *scratch_v = valid.clone();
-    }
-    for _ in 0..layers {
-        // copy the window into the destination, then update unknown faces there
-        for j in ja..jb {
-            let r = j * w + ia..j * w + ib;
-            scratch_f.data[r.clone()].copy_from_slice(&f.data[r.clone()]);
-            scratch_v[r.clone()].copy_from_slice(&valid[r]);
-        }
-        // rows in parallel: a row writes only its own destination faces and reads only the
-        // source layer, so the result does not depend on the thread count
-        let (fd, vd, h) = (&f.data, &*valid, f.h);
-        let changed = scratch_f
-            .data
-            .par_chunks_mut(w)
-            .zip(scratch_v.par_chunks_mut(w))
-            .enumerate()
-            .skip(ja)
-            .take(jb - ja)
-            .map(|(j, (frow, vrow))| {
-                let mut changed = false;
-                for i in ia..ib {
-                    let k = j * w + i;
-                    if vd[k] != UNKNOWN {
-                        continue;
-                    }
-                    let mut sum = 0.0f32;
-                    let mut n = 0u32;
-                    let mut take = |kk: usize| {
-                        if vd[kk] == VALID {
-                            sum += fd[kk];
-                            n += 1;
-                        }
-                    };
-                    if i > 0 {
-                        take(k - 1);
-                    }
-                    if i + 1 < w {
-                        take(k + 1);
-                    }
-                    if j > 0 {
-                        take(k - w);
-                    }
-                    if j + 1 < h {
-                        take(k + w);
-                    }
-                    if n > 0 {
-                        frow[i] = sum / n as f32;
-                        vrow[i] = VALID;
-                        changed = true;
-                    }
+    // layer 1: every unknown face of the window (rows in parallel, concatenated in order)
+    let (fr, vr) = (&*f, &*valid);
+    let mut updates: Vec<(usize, f32)> = (ja..jb)
+        .into_par_iter()
+        .flat_map_iter(|j| {
+            (ia..ib).filter_map(move |i| {
+                let k = j * w + i;
+                if vr[k] != UNKNOWN {
+                    return None;
                 }
-                changed
+                layer_value(fr, vr, k).map(|v| (k, v))
             })
-            .reduce(|| false, |a, b| a || b);
-        std::mem::swap(f, scratch_f);
-        std::mem::swap(valid, scratch_v);
-        if !changed {
+        })
+        .collect();
+    let mut frontier: Vec<usize> = Vec::new();
+    for layer in 0..layers {
+        if updates.is_empty() {
             break;
+        }
+        for &(k, v) in &updates {
+            f.data[k] = v;
+            valid[k] = VALID;
+        }
+        if layer + 1 == layers {
+            break;
+        }
+        // the next layer's candidates: unknown window faces beside the faces just filled
+        frontier.clear();
+        for &(k, _) in &updates {
+            let (i, j) = (k % w, k / w);
+            if i > ia {
+                frontier.push(k - 1);
+            }
+            if i + 1 < ib {
+                frontier.push(k + 1);
+            }
+            if j > ja {
+                frontier.push(k - w);
+            }
+            if j + 1 < jb {
+                frontier.push(k + w);
+            }
+        }
+        frontier.sort_unstable();
+        frontier.dedup();
+        updates.clear();
+        for &k in &frontier {
+            if valid[k] == UNKNOWN {
+                if let Some(v) = layer_value(f, valid, k) {
+                    updates.push((k, v));
+                }
+            }
         }
     }
 }
@@ -99,9 +122,53 @@ mod tests {
         f.data[0] = 2.0;
         v[0] = VALID;
         v[5] = FIXED;
-        let (mut sf, mut sv) = (Field2::new(1, 1, 0.0), vec![]);
-        extrapolate(&mut f, &mut v, (0, 6, 0, 1), 3, &mut sf, &mut sv);
+        extrapolate(&mut f, &mut v, (0, 6, 0, 1), 3);
         assert_eq!(&f.data[..], &[2.0, 2.0, 2.0, 2.0, 0.0, 0.0]);
         assert_eq!(&v[..], &[VALID, VALID, VALID, VALID, UNKNOWN, FIXED]);
+    }
+
+    /// The frontier layers give what full-window Jacobi layers give, face for face.
+    #[test]
+    fn frontier_layers_equal_full_window_layers() {
+        let (w, h) = (23, 17);
+        let mut seed = 3u64;
+        let mut f = Field2::new(w, h, 0.0f32);
+        let mut v = vec![UNKNOWN; w * h];
+        for k in 0..w * h {
+            let r = crate::cpu::pressure::tests::lcg(&mut seed) + 0.5;
+            f.data[k] = (crate::cpu::pressure::tests::lcg(&mut seed)) as f32;
+            v[k] = if r < 0.08 {
+                VALID
+            } else if r < 0.12 {
+                FIXED
+            } else {
+                UNKNOWN
+            };
+        }
+        let window = (2, w - 3, 1, h - 2);
+        for layers in [1, 2, 5, 40] {
+            // reference: every layer scans the whole window, from a copy of the last one
+            let (mut rf, mut rv) = (f.clone(), v.clone());
+            for _ in 0..layers {
+                let (pf, pv) = (rf.clone(), rv.clone());
+                for j in window.2..window.3 {
+                    for i in window.0..window.1 {
+                        let k = j * w + i;
+                        if pv[k] == UNKNOWN {
+                            if let Some(x) = layer_value(&pf, &pv, k) {
+                                rf.data[k] = x;
+                                rv[k] = VALID;
+                            }
+                        }
+                    }
+                }
+            }
+            let (mut ff, mut fv) = (f.clone(), v.clone());
+            extrapolate(&mut ff, &mut fv, window, layers);
+            assert_eq!(fv, rv, "masks after {layers} layers");
+            for (a, b) in ff.data.iter().zip(&rf.data) {
+                assert_eq!(a.to_bits(), b.to_bits(), "values after {layers} layers");
+            }
+        }
     }
 }

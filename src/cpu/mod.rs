@@ -66,8 +66,6 @@ pub struct CpuBackend {
     base_v: Vec<u8>,
     /// Destination buffers for out-of-place stages.
     vel_scratch: MacVel,
-    valid_scratch_u: Vec<u8>,
-    valid_scratch_v: Vec<u8>,
     /// FLIP's grid snapshot.
     old_vel: Option<MacVel>,
     /// Signed distance to scene solids (m), only when the scene has any.
@@ -99,8 +97,6 @@ impl CpuBackend {
             base_u: vec![],
             base_v: vec![],
             vel_scratch: MacVel::zeros(&g),
-            valid_scratch_u: vec![],
-            valid_scratch_v: vec![],
             old_vel: None,
             solid_phi: None,
             poisson: Poisson::default(),
@@ -183,8 +179,6 @@ impl CpuBackend {
         };
         self.valid_u = bu.clone();
         self.valid_v = bv.clone();
-        self.valid_scratch_u = bu.clone();
-        self.valid_scratch_v = bv.clone();
         self.base_u = bu;
         self.base_v = bv;
     }
@@ -514,16 +508,12 @@ impl Backend for CpuBackend {
             &mut self.valid_u,
             u_window(&g, self.active),
             layers,
-            &mut self.vel_scratch.u,
-            &mut self.valid_scratch_u,
         );
         extrapolate::extrapolate(
             &mut self.st.vel.v,
             &mut self.valid_v,
             v_window(&g, self.active),
             layers,
-            &mut self.vel_scratch.v,
-            &mut self.valid_scratch_v,
         );
         // faces the layers did not reach carry no stale velocity
         let zero_unknown =
