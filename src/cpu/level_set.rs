@@ -80,6 +80,18 @@ pub fn phi_from_particles(
     let planes_x: Vec<_> = (i0..i1)
         .map(|i| mirror_planes((i as f32 + 0.5) * dx, rk, width))
         .collect();
+    // the columns / rows (global indices, half-open) whose cells count no wall image
+    let plain = |n: usize, extent: f32| {
+        let lo = (0..n as isize)
+            .find(|&i| mirror_planes((i as f32 + 0.5) * dx, rk, extent).1 == 1)
+            .unwrap_or(n as isize);
+        let hi = (0..n as isize)
+            .rev()
+            .find(|&i| mirror_planes((i as f32 + 0.5) * dx, rk, extent).1 == 1)
+            .map_or(lo, |i| i + 1);
+        (lo, hi)
+    };
+    let (plain_i, plain_j) = (plain(g.nx, width), plain(g.ny, height));
     let br = bins.region;
     phi.data[region.j0 * nx..region.j1 * nx]
         .par_chunks_mut(BAND_ROWS * nx)
@@ -103,6 +115,8 @@ pub fn phi_from_particles(
                     a[2] += w * py;
                 }
             };
+            // squared x offsets of one particle's cells (at most 2·reach + 1 of them)
+            let mut ex2 = vec![0.0f32; 2 * reach as usize + 1];
             // bin rows whose particles can reach the band, walked cell by cell in
             // index order (so each cell's sum has a gather's order)
             let cj0 = (ja as isize - reach).max(br.j0 as isize);
@@ -129,6 +143,37 @@ pub fn phi_from_particles(
                         let ib = ib_c.min(floor_isize(fx + kr + 1e-3));
                         let jlo = ja_c.max(floor_isize(fy - kr - 1e-3) + 1);
                         let jhi = jb_c.min(floor_isize(fy + kr + 1e-3));
+                        let all_plain = ia >= plain_i.0
+                            && ib < plain_i.1
+                            && jlo >= plain_j.0
+                            && jhi < plain_j.1;
+                        if all_plain {
+                            // no wall images for any of these cells: squared offsets per
+                            // column and row once, then one test per cell (the same IEEE
+                            // operations as `add`)
+                            for (e, i) in ex2.iter_mut().zip(ia..=ib) {
+                                let ddx = px - (i as f32 + 0.5) * dx;
+                                *e = ddx * ddx;
+                            }
+                            let nxw = (ib - ia + 1) as usize;
+                            for j in jlo..=jhi {
+                                let jl = j as usize - ja;
+                                let ddy = py - (j as f32 + 0.5) * dx;
+                                let ey2 = ddy * ddy;
+                                let row = &mut acc[jl * rw + (ia as usize - i0)..][..nxw];
+                                for (a, &e) in row.iter_mut().zip(&ex2[..nxw]) {
+                                    let s2 = (e + ey2) * inv_r2;
+                                    if s2 < 1.0 {
+                                        let t = 1.0 - s2;
+                                        let w = t * t * t;
+                                        a[0] += w;
+                                        a[1] += w * px;
+                                        a[2] += w * py;
+                                    }
+                                }
+                            }
+                            continue;
+                        }
                         for j in jlo..=jhi {
                             let jl = j as usize - ja;
                             let cy = (j as f32 + 0.5) * dx;
@@ -138,10 +183,6 @@ pub fn phi_from_particles(
                                 let cx = (i as f32 + 0.5) * dx;
                                 let (mx, nx_img) = planes_x[il];
                                 let a = &mut acc[jl * rw + il];
-                                if nx_img == 1 && ny_img == 1 {
-                                    add(a, cx, cy, px, py);
-                                    continue;
-                                }
                                 for ox in &mx[..nx_img] {
                                     for oy in &my[..ny_img] {
                                         add(
