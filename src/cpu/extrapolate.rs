@@ -134,10 +134,10 @@ mod tests {
         let mut seed = 3u64;
         let mut f = Field2::new(w, h, 0.0f32);
         let mut v = vec![UNKNOWN; w * h];
-        for k in 0..w * h {
+        for (fk, vk) in f.data.iter_mut().zip(v.iter_mut()) {
             let r = crate::cpu::pressure::tests::lcg(&mut seed) + 0.5;
-            f.data[k] = (crate::cpu::pressure::tests::lcg(&mut seed)) as f32;
-            v[k] = if r < 0.08 {
+            *fk = (crate::cpu::pressure::tests::lcg(&mut seed)) as f32;
+            *vk = if r < 0.08 {
                 VALID
             } else if r < 0.12 {
                 FIXED
