@@ -7,6 +7,7 @@
 
 use crate::grid::{GridSize, Region};
 use crate::state::Particles;
+use rayon::prelude::*;
 use std::ops::Range;
 
 /// Where each cell's particles sit in the sorted arrays.
@@ -82,8 +83,11 @@ impl Bins {
 pub fn sort_by_cell(g: &GridSize, src: &mut Particles, dst: &mut Particles, bins: &mut Bins) {
     let n = src.len();
     let inv_dx = 1.0 / g.dx;
-    let cells: Vec<(usize, usize)> = (0..n)
-        .map(|p| cell_of(g, inv_dx, src.x[p], src.y[p]))
+    let cells: Vec<(usize, usize)> = src
+        .x
+        .par_iter()
+        .zip(src.y.par_iter())
+        .map(|(&x, &y)| cell_of(g, inv_dx, x, y))
         .collect();
     let mut r = Region {
         i0: g.nx,
@@ -132,7 +136,7 @@ fn permute(src: &Particles, dst: &mut Particles, order: &[usize]) {
     fn gather(s: &[f32], d: &mut Vec<f32>, order: &[usize]) {
         d.clear();
         if !s.is_empty() {
-            d.extend(order.iter().map(|&k| s[k]));
+            d.par_extend(order.par_iter().map(|&k| s[k]));
         }
     }
     gather(&src.x, &mut dst.x, order);
