@@ -346,6 +346,15 @@ impl Poisson {
             ly: vec![0.0; n],
             ux: vec![0.0; n],
             uy: vec![0.0; n],
+            spans: (0..self.h)
+                .map(|j| {
+                    let row = &pc[j * w..(j + 1) * w];
+                    match row.iter().position(|&x| x != 0.0) {
+                        Some(lo) => (lo, row.iter().rposition(|&x| x != 0.0).unwrap_or(lo)),
+                        None => (1, 0),
+                    }
+                })
+                .collect(),
             w,
             h: self.h,
             pc,
@@ -366,19 +375,18 @@ impl Poisson {
 /// rows' recurrences are independent and overlap in the pipeline).
 const MIC_ROWS: usize = 4;
 
-/// Visits `(d, s)` for rows `d < m` and steps `s` in `1..w-1`, row `d` trailing row
+/// Visits `(d, s)` for rows `d < m` and steps `s` in `first..=last`, row `d` trailing row
 /// `d − 1` by one step: at time `t` row `d` does step `t − d`. The steady state (all `m`
 /// rows inside) runs without bounds tests.
 #[inline(always)]
-fn skewed_sweep(w: usize, m: usize, mut f: impl FnMut(usize, usize)) {
-    if w < 3 {
+fn skewed_sweep(first: usize, last: usize, m: usize, mut f: impl FnMut(usize, usize)) {
+    if first > last {
         return;
     }
-    let last = w - 2; // steps are 1..=last
     let t_end = last + m - 1;
-    let mut t = 1;
+    let mut t = first;
     while t <= t_end {
-        if m == MIC_ROWS && t >= m && t <= last {
+        if m == MIC_ROWS && t >= first + m - 1 && t <= last {
             // steady state
             f(0, t);
             f(1, t - 1);
@@ -386,7 +394,7 @@ fn skewed_sweep(w: usize, m: usize, mut f: impl FnMut(usize, usize)) {
             f(3, t - 3);
         } else {
             for d in 0..m {
-                if t > d && t - d <= last {
+                if t >= first + d && t - d <= last {
                     f(d, t - d);
                 }
             }
@@ -412,12 +420,31 @@ pub struct MicFactors {
     pub ux: Vec<f64>,
     /// `A_{k,k+w} pc_k²`.
     pub uy: Vec<f64>,
+    /// Per padded row, the first and last column holding an unknown (`lo > hi`: none).
+    spans: Vec<(usize, usize)>,
     w: usize,
     h: usize,
 }
 
 impl MicFactors {
-    /// `z = M⁻¹ r`: forward then backward substitution. `q` is scratch. Both sweeps run
+    /// Columns `lo..=hi` holding every unknown of rows `j..j+m` (`lo > hi`: none).
+    #[inline]
+    fn union_span(&self, j: usize, m: usize) -> (usize, usize) {
+        self.spans[j..j + m]
+            .iter()
+            .fold((usize::MAX, 0), |(a, b), &(lo, hi)| {
+                if lo <= hi {
+                    (a.min(lo), b.max(hi))
+                } else {
+                    (a, b)
+                }
+            })
+    }
+
+    /// `z = M⁻¹ r`: forward then backward substitution. `q` is scratch. Only the
+    /// columns between a row group's first and last unknown are visited: every other
+    /// entry of `q` and `z` is 0 and must already be (fresh buffers, or ones only this
+    /// function wrote). Both sweeps run
     /// [`MIC_ROWS`] rows at a time, row `j + m` one entry behind row `j + m − 1`, so each
     /// entry still reads finished neighbours below/left (forward) or above/right
     /// (backward); every entry uses the same expression, so the result does not depend on
@@ -432,7 +459,8 @@ impl MicFactors {
         let mut j = 1;
         while j + 1 < h {
             let m = MIC_ROWS.min(h - 1 - j);
-            skewed_sweep(w, m, |d, i| fwd(q, (j + d) * w + i));
+            let (lo, hi) = self.union_span(j, m);
+            skewed_sweep(lo, hi, m, |d, i| fwd(q, (j + d) * w + i));
             j += m;
         }
         // backward: rows h-2..1 downwards, columns w-2..1 leftwards
@@ -442,7 +470,16 @@ impl MicFactors {
         let mut top = h - 1; // one past the highest row not yet done
         while top > 1 {
             let m = MIC_ROWS.min(top - 1);
-            skewed_sweep(w, m, |d, s| bwd(z, (top - 1 - d) * w + (w - 1 - s)));
+            let (lo, hi) = self.union_span(top - m, m);
+            // step s is column w-1-s
+            let (first, last) = if lo <= hi {
+                (w - 1 - hi, w - 1 - lo)
+            } else {
+                (1, 0)
+            };
+            skewed_sweep(first, last, m, |d, s| {
+                bwd(z, (top - 1 - d) * w + (w - 1 - s))
+            });
             top -= m;
         }
     }
