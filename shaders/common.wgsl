@@ -9,6 +9,7 @@ struct Params {
     dx: f32, inv_dx: f32, dt: f32, f0: f32,
     f1: f32, f2: f32, f3: f32, f4: f32,
     u0: u32, u1: u32, u2: u32, u3: u32,
+    u4: u32, u5: u32, u6: u32, u7: u32,
 }
 
 @group(0) @binding(0) var<uniform> P: Params;
@@ -35,6 +36,9 @@ const CTL_MAXBITS: u32 = 24u; // f32 bits of a max-abs reduction (atomicMax on u
 const CTL_CHANGED: u32 = 26u;
 // 27: coincident-particle count; 28: redistancing chunks opened in this build
 const CTL_RD_CHUNKS: u32 = 28u;
+// 29, 30: particles reseeding removed / added (reseed.wgsl, reseed_add.wgsl)
+const CTL_RS_REMOVED: u32 = 29u;
+const CTL_RS_ADDED: u32 = 30u;
 const CTL_WORDS: u32 = 32u;
 
 const BIG: u32 = 0xffffffffu;

@@ -104,6 +104,8 @@ fn gpu_runs_are_deterministic() {
     for (x, y) in a.iter().zip(&b) {
         assert_eq!(x.m, y.m, "frame {}", x.step);
         assert_eq!(x.pressure_iterations, y.pressure_iterations);
+        assert_eq!(x.reseeded, y.reseeded, "frame {}", x.step);
+        assert_eq!(x.particles, y.particles, "frame {}", x.step);
     }
 }
 
@@ -362,4 +364,262 @@ fn timestamped_batched_stages_match_the_synchronous_fallback() {
     }
     assert_eq!(runs[0].0, runs[1].0);
     assert_eq!(runs[0].1, runs[1].1);
+}
+
+/// The device's multi-block prefix sum (reseeding's compaction and want offsets) equals a
+/// host sum, from one element to more than 256 blocks of 4096 (the block totals' scan then
+/// runs several totals per thread), as a 1024² grid's wants or 4M particles' flags need.
+#[test]
+fn device_prefix_sums_match_the_host() {
+    let Some(ctx) = context() else { return };
+    let sc = scene("tilted", 16);
+    let st = wavetank::sim::initial_state(&sc, Method::Flip, 1);
+    let gpu = GpuBackend::with_context(ctx, &st).unwrap();
+    let mut r = 0x9e37_79b9u32;
+    for n in [1usize, 17, 4095, 4096, 4097, 300_001, 4 * 1024 * 1024 + 3] {
+        let data: Vec<u32> = (0..n)
+            .map(|_| {
+                r ^= r << 13;
+                r ^= r >> 17;
+                r ^= r << 5;
+                r % 5
+            })
+            .collect();
+        let got = gpu.prefix_sum_selftest(&data);
+        let mut s = 0u32;
+        for (k, (&d, &g)) in data.iter().zip(&got).enumerate() {
+            s += d;
+            assert_eq!(s, g, "n {n}: element {k}");
+        }
+        assert_eq!(got.len(), n);
+    }
+}
+
+/// The device's reseeding jitter hash (64-bit splitmix on u32 pairs) and its integer
+/// stratum division give the CPU's f32 bit for bit, for many keys and seeds.
+#[test]
+fn reseed_hash_and_division_are_bit_identical_on_the_device() {
+    let Some(ctx) = context() else { return };
+    let sc = scene("tilted", 16);
+    let st = wavetank::sim::initial_state(&sc, Method::Flip, 1);
+    let gpu = GpuBackend::with_context(ctx, &st).unwrap();
+    let mut x = 0x1234_5678_9abc_def0u64;
+    let mut next = move || {
+        // splitmix64 (a different one from the one under test: plain increments)
+        x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = x;
+        z = (z ^ (z >> 33)).wrapping_mul(0xFF51_AFD7_ED55_8CCD);
+        z ^ (z >> 29)
+    };
+    let n = 50_000;
+    for seed in [0u64, 1, 7, u64::MAX, next(), next()] {
+        let mut keys: Vec<u64> = (0..n).map(|_| next()).collect();
+        // the keys reseeding uses: 2·key and 2·key + 1 of (frame, j, i, q)
+        for (k, slot) in keys.iter_mut().take(4096).enumerate() {
+            let (frame, j, i, q) = (
+                k as u64 / 512,
+                (k as u64 / 64) % 8,
+                k as u64 % 64,
+                k as u64 % 4,
+            );
+            let key = ((((frame << 20) ^ j) << 20 ^ i) << 8) ^ q;
+            *slot = 2u64.wrapping_mul(key) + (k as u64 & 1);
+        }
+        keys[4096] = 0;
+        keys[4097] = u64::MAX;
+        let nums = vec![0.5f32; n];
+        let (h, _) = gpu.reseed_selftest(seed, &keys, &nums, 1);
+        for (k, (&key, &g)) in keys.iter().zip(&h).enumerate() {
+            let c = wavetank::cpu::maintain::hash01(seed, key);
+            assert_eq!(
+                c.to_bits(),
+                g.to_bits(),
+                "seed {seed:#x} key {key:#x} ({k}): cpu {c} gpu {g}"
+            );
+        }
+    }
+    // (a + jitter) / s for the strata counts of 1..=100 particles per cell and beyond
+    for s in [1u32, 2, 3, 4, 5, 6, 7, 9, 10, 13, 16, 255, 256] {
+        let nums: Vec<f32> = (0..n)
+            .map(|k| {
+                let a = (k as u32 % s) as f32;
+                let j = (next() >> 40) as f32 / (1u64 << 24) as f32;
+                if k % 97 == 0 {
+                    a
+                } else {
+                    a + j
+                }
+            })
+            .collect();
+        let keys = vec![0u64; n];
+        let (_, q) = gpu.reseed_selftest(0, &keys, &nums, s);
+        for (&t, &g) in nums.iter().zip(&q) {
+            let c = t / s as f32;
+            assert_eq!(c.to_bits(), g.to_bits(), "{t} / {s}: cpu {c} gpu {g}");
+        }
+    }
+}
+
+/// A `sideways` state made to need reseeding — crowded cells (extra particles piled into
+/// deep and shallow cells) and sparse deep ones (particles taken out) — reseeded on both
+/// backends from the same bins, level set and kinds: the same particles in the same order,
+/// positions bit-identical, velocities (and APIC's C) to float rounding; with the budget
+/// unlimited, ending mid-cell (one short of every want, and a single particle), and none.
+#[test]
+fn gpu_reseeding_reproduces_the_cpus_particles() {
+    use wavetank::cpu::maintain::MaintainParams;
+    for method in [Method::Pic, Method::Apic] {
+        let sc = scene("sideways", 32);
+        let mut st = wavetank::gpu::check::warm_state(&sc, method, 3);
+        let g = st.grid;
+        let dx = g.dx;
+        // deep liquid cells (phi ≤ −2dx) in row-major order
+        let deep: Vec<(usize, usize)> = (0..g.ny)
+            .flat_map(|j| (0..g.nx).map(move |i| (i, j)))
+            .filter(|&(i, j)| st.phi.at(i, j) <= -2.0 * dx)
+            .collect();
+        assert!(deep.len() > 20, "{method}: {} deep cells", deep.len());
+        let emptied: Vec<(usize, usize)> = deep.iter().step_by(7).copied().collect();
+        let thinned: Vec<(usize, usize)> = deep.iter().skip(3).step_by(11).copied().collect();
+        let crowded: Vec<(usize, usize)> = deep.iter().skip(5).step_by(13).copied().collect();
+        let p = st.particles.clone();
+        let cell = |k: usize| ((p.x[k] / dx) as usize, (p.y[k] / dx) as usize);
+        let mut seen = std::collections::HashMap::new();
+        let keep: Vec<usize> = (0..p.len())
+            .filter(|&k| {
+                let c = cell(k);
+                let n = seen.entry(c).or_insert(0usize);
+                *n += 1;
+                let taken = emptied.contains(&c) || (thinned.contains(&c) && *n > 1);
+                !taken
+            })
+            .collect();
+        let mut q = wavetank::state::Particles::default();
+        let pick = |v: &Vec<f32>| -> Vec<f32> {
+            if v.is_empty() {
+                vec![]
+            } else {
+                keep.iter().map(|&k| v[k]).collect()
+            }
+        };
+        q.x = pick(&p.x);
+        q.y = pick(&p.y);
+        q.vx = pick(&p.vx);
+        q.vy = pick(&p.vy);
+        for c in 0..4 {
+            q.c[c] = pick(&p.c[c]);
+        }
+        // 9..=20 extra particles in each crowded cell, and 14 in one cell at the surface
+        let mut extra = vec![];
+        for (m, &(i, j)) in crowded.iter().enumerate() {
+            extra.push((i, j, 9 + m % 12));
+        }
+        let surface = (0..g.ny)
+            .flat_map(|j| (0..g.nx).map(move |i| (i, j)))
+            .find(|&(i, j)| st.phi.at(i, j).abs() < 0.5 * dx)
+            .expect("a surface cell");
+        extra.push((surface.0, surface.1, 14));
+        let mut r = 0x2545_f491u32;
+        let mut rnd = move || {
+            r ^= r << 13;
+            r ^= r >> 17;
+            r ^= r << 5;
+            (r >> 8) as f32 / (1u32 << 24) as f32
+        };
+        for &(i, j, n) in &extra {
+            for _ in 0..n {
+                q.x.push((i as f32 + 0.05 + 0.9 * rnd()) * dx);
+                q.y.push((j as f32 + 0.05 + 0.9 * rnd()) * dx);
+                if !q.vx.is_empty() {
+                    q.vx.push(rnd() - 0.5);
+                    q.vy.push(rnd() - 0.5);
+                }
+                if !q.c[0].is_empty() {
+                    for c in 0..4 {
+                        q.c[c].push(rnd() - 0.5);
+                    }
+                }
+            }
+        }
+        st.particles = q;
+        let len = st.particles.len();
+        let reseed = |target: usize| -> Option<_> {
+            let ctx = context()?;
+            let mut cpu = CpuBackend::new(&st, 2);
+            let mut gpu = GpuBackend::with_context(ctx, &st).unwrap();
+            for b in [&mut cpu as &mut dyn Backend, &mut gpu] {
+                b.build_level_set(6);
+                b.classify_cells();
+            }
+            let (c0, g0) = (cpu.download(), gpu.download());
+            assert_eq!(c0.kinds, g0.kinds, "{method}: kinds before reseeding");
+            let params = MaintainParams {
+                per_cell: sc.particles.per_cell as usize,
+                target_count: target,
+                seed: 0xdead_beef_1234,
+                ..Default::default()
+            };
+            let counters = gpu.counters();
+            let r0 = counters.snapshot().3;
+            let sc_ = cpu.reseed_particles(&params, 5);
+            let sg = gpu.reseed_particles(&params, 5);
+            let readbacks = counters.snapshot().3 - r0;
+            assert!(gpu.fault().is_none(), "{:?}", gpu.fault());
+            let (c, gg) = (cpu.download().particles, gpu.download().particles);
+            Some((sc_, sg, c, gg, readbacks, c0, g0))
+        };
+        // the unlimited budget first: it tells what thinning removes and what the sparse
+        // cells ask for
+        let Some((all, ..)) = reseed(len + 100_000) else {
+            return;
+        };
+        assert!(all.removed > 0 && all.added > 6, "{method}: {all:?}");
+        let at = |budget: usize| len - all.removed + budget;
+        for (what, target) in [
+            ("unlimited", len + 100_000),
+            ("all but one", at(all.added - 1)),
+            ("one", at(1)),
+            ("none", len - all.removed - 3),
+        ] {
+            let (sc_, sg, c, gg, readbacks, c0, g0) = reseed(target).unwrap();
+            eprintln!("{method} {what}: cpu {sc_:?} gpu {sg:?}, {readbacks} readback(s)");
+            assert_eq!(sc_, sg, "{method} {what}: stats");
+            assert_eq!(c.len(), gg.len(), "{method} {what}: count");
+            assert_eq!(readbacks, 1, "{method} {what}: one small readback");
+            let mismatch = (0..c.len()).find(|&k| {
+                c.x[k].to_bits() != gg.x[k].to_bits() || c.y[k].to_bits() != gg.y[k].to_bits()
+            });
+            if let Some(k) = mismatch {
+                let dphi = c0
+                    .phi
+                    .data
+                    .iter()
+                    .zip(&g0.phi.data)
+                    .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+                panic!(
+                    "{method} {what}: position {k} of {}: cpu ({}, {}) gpu ({}, {}); phi before differs by {dphi}",
+                    c.len(),
+                    c.x[k],
+                    c.y[k],
+                    gg.x[k],
+                    gg.y[k],
+                );
+            }
+            let close = |a: &[f32], b: &[f32], name: &str| {
+                assert_eq!(a.len(), b.len(), "{method} {what}: {name} length");
+                let scale = a.iter().fold(1e-3f32, |m, v| m.max(v.abs()));
+                for (k, (x, y)) in a.iter().zip(b).enumerate() {
+                    assert!(
+                        (x - y).abs() <= 1e-5 * scale,
+                        "{method} {what}: {name}[{k}] cpu {x} gpu {y}"
+                    );
+                }
+            };
+            close(&c.vx, &gg.vx, "vx");
+            close(&c.vy, &gg.vy, "vy");
+            for k in 0..4 {
+                close(&c.c[k], &gg.c[k], &format!("c{k}"));
+            }
+        }
+    }
 }

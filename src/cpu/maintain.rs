@@ -61,9 +61,10 @@ pub struct ReseedStats {
     pub removed: usize,
 }
 
-/// A reproducible number in `[0, 1)` from a key.
+/// A reproducible number in `[0, 1)` from a key (the reseeding jitter; `hash01_64` in
+/// `shaders/reseed_add.wgsl` is the same on 32-bit pairs).
 #[inline]
-fn hash01(seed: u64, key: u64) -> f32 {
+pub fn hash01(seed: u64, key: u64) -> f32 {
     let mut z = seed ^ key.wrapping_mul(0x9E37_79B9_7F4A_7C15);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);

@@ -24,6 +24,8 @@ pub const CTL_MAXBITS: usize = 24;
 pub const CTL_CHANGED: usize = 26;
 /// Index of the count of redistancing chunks the gates opened in the last build.
 pub const CTL_RD_CHUNKS: usize = 28;
+/// Index of the particles the last reseeding removed (the next word: added).
+pub const CTL_RS_REMOVED: usize = 29;
 
 /// All device state of a run.
 #[allow(missing_docs)]
@@ -70,6 +72,12 @@ pub struct Buffers {
     pub aff_tmp: wgpu::Buffer,
     pub pcell: wgpu::Buffer,
     pub order: wgpu::Buffer,
+    /// Reseeding's scratch (grown on demand): per-particle keep flags, per-cell sparse
+    /// counts, the sparse cells' wants, the prefix sums' block totals.
+    pub rs_keep: wgpu::Buffer,
+    pub rs_celln: wgpu::Buffer,
+    pub rs_want: wgpu::Buffer,
+    pub rs_sums: wgpu::Buffer,
     /// Indirect dispatch arguments of the redistancing sweeps (3 × u32 workgroups).
     pub rd_args: wgpu::Buffer,
     /// The measures' outputs (4 vec4) and partials.
@@ -214,6 +222,10 @@ impl Buffers {
             aff_tmp: zeroed(device, "aff_tmp", aff.len() * f),
             pcell: zeroed(device, "pcell", np * f),
             order: zeroed(device, "order", np * f),
+            rs_keep: zeroed(device, "reseed_keep", np * f),
+            rs_celln: zeroed(device, "reseed_celln", nc * f),
+            rs_want: zeroed(device, "reseed_want", 2 * nc * f),
+            rs_sums: zeroed(device, "reseed_sums", (2 * nc).max(np).div_ceil(4096) * f),
             rd_args: device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some("rd_args"),
                 size: 16,

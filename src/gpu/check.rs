@@ -21,6 +21,11 @@ use crate::state::State;
 pub const TOL_EXACT: f64 = 1e-4;
 /// Tolerance after the solve (the solvers differ within their residual, 1e-6).
 pub const TOL_SOLVE: f64 = 1e-3;
+/// Tolerance of reseeded positions, relative to the domain (kept particles are copies and
+/// added ones bit-identical: any difference is a bug).
+pub const TOL_POS: f64 = 1e-6;
+/// Tolerance of reseeded velocities and C (the same bilinear formulas in f32).
+pub const TOL_VEL: f64 = 1e-4;
 
 /// One compared field after one stage.
 #[derive(Clone, Debug)]
@@ -103,6 +108,16 @@ fn rel(cpu: &[f32], gpu: &[f32], floor: f64) -> (f64, f64) {
     (d, d / m.max(floor))
 }
 
+/// max |u|, |v| over the faces.
+fn grid_speed(st: &State) -> f32 {
+    st.vel
+        .u
+        .data
+        .iter()
+        .chain(&st.vel.v.data)
+        .fold(0.0f32, |m, x| m.max(x.abs()))
+}
+
 struct Rows {
     rows: Vec<Row>,
     p_floor: f64,
@@ -122,6 +137,32 @@ impl Rows {
         let (a, r) = rel(c, g, floor);
         self.push(stage, what, a, r, tol);
     }
+    /// The particle arrays after a stage that should reproduce the CPU's particles (count,
+    /// order): positions to `TOL_POS` of the domain, velocities to `TOL_VEL` of their
+    /// largest, C to `TOL_VEL` of the gradient scale.
+    fn particles(&mut self, stage: &str, c: &State, g: &State) {
+        let (cp, gp) = (&c.particles, &g.particles);
+        let domain = c.grid.width().max(c.grid.height()) as f64;
+        for (name, a, b) in [("x", &cp.x, &gp.x), ("y", &cp.y, &gp.y)] {
+            let (d, _) = rel(a, b, 1.0);
+            self.push(stage, name, d, d / domain, TOL_POS);
+        }
+        self.field(stage, "vx", &cp.vx, &gp.vx, 1e-3, TOL_VEL);
+        self.field(stage, "vy", &cp.vy, &gp.vy, 1e-3, TOL_VEL);
+        let c_floor = (grid_speed(c).max(1e-3) / c.grid.dx) as f64;
+        for k in 0..4 {
+            self.field(
+                stage,
+                &format!("c{k}"),
+                &cp.c[k],
+                &gp.c[k],
+                c_floor,
+                TOL_VEL,
+            );
+        }
+        let n = (cp.len() as f64 - gp.len() as f64).abs();
+        self.push(stage, "particles (count)", n, n, 0.5);
+    }
     fn state(&mut self, stage: &str, c: &State, g: &State, tol: f64) {
         let pf = self.p_floor;
         self.field(stage, "u", &c.vel.u.data, &g.vel.u.data, 1e-3, tol);
@@ -135,14 +176,7 @@ impl Rows {
         self.field(stage, "vy", &cp.vy, &gp.vy, 1e-3, tol);
         // APIC's C (1/s) is measured against the gradient scale max|u|/dx: in a uniform
         // flow (a free-falling block) C ≈ 0 and its own max would inflate rounding
-        let umax = c
-            .vel
-            .u
-            .data
-            .iter()
-            .chain(&c.vel.v.data)
-            .fold(0.0f32, |m, x| m.max(x.abs()));
-        let c_floor = (umax.max(1e-3) / c.grid.dx) as f64;
+        let c_floor = (grid_speed(c).max(1e-3) / c.grid.dx) as f64;
         for k in 0..4 {
             self.field(stage, &format!("c{k}"), &cp.c[k], &gp.c[k], c_floor, tol);
         }
@@ -282,17 +316,24 @@ pub fn check_stages(
         stage!("separate_particles", tol_push, |b| b
             .separate_particles(&maint));
     }
+    // reseeding from one state on both backends (the separation above may leave ulp-level
+    // differences that would move a particle across a cell boundary): the CPU's state on
+    // both, the level set and kinds rebuilt from it, then the particle arrays compared —
+    // same count and order, positions to 1e-6 of the domain (the additions are
+    // bit-identical), velocities and C to 1e-4
+    let synced = cpu.download();
+    cpu.upload(&synced);
+    gpu.upload(&synced);
+    stage!("reseed input (level set)", TOL_EXACT, |b| {
+        b.build_level_set(band);
+        b.classify_cells();
+    });
     let ca = cpu.reseed_particles(&maint, 1);
     let ga = gpu.reseed_particles(&maint, 1);
     if let Some(e) = fault(&gpu) {
         return Err(e);
     }
-    rows.state(
-        "reseed_particles",
-        &cpu.download(),
-        &gpu.download(),
-        tol_push,
-    );
+    rows.particles("reseed_particles", &cpu.download(), &gpu.download());
     let dn =
         (ca.added as f64 - ga.added as f64).abs() + (ca.removed as f64 - ga.removed as f64).abs();
     rows.push("reseed_particles", "added + removed (count)", dn, dn, 0.5);

@@ -116,6 +116,26 @@ pub const FAMILIES: &[(&str, &str, Spec)] = &[
         &[true, true, true, false, true, false, false],
     ),
     (
+        "scan",
+        include_str!("../../shaders/scan.wgsl"),
+        &[false, false],
+    ),
+    (
+        "reseed",
+        include_str!("../../shaders/reseed.wgsl"),
+        &[true, true, true, true, false, false, false],
+    ),
+    (
+        "reseed_keep",
+        include_str!("../../shaders/reseed_keep.wgsl"),
+        &[true, true, true, true, false, false, false],
+    ),
+    (
+        "reseed_add",
+        include_str!("../../shaders/reseed_add.wgsl"),
+        &[true, true, true, true, false, false, false],
+    ),
+    (
         "cg",
         include_str!("../../shaders/cg.wgsl"),
         &[true, false, false, false, false, false, false],
@@ -164,6 +184,14 @@ pub struct Params {
     pub u2: u32,
     #[allow(missing_docs)]
     pub u3: u32,
+    #[allow(missing_docs)]
+    pub u4: u32,
+    #[allow(missing_docs)]
+    pub u5: u32,
+    #[allow(missing_docs)]
+    pub u6: u32,
+    #[allow(missing_docs)]
+    pub u7: u32,
 }
 
 /// One entry point with the layout of its family.
@@ -313,6 +341,13 @@ kernels! {
     padvect: "particles"::"advect",
     separate: "maintain"::"separate",
     coincident: "maintain"::"coincident",
+    scan_local: "scan"::"scan_local",
+    scan_sums: "scan"::"scan_sums",
+    scan_add: "scan"::"scan_add",
+    rs_mark: "reseed"::"mark",
+    rs_keep: "reseed_keep"::"keep",
+    rs_add: "reseed_add"::"add",
+    rs_selftest: "reseed_add"::"selftest",
     project: "project"::"project",
     div_reset: "divergence"::"reset",
     divmax: "divergence"::"divmax",

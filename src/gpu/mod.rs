@@ -20,8 +20,8 @@
 //!   runs a fixed number of gated chunks of sweeps, made no-ops on the device once one
 //!   changes nothing, and is checked once), the CG scalars after the first batch of
 //!   iterations (more batches only if it did not converge), `max_speed` (4 bytes); per
-//!   frame: reseeding's download (one readback), the measures, the coincident count and
-//!   the timestamps (one readback).
+//!   frame: reseeding's counts (8 bytes: it runs on the device, `docs/gpu.md`), the
+//!   measures, the coincident count and the timestamps (one readback).
 //!
 //! Faults (validation errors, a lost device, a failed map) are recorded and reported by
 //! [`Backend::fault`]; after one, stages do nothing and the run ends with the message.
@@ -56,6 +56,9 @@ pub const REDIST_INNER: u32 = 8;
 /// Jacobi-PCG iterations per submit: the first batch follows the previous solve's count
 /// (at most `4 · CG_BATCH`), later ones are `CG_BATCH / 2`.
 pub const CG_BATCH: usize = 32;
+
+/// Elements per workgroup of the prefix sums (`SCAN_BLOCK` in `shaders/scan.wgsl`).
+pub const SCAN_BLOCK: usize = 4096;
 
 /// The pressure solver of the GPU backend.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -723,50 +726,130 @@ impl GpuBackend {
         }
     }
 
-    /// Replaces the particles (count, positions, velocities, APIC matrices), growing the
-    /// particle buffers when the new count does not fit.
-    fn replace_particles(&mut self, p: &Particles) {
-        let np = p.len();
+    /// Grows the particle buffers to hold `cap` particles (a reseeding may add up to its
+    /// target count), copying the current particles' arrays into the new buffers (recorded
+    /// in `enc`, so no queue write overtakes pending work). The scratch twins, the sort's
+    /// per-particle buffers and the measures' partials are reallocated to match.
+    fn ensure_capacity(&mut self, enc: &mut wgpu::CommandEncoder, cap: usize) {
+        if (cap * 8) as u64 <= self.b.pos.size() {
+            return;
+        }
         let dev = &self.ctx.device;
-        let f = 4usize;
-        let pos: Vec<f32> = (0..np).flat_map(|k| [p.x[k], p.y[k]]).collect();
-        let fits = (np * 8) as u64 <= self.b.pos.size();
-        if !fits {
-            let b = &mut self.b;
-            b.pos = buffers::zeroed(dev, "pos", np * 2 * f);
-            b.pos_tmp = buffers::zeroed(dev, "pos_tmp", np * 2 * f);
-            if self.has_vel {
-                b.vel = buffers::zeroed(dev, "vel", np * 2 * f);
-                b.vel_tmp = buffers::zeroed(dev, "vel_tmp", np * 2 * f);
+        let n = self.np as u64;
+        let b = &mut self.b;
+        let grow = |enc: &mut wgpu::CommandEncoder, old: &mut wgpu::Buffer, label, per: usize| {
+            let new = buffers::zeroed(dev, label, cap * per);
+            let bytes = n * per as u64;
+            if bytes > 0 {
+                enc.copy_buffer_to_buffer(old, 0, &new, 0, bytes);
             }
-            if self.has_aff {
-                b.aff = buffers::zeroed(dev, "aff", np * 4 * f);
-                b.aff_tmp = buffers::zeroed(dev, "aff_tmp", np * 4 * f);
-            }
-            b.pcell = buffers::zeroed(dev, "pcell", np * f);
-            b.order = buffers::zeroed(dev, "order", np * f);
-            let g = self.grid;
-            let cells = ((g.nx + 1).div_ceil(8) * (g.ny + 1).div_ceil(8)) as u32;
-            let (px, py) = groups256(np);
-            b.meas = buffers::zeroed(dev, "measures", (4 + 2 * cells.max(px * py) as usize) * 16);
+            *old = new;
+        };
+        grow(enc, &mut b.pos, "pos", 8);
+        b.pos_tmp = buffers::zeroed(dev, "pos_tmp", cap * 8);
+        if self.has_vel {
+            grow(enc, &mut b.vel, "vel", 8);
+            b.vel_tmp = buffers::zeroed(dev, "vel_tmp", cap * 8);
         }
-        // earlier recorded work first: a queue write overtakes unsubmitted commands
-        self.flush();
-        let q = &self.ctx.queue;
-        if np > 0 {
-            q.write_buffer(&self.b.pos, 0, bytemuck::cast_slice(&pos));
-            if self.has_vel {
-                let vel: Vec<f32> = (0..np).flat_map(|k| [p.vx[k], p.vy[k]]).collect();
-                q.write_buffer(&self.b.vel, 0, bytemuck::cast_slice(&vel));
-            }
-            if self.has_aff {
-                let aff: Vec<f32> = (0..np)
-                    .flat_map(|k| [p.c[0][k], p.c[1][k], p.c[2][k], p.c[3][k]])
-                    .collect();
-                q.write_buffer(&self.b.aff, 0, bytemuck::cast_slice(&aff));
-            }
+        if self.has_aff {
+            grow(enc, &mut b.aff, "aff", 16);
+            b.aff_tmp = buffers::zeroed(dev, "aff_tmp", cap * 16);
         }
-        self.np = np;
+        b.pcell = buffers::zeroed(dev, "pcell", cap * 4);
+        b.order = buffers::zeroed(dev, "order", cap * 4);
+        let g = self.grid;
+        let cells = ((g.nx + 1).div_ceil(8) * (g.ny + 1).div_ceil(8)) as u32;
+        let (px, py) = groups256(cap);
+        b.meas = buffers::zeroed(dev, "measures", (4 + 2 * cells.max(px * py) as usize) * 16);
+    }
+
+    /// Records the inclusive prefix sum of the first `n` u32 of `data` in place
+    /// (`scan.wgsl`: blocks of 4096 scanned locally, their totals by one workgroup, then
+    /// added back), with `sums` holding at least `n / 4096` words.
+    fn record_scan(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
+        data: &wgpu::Buffer,
+        sums: &wgpu::Buffer,
+        n: usize,
+    ) {
+        if n == 0 {
+            return;
+        }
+        let blocks = n.div_ceil(SCAN_BLOCK);
+        let mut p = self.params();
+        p.n = n as u32;
+        p.u0 = blocks as u32;
+        let (Some(bg),) = (self.bind(&self.k.scan_local, p, &[data, sums]),) else {
+            return;
+        };
+        let gb = fold(blocks as u32);
+        self.record(
+            enc,
+            &[
+                (&self.k.scan_local, &bg, gb),
+                (&self.k.scan_sums, &bg, (1, 1)),
+                (&self.k.scan_add, &bg, gb),
+            ],
+        );
+    }
+
+    /// The device's inclusive prefix sum (`scan.wgsl`, as reseeding runs it) of `data`:
+    /// the multi-block scan against a host sum in the tests.
+    pub fn prefix_sum_selftest(&self, data: &[u32]) -> Vec<u32> {
+        let dev = &self.ctx.device;
+        let buf = buffers::init(dev, "selftest_scan", data);
+        let sums = buffers::zeroed(dev, "selftest_sums", data.len().div_ceil(SCAN_BLOCK) * 4);
+        let mut enc = self.encoder();
+        self.record_scan(&mut enc, &buf, &sums, data.len());
+        self.submit(enc);
+        bytemuck::pod_collect_to_vec(&self.read_bytes(&buf, 0, data.len() as u64 * 4))
+    }
+
+    /// Runs the reseeding jitter hash (`hash01_64` in `shaders/reseed_add.wgsl`) on the
+    /// device for `keys` with `seed`, and its correctly rounded division `t / s` for
+    /// `nums` (as many as `keys`): the device side of the bit-exactness tests against
+    /// `cpu::maintain::hash01` and f32 division.
+    pub fn reseed_selftest(
+        &self,
+        seed: u64,
+        keys: &[u64],
+        nums: &[f32],
+        s: u32,
+    ) -> (Vec<f32>, Vec<f32>) {
+        assert_eq!(keys.len(), nums.len(), "one number per key");
+        let dev = &self.ctx.device;
+        let n = keys.len();
+        let words: Vec<u32> = keys
+            .iter()
+            .flat_map(|&k| [k as u32, (k >> 32) as u32])
+            .collect();
+        let kb = buffers::init(dev, "selftest_keys", &words);
+        let nb = buffers::init(dev, "selftest_nums", nums);
+        let o1 = buffers::zeroed(dev, "selftest_hash", n * 8);
+        let o2 = buffers::zeroed(dev, "selftest_div", n * 8);
+        let mut p = self.params();
+        p.n = n as u32;
+        p.u1 = s;
+        p.u4 = seed as u32;
+        p.u5 = (seed >> 32) as u32;
+        let mut enc = self.encoder();
+        let sp = &self.spare;
+        self.run(
+            &mut enc,
+            &self.k.rs_selftest,
+            p,
+            &[&kb, &sp[0], &nb, &sp[1], &o1, &o2, &sp[2]],
+            Self::lin_groups(n),
+        );
+        self.submit(enc);
+        let d = self.read_many(&[(&o1, 0, n as u64 * 8), (&o2, 0, n as u64 * 8)], false);
+        let h: Vec<f32> = bytemuck::pod_collect_to_vec(&d[0]);
+        let q: Vec<f32> = bytemuck::pod_collect_to_vec(&d[1]);
+        (
+            h.into_iter().step_by(2).collect(),
+            q.into_iter().step_by(2).collect(),
+        )
     }
 
     /// Records the count of particles sharing a snapped position with another (the failure
@@ -1280,78 +1363,138 @@ impl Backend for GpuBackend {
         self.submit(enc);
     }
 
-    /// Reseeding is a hybrid stage: the particles, phi, kinds and face velocities are
-    /// read back, the CPU's `maintain::reseed_particles` runs (its count bookkeeping is a
-    /// sequential scan over cells), and the new particles are written back and re-binned
-    /// on the device. Once per frame; `docs/gpu.md` says so.
+    /// Reseeding on the device, the same particles in the same order as the CPU's
+    /// `maintain::reseed_particles` (positions bit-identical, velocities by the same
+    /// bilinear formulas): a pass per cell over the bins (`reseed.wgsl`: thins crowded
+    /// cells, marks sparse ones and what they ask for), prefix sums of the keep flags and of
+    /// the wants in the CPU's (count, i, j) order (`scan.wgsl`), the kept particles
+    /// compacted in order (`reseed_keep.wgsl`), the additions appended in sparse order
+    /// within the budget (`reseed_add.wgsl`), then a re-sort. One readback of 8 bytes
+    /// (removed, added): the host needs the new count to size later dispatches.
     fn reseed_particles(&mut self, params: &MaintainParams, frame: u64) -> ReseedStats {
         if self.faulted() || !params.reseed {
             return ReseedStats::default();
         }
         let g = self.grid;
-        let nc = g.cells() as u64;
-        let n = self.np as u64;
-        let b = &self.b;
-        // one readback: particles, phi, kinds, faces
-        let mut parts = vec![
-            (&b.phi, 0, nc * 4),
-            (&b.kinds, 0, nc * 4),
-            (&b.u, 0, ((g.nx + 1) * g.ny) as u64 * 4),
-            (&b.v, 0, (g.nx * (g.ny + 1)) as u64 * 4),
-            (&b.pos, 0, n * 8),
-        ];
-        if self.has_vel {
-            parts.push((&b.vel, 0, n * 8));
+        let cells = g.cells();
+        let n0 = params.per_cell.max(1);
+        let high = ((params.reseed_high * n0 as f32).round() as usize).max(n0);
+        let low = (params.reseed_low * n0 as f32).round() as usize;
+        let s = (n0 as f64).sqrt().ceil() as usize;
+        if s > 256 {
+            self.ctx.set_fault(format!(
+                "reseeding on the device supports at most 65536 particles per cell (got {n0})"
+            ));
+            return ReseedStats::default();
         }
-        if self.has_aff {
-            parts.push((&b.aff, 0, n * 16));
-        }
-        let data = self.read_many(&parts, false);
-        let f32s = |i: usize| -> Vec<f32> { bytemuck::pod_collect_to_vec(&data[i]) };
-        let phi = Field2 {
-            w: g.nx,
-            h: g.ny,
-            data: f32s(0),
-        };
-        let kinds = Field2 {
-            w: g.nx,
-            h: g.ny,
-            data: bytemuck::pod_collect_to_vec::<u8, u32>(&data[1])
-                .into_iter()
-                .map(buffers::kind_of)
-                .collect(),
-        };
-        let mut vel = MacVel::zeros(&g);
-        vel.u.data = f32s(2);
-        vel.v.data = f32s(3);
-        let pos = f32s(4);
-        let mut src = Particles {
-            x: pos.iter().step_by(2).copied().collect(),
-            y: pos.iter().skip(1).step_by(2).copied().collect(),
-            ..Default::default()
-        };
-        if self.has_vel {
-            let v = f32s(5);
-            src.vx = v.iter().step_by(2).copied().collect();
-            src.vy = v.iter().skip(1).step_by(2).copied().collect();
-        }
-        if self.has_aff {
-            let a = f32s(parts.len() - 1);
-            for c in 0..4 {
-                src.c[c] = a.iter().skip(c).step_by(4).copied().collect();
+        let len = self.np;
+        let mut enc = self.encoder();
+        self.ensure_capacity(&mut enc, len.max(params.target_count));
+        // scratch: keep flags, sparse counts, wants (low planes of the grid), block sums
+        let dev = &self.ctx.device;
+        let sized = |buf: &mut wgpu::Buffer, label: &str, bytes: usize| {
+            if (bytes as u64) > buf.size() {
+                *buf = buffers::zeroed(dev, label, bytes);
             }
-        }
-        let mut bins = crate::cpu::bins::Bins::default();
-        let mut tmp = Particles::default();
-        crate::cpu::bins::sort_by_cell(&g, &mut src, &mut tmp, &mut bins);
-        let mut dst = Particles::default();
-        let stats = crate::cpu::maintain::reseed_particles(
-            &g, &src, &bins, &phi, &kinds, &vel, params, frame, &mut dst,
+        };
+        let b = &mut self.b;
+        sized(&mut b.rs_keep, "reseed_keep", len * 4);
+        sized(&mut b.rs_celln, "reseed_celln", cells * 4);
+        sized(&mut b.rs_want, "reseed_want", low * cells * 4);
+        sized(
+            &mut b.rs_sums,
+            "reseed_sums",
+            len.max(low * cells).div_ceil(SCAN_BLOCK) * 4,
         );
-        if stats.added == 0 && stats.removed == 0 {
+        enc.clear_buffer(&self.b.ctl, buffers::CTL_RS_REMOVED as u64 * 4, Some(8));
+        let mut p = self.params();
+        p.n = len as u32;
+        p.u0 = n0 as u32;
+        p.u1 = high as u32;
+        p.u2 = low as u32;
+        let b = &self.b;
+        self.run(
+            &mut enc,
+            &self.k.rs_mark,
+            p,
+            &[
+                &b.pos,
+                &b.start,
+                &b.phi,
+                &b.kinds,
+                &b.rs_keep,
+                &b.rs_celln,
+                &b.rs_want,
+            ],
+            self.grid_groups(),
+        );
+        let flags = self.has_vel as u32 | (self.has_aff as u32) << 1;
+        if len > 0 {
+            self.record_scan(&mut enc, &b.rs_keep, &b.rs_sums, len);
+            let mut q = self.params();
+            q.n = len as u32;
+            q.u0 = flags;
+            self.run(
+                &mut enc,
+                &self.k.rs_keep,
+                q,
+                &[
+                    &b.pos, &b.vel, &b.aff, &b.rs_keep, &b.pos_tmp, &b.vel_tmp, &b.aff_tmp,
+                ],
+                Self::lin_groups(len),
+            );
+        }
+        if low > 0 {
+            self.record_scan(&mut enc, &b.rs_want, &b.rs_sums, low * cells);
+            let mut q = self.params();
+            q.n = len as u32;
+            q.u0 = n0 as u32;
+            q.u1 = s as u32;
+            q.u2 = flags;
+            q.u3 = params.target_count as u32;
+            q.u4 = params.seed as u32;
+            q.u5 = (params.seed >> 32) as u32;
+            let key = frame << 48;
+            q.u6 = key as u32;
+            q.u7 = (key >> 32) as u32;
+            self.run(
+                &mut enc,
+                &self.k.rs_add,
+                q,
+                &[
+                    &b.rs_celln,
+                    &b.rs_want,
+                    &b.u,
+                    &b.v,
+                    &b.pos_tmp,
+                    &b.vel_tmp,
+                    &b.aff_tmp,
+                ],
+                self.grid_groups(),
+            );
+        }
+        self.submit(enc);
+        let words: Vec<u32> = bytemuck::pod_collect_to_vec(&self.read_bytes(
+            &self.b.ctl,
+            buffers::CTL_RS_REMOVED as u64 * 4,
+            8,
+        ));
+        let stats = ReseedStats {
+            removed: words[0] as usize,
+            added: words[1] as usize,
+        };
+        if self.faulted() || (stats.added == 0 && stats.removed == 0) {
+            // nothing changed: the particles (and their bins) stand
             return stats;
         }
-        self.replace_particles(&dst);
+        std::mem::swap(&mut self.b.pos, &mut self.b.pos_tmp);
+        if self.has_vel {
+            std::mem::swap(&mut self.b.vel, &mut self.b.vel_tmp);
+        }
+        if self.has_aff {
+            std::mem::swap(&mut self.b.aff, &mut self.b.aff_tmp);
+        }
+        self.np = len - stats.removed + stats.added;
         let mut enc = self.encoder();
         self.record_sort(&mut enc, 0, false);
         self.submit(enc);
