@@ -21,7 +21,7 @@ fn bbox_reset() {
 fn count(@builtin(global_invocation_id) gid: vec3<u32>,
          @builtin(num_workgroups) nwg: vec3<u32>) {
     let k = linear_id(gid, nwg);
-    if (k >= P.n) { return; }
+    if (k >= live_n()) { return; }
     let p = POS[k];
     let c = cell_of(p.x, p.y);
     let ci = cidx(c.x, c.y);
@@ -72,7 +72,7 @@ fn scan(@builtin(local_invocation_id) lid: vec3<u32>) {
 fn scatter(@builtin(global_invocation_id) gid: vec3<u32>,
            @builtin(num_workgroups) nwg: vec3<u32>) {
     let k = linear_id(gid, nwg);
-    if (k >= P.n) { return; }
+    if (k >= live_n()) { return; }
     let slot = atomicAdd(&COUNT[PCELL[k]], 1u);
     ORDER[slot] = k;
 }
@@ -105,7 +105,7 @@ fn region_final() {
     let r = region(CTL_BBOX);
     let m = P.u0;
     var o = vec4<u32>(0u, 0u, 0u, 0u);
-    if (P.n > 0u) {
+    if (live_n() > 0u) {
         o = vec4<u32>(select(0u, r.x - m, r.x >= m), min(r.y + m, P.nx),
                       select(0u, r.z - m, r.z >= m), min(r.w + m, P.ny));
     }

@@ -39,6 +39,9 @@ const CTL_RD_CHUNKS: u32 = 28u;
 // 29, 30: particles reseeding removed / added (reseed.wgsl, reseed_add.wgsl)
 const CTL_RS_REMOVED: u32 = 29u;
 const CTL_RS_ADDED: u32 = 30u;
+// 31: the particle count (the host's, or the one a reseeding left on the device before the
+// host has read it: kernels that may run then take min(P.n, it), P.n an upper bound)
+const CTL_NP: u32 = 31u;
 const CTL_WORDS: u32 = 32u;
 
 const BIG: u32 = 0xffffffffu;
@@ -121,6 +124,11 @@ fn hash01(x: f32, y: f32) -> f32 {
     h = h * 0xC2B2AE3Du;
     h = h ^ (h >> 13u);
     return f32(h >> 8u) / 16777216.0;
+}
+
+// The live particle count: P.n, or less when P.n is an upper bound (CTL_NP).
+fn live_n() -> u32 {
+    return min(P.n, atomicLoad(&CTL[CTL_NP]));
 }
 
 fn region(o: u32) -> vec4<u32> {

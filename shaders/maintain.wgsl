@@ -34,7 +34,7 @@ fn pair_hash(a: u32, b: u32) -> f32 {
 fn separate(@builtin(global_invocation_id) gid: vec3<u32>,
             @builtin(num_workgroups) nwg: vec3<u32>) {
     let k = linear_id(gid, nwg);
-    if (k >= P.n) { return; }
+    if (k >= live_n()) { return; }
     let p = POS[k];
     let r = P.f0;
     let r2 = r * r;
@@ -75,7 +75,7 @@ fn separate(@builtin(global_invocation_id) gid: vec3<u32>,
 fn coincident(@builtin(global_invocation_id) gid: vec3<u32>,
               @builtin(num_workgroups) nwg: vec3<u32>) {
     let k = linear_id(gid, nwg);
-    if (k >= P.n) { return; }
+    if (k >= live_n()) { return; }
     let inv = 1.0 / P.f0;
     let p = POS[k];
     let key = vec2<i32>(i32(floor(p.x * inv + 0.5)), i32(floor(p.y * inv + 0.5)));

@@ -23,7 +23,7 @@ fn particles(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(local_invoc
              @builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let k = gid.y * nwg.x * 256u + gid.x;
     var e = 0.0;
-    if (k < P.n) {
+    if (k < live_n()) {
         let p = POS[k];
         var v: vec2<f32>;
         if (P.u0 != 0u) { v = VEL[k]; } else { v = grid_vel(p.x, p.y); }

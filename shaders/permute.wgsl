@@ -9,7 +9,7 @@
 fn permute(@builtin(global_invocation_id) gid: vec3<u32>,
            @builtin(num_workgroups) nwg: vec3<u32>) {
     let k = linear_id(gid, nwg);
-    if (k >= P.n) { return; }
+    if (k >= live_n()) { return; }
     let m = P.mode;
     let s = ORDER[k];
     for (var c = 0u; c < m; c++) {

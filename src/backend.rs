@@ -90,6 +90,21 @@ pub trait Backend: Send {
     /// the current phi and cell kinds; leaves the particles binned. `frame` varies the
     /// jitter.
     fn reseed_particles(&mut self, params: &MaintainParams, frame: u64) -> ReseedStats;
+    /// [`Self::reseed_particles`] whose counts may arrive later: a backend that keeps them
+    /// where it computed them (the GPU, until the frame's measures are read back) returns
+    /// `None` and reports them from [`Self::take_reseed_stats`]; the default reseeds at
+    /// once. Every other method sees the reseeded particles either way.
+    fn reseed_particles_deferred(
+        &mut self,
+        params: &MaintainParams,
+        frame: u64,
+    ) -> Option<ReseedStats> {
+        Some(self.reseed_particles(params, frame))
+    }
+    /// The counts of a [`Self::reseed_particles_deferred`] that returned `None`.
+    fn take_reseed_stats(&mut self) -> Option<ReseedStats> {
+        None
+    }
     /// Number of particles (or markers).
     fn particle_count(&self) -> usize;
     /// Largest particle or face speed near the liquid (m/s), for the CFL substep count.

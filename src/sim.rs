@@ -645,9 +645,14 @@ impl Simulation {
         let t0 = Instant::now();
         self.backend
             .set_stage(Some(Stage::ReseedParticles as usize));
+        // the counts may come with the measures (the GPU's are read back with them)
+        let mut deferred = false;
         self.pool.install(|| {
             if mp.reseed {
-                reseeded = self.backend.reseed_particles(&mp, frame);
+                match self.backend.reseed_particles_deferred(&mp, frame) {
+                    Some(s) => reseeded = s,
+                    None => deferred = true,
+                }
             }
         });
         times.0[Stage::ReseedParticles as usize] += t0.elapsed().as_secs_f64() * 1e3;
@@ -656,6 +661,9 @@ impl Simulation {
         self.backend.set_stage(Some(Stage::Measure as usize));
         let m = self.pool.install(|| self.backend.measure(&mparams));
         self.backend.set_stage(None);
+        if deferred {
+            reseeded = self.backend.take_reseed_stats().unwrap_or_default();
+        }
         self.last_volume = m.volume;
         times.0[Stage::Measure as usize] += t0.elapsed().as_secs_f64() * 1e3;
         // a backend that times its stages on the device (GPU timestamp queries) reports

@@ -366,6 +366,51 @@ fn timestamped_batched_stages_match_the_synchronous_fallback() {
     assert_eq!(runs[0].1, runs[1].1);
 }
 
+/// In a simulation the GPU's reseeding counts come back with the frame's measures: the
+/// same metrics (reseed counts and particle counts included) as reading them at once, one
+/// readback per frame fewer, on a `sideways` run that adds and removes particles.
+#[test]
+fn deferred_reseed_counts_match_immediate_ones() {
+    let sc = scene("sideways", 32);
+    let mut cfg = SimConfig::from_scene(&sc);
+    cfg.method = Method::Flip;
+    let frames = 30;
+    let mut runs = vec![];
+    for deferred in [true, false] {
+        let Some(ctx) = context() else { return };
+        let st = wavetank::sim::initial_state(&sc, cfg.method, cfg.seed);
+        let mut gpu = GpuBackend::with_context(ctx, &st).unwrap();
+        gpu.set_reseed_deferred(deferred);
+        let counters = gpu.counters();
+        let mut sim = Simulation::from_state_on(&sc, cfg.clone(), st, Some(Box::new(gpu))).unwrap();
+        let c0 = counters.snapshot().3;
+        let f: Vec<_> = (0..frames).map(|_| sim.step_frame()).collect();
+        assert!(sim.fault().is_none(), "{:?}", sim.fault());
+        runs.push((f, counters.snapshot().3 - c0));
+    }
+    let (a, b) = (&runs[0].0, &runs[1].0);
+    let added: usize = a.iter().map(|f| f.reseeded.added).sum();
+    let removed: usize = a.iter().map(|f| f.reseeded.removed).sum();
+    eprintln!(
+        "reseeding added {added}, removed {removed}; readbacks deferred {} immediate {}",
+        runs[0].1, runs[1].1
+    );
+    assert!(added > 0 && removed > 0, "the run should reseed");
+    let mut n = a[0].particles as i64 - a[0].reseeded.added as i64 + a[0].reseeded.removed as i64;
+    for (x, y) in a.iter().zip(b) {
+        assert_eq!(x.m, y.m, "frame {}", x.step);
+        assert_eq!(x.reseeded, y.reseeded, "frame {}", x.step);
+        assert_eq!(x.particles, y.particles, "frame {}", x.step);
+        n += x.reseeded.added as i64 - x.reseeded.removed as i64;
+        assert_eq!(x.particles as i64, n, "frame {}: count bookkeeping", x.step);
+    }
+    assert_eq!(
+        runs[1].1 - runs[0].1,
+        frames as u64,
+        "one readback per frame fewer"
+    );
+}
+
 /// The device's multi-block prefix sum (reseeding's compaction and want offsets) equals a
 /// host sum, from one element to more than 256 blocks of 4096 (the block totals' scan then
 /// runs several totals per thread), as a 1024² grid's wants or 4M particles' flags need.

@@ -26,6 +26,8 @@ pub const CTL_CHANGED: usize = 26;
 pub const CTL_RD_CHUNKS: usize = 28;
 /// Index of the particles the last reseeding removed (the next word: added).
 pub const CTL_RS_REMOVED: usize = 29;
+/// Index of the particle count as the device holds it (`live_n` in common.wgsl).
+pub const CTL_NP: usize = 31;
 
 /// All device state of a run.
 #[allow(missing_docs)]
@@ -179,6 +181,7 @@ impl Buffers {
         let full = [0, g.nx as u32, 0, g.ny as u32];
         ctl[CTL_ACTIVE..CTL_ACTIVE + 4].copy_from_slice(&full);
         ctl[CTL_PREV..CTL_PREV + 4].copy_from_slice(&full);
+        ctl[CTL_NP] = np as u32;
         let (gx, gy) = groups256(nc);
         let partials = gx * gy;
         let f = 4usize;

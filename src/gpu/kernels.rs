@@ -345,6 +345,7 @@ kernels! {
     scan_sums: "scan"::"scan_sums",
     scan_add: "scan"::"scan_add",
     rs_mark: "reseed"::"mark",
+    rs_count: "reseed"::"count",
     rs_keep: "reseed_keep"::"keep",
     rs_add: "reseed_add"::"add",
     rs_selftest: "reseed_add"::"selftest",

@@ -177,7 +177,18 @@ pub struct GpuBackend {
     k: Kernels,
     b: Buffers,
     grid: GridSize,
-    np: usize,
+    /// The particle count the host knows (see `reseed_pending`).
+    np: Cell<usize>,
+    /// A reseeding recorded whose counts (control words 29–30) the host has not read yet:
+    /// its particle count before and the upper bound of the count after. Until the
+    /// measures' readback brings them (or [`Self::settle`] reads them), only the kernels
+    /// that take the count from the device (`live_n` in common.wgsl) run.
+    reseed_pending: Cell<Option<(usize, usize)>>,
+    /// The last reseeding's counts, once read.
+    last_reseed: Cell<Option<ReseedStats>>,
+    /// Whether [`Backend::reseed_particles_deferred`] leaves the counts for the measures'
+    /// readback (default), else reads them at once.
+    defer_reseed: bool,
     has_vel: bool,
     has_aff: bool,
     has_solid: bool,
@@ -231,7 +242,10 @@ impl GpuBackend {
             k,
             b,
             grid: g,
-            np: 0,
+            np: Cell::new(0),
+            reseed_pending: Cell::new(None),
+            last_reseed: Cell::new(None),
+            defer_reseed: true,
             has_vel: false,
             has_aff: false,
             has_solid: false,
@@ -299,6 +313,13 @@ impl GpuBackend {
         self.solver = s;
     }
 
+    /// Whether a simulation's reseeding leaves its counts on the device for the frame's
+    /// measures' readback (default `true`); `false` reads them at once (one more readback
+    /// per frame, the same results: tested).
+    pub fn set_reseed_deferred(&mut self, on: bool) {
+        self.defer_reseed = on;
+    }
+
     /// The pressure solver in use.
     pub fn solver(&self) -> GpuSolver {
         self.solver
@@ -357,7 +378,7 @@ impl GpuBackend {
         Params {
             nx: g.nx as u32,
             ny: g.ny as u32,
-            n: self.np as u32,
+            n: self.np_bound() as u32,
             dx: g.dx,
             inv_dx: 1.0 / g.dx,
             ..Default::default()
@@ -674,7 +695,7 @@ impl GpuBackend {
         enc.clear_buffer(&self.b.count, 0, None);
         let mut p = self.params();
         p.u0 = band as u32;
-        let lin = Self::lin_groups(self.np);
+        let lin = Self::lin_groups(self.np_bound());
         {
             let b = &self.b;
             let bins = [&b.pos, &b.pcell, &b.count, &b.start, &b.order];
@@ -687,7 +708,7 @@ impl GpuBackend {
                 self.run(enc, &self.k.region_final, p, &bins, (1, 1));
             }
         }
-        if self.np > 0 {
+        if self.np_bound() > 0 {
             let mut pp = p;
             pp.mode = 2;
             self.run(
@@ -735,7 +756,7 @@ impl GpuBackend {
             return;
         }
         let dev = &self.ctx.device;
-        let n = self.np as u64;
+        let n = self.np.get() as u64;
         let b = &mut self.b;
         let grow = |enc: &mut wgpu::CommandEncoder, old: &mut wgpu::Buffer, label, per: usize| {
             let new = buffers::zeroed(dev, label, cap * per);
@@ -852,11 +873,190 @@ impl GpuBackend {
         )
     }
 
+    /// Reseeding on the device, the same particles in the same order as the CPU's
+    /// `maintain::reseed_particles` (positions bit-identical, velocities by the same
+    /// bilinear formulas): a pass per cell over the bins (`reseed.wgsl`: thins crowded
+    /// cells, marks sparse ones and what they ask for), prefix sums of the keep flags and of
+    /// the wants in the CPU's (count, i, j) order (`scan.wgsl`), the kept particles
+    /// compacted in order (`reseed_keep.wgsl`), the additions appended in sparse order
+    /// within the budget (`reseed_add.wgsl`), the new count into control word 31 and a
+    /// re-sort that takes its count from there. Nothing is read back: the counts
+    /// (removed, added) stay in control words 29–30 until [`Self::settle`] or the measures'
+    /// readback brings them. Returns whether anything was recorded.
+    fn record_reseed(&mut self, params: &MaintainParams, frame: u64) -> bool {
+        if self.faulted() || !params.reseed {
+            return false;
+        }
+        let g = self.grid;
+        let cells = g.cells();
+        let n0 = params.per_cell.max(1);
+        let high = ((params.reseed_high * n0 as f32).round() as usize).max(n0);
+        let low = (params.reseed_low * n0 as f32).round() as usize;
+        let s = (n0 as f64).sqrt().ceil() as usize;
+        if s > 256 {
+            self.ctx.set_fault(format!(
+                "reseeding on the device supports at most 65536 particles per cell (got {n0})"
+            ));
+            return false;
+        }
+        let len = self.np.get();
+        let mut enc = self.encoder();
+        self.ensure_capacity(&mut enc, len.max(params.target_count));
+        // scratch: keep flags, sparse counts, wants (low planes of the grid), block sums
+        let dev = &self.ctx.device;
+        let sized = |buf: &mut wgpu::Buffer, label: &str, bytes: usize| {
+            if (bytes as u64) > buf.size() {
+                *buf = buffers::zeroed(dev, label, bytes);
+            }
+        };
+        let b = &mut self.b;
+        sized(&mut b.rs_keep, "reseed_keep", len * 4);
+        sized(&mut b.rs_celln, "reseed_celln", cells * 4);
+        sized(&mut b.rs_want, "reseed_want", low * cells * 4);
+        sized(
+            &mut b.rs_sums,
+            "reseed_sums",
+            len.max(low * cells).div_ceil(SCAN_BLOCK) * 4,
+        );
+        enc.clear_buffer(&self.b.ctl, buffers::CTL_RS_REMOVED as u64 * 4, Some(8));
+        let mut p = self.params();
+        p.n = len as u32;
+        p.u0 = n0 as u32;
+        p.u1 = high as u32;
+        p.u2 = low as u32;
+        let b = &self.b;
+        self.run(
+            &mut enc,
+            &self.k.rs_mark,
+            p,
+            &[
+                &b.pos,
+                &b.start,
+                &b.phi,
+                &b.kinds,
+                &b.rs_keep,
+                &b.rs_celln,
+                &b.rs_want,
+            ],
+            self.grid_groups(),
+        );
+        let flags = self.has_vel as u32 | (self.has_aff as u32) << 1;
+        if len > 0 {
+            self.record_scan(&mut enc, &b.rs_keep, &b.rs_sums, len);
+            let mut q = self.params();
+            q.n = len as u32;
+            q.u0 = flags;
+            self.run(
+                &mut enc,
+                &self.k.rs_keep,
+                q,
+                &[
+                    &b.pos, &b.vel, &b.aff, &b.rs_keep, &b.pos_tmp, &b.vel_tmp, &b.aff_tmp,
+                ],
+                Self::lin_groups(len),
+            );
+        }
+        if low > 0 {
+            self.record_scan(&mut enc, &b.rs_want, &b.rs_sums, low * cells);
+            let mut q = self.params();
+            q.n = len as u32;
+            q.u0 = n0 as u32;
+            q.u1 = s as u32;
+            q.u2 = flags;
+            q.u3 = params.target_count as u32;
+            q.u4 = params.seed as u32;
+            q.u5 = (params.seed >> 32) as u32;
+            let key = frame << 48;
+            q.u6 = key as u32;
+            q.u7 = (key >> 32) as u32;
+            self.run(
+                &mut enc,
+                &self.k.rs_add,
+                q,
+                &[
+                    &b.rs_celln,
+                    &b.rs_want,
+                    &b.u,
+                    &b.v,
+                    &b.pos_tmp,
+                    &b.vel_tmp,
+                    &b.aff_tmp,
+                ],
+                self.grid_groups(),
+            );
+        }
+        let mut q = self.params();
+        q.n = len as u32;
+        self.run(
+            &mut enc,
+            &self.k.rs_count,
+            q,
+            &[
+                &b.pos,
+                &b.start,
+                &b.phi,
+                &b.kinds,
+                &b.rs_keep,
+                &b.rs_celln,
+                &b.rs_want,
+            ],
+            (1, 1),
+        );
+        // the new arrays (a full copy when nothing changed), re-sorted with the count the
+        // device holds: the host knows only its bound until the counts are read
+        std::mem::swap(&mut self.b.pos, &mut self.b.pos_tmp);
+        if self.has_vel {
+            std::mem::swap(&mut self.b.vel, &mut self.b.vel_tmp);
+        }
+        if self.has_aff {
+            std::mem::swap(&mut self.b.aff, &mut self.b.aff_tmp);
+        }
+        self.reseed_pending
+            .set(Some((len, len.max(params.target_count))));
+        self.record_sort(&mut enc, 0, false);
+        self.submit(enc);
+        true
+    }
+
+    /// Reads a pending reseeding's counts (one 8-byte readback), if there is one.
+    fn settle(&self) {
+        if self.reseed_pending.get().is_some() {
+            let words: Vec<u32> = bytemuck::pod_collect_to_vec(&self.read_bytes(
+                &self.b.ctl,
+                buffers::CTL_RS_REMOVED as u64 * 4,
+                8,
+            ));
+            self.settle_with(words[0], words[1]);
+        }
+    }
+
+    /// Ends a pending reseeding with its counts (removed, added) read from the device.
+    pub(crate) fn settle_with(&self, removed: u32, added: u32) {
+        if let Some((len, _)) = self.reseed_pending.take() {
+            let stats = ReseedStats {
+                removed: removed as usize,
+                added: added as usize,
+            };
+            self.np
+                .set((len + stats.added).saturating_sub(stats.removed));
+            self.last_reseed.set(Some(stats));
+        }
+    }
+
+    /// The particle count, or its upper bound while a reseeding's counts are pending (the
+    /// kernels that run then take the count from control word 31).
+    fn np_bound(&self) -> usize {
+        match self.reseed_pending.get() {
+            Some((_, bound)) => bound,
+            None => self.np.get(),
+        }
+    }
+
     /// Records the count of particles sharing a snapped position with another (the failure
     /// detector's coincident count, into control word 27; needs the particles binned).
     pub(crate) fn record_coincident(&self, enc: &mut wgpu::CommandEncoder) {
         enc.clear_buffer(&self.b.ctl, 27 * 4, Some(4));
-        if self.np == 0 {
+        if self.np_bound() == 0 {
             return;
         }
         let mut p = self.params();
@@ -867,7 +1067,7 @@ impl GpuBackend {
             &self.k.coincident,
             p,
             &[&b.pos, &b.start, &b.solid_phi, &b.pos_tmp],
-            Self::lin_groups(self.np),
+            Self::lin_groups(self.np_bound()),
         );
     }
 
@@ -918,7 +1118,9 @@ impl Backend for GpuBackend {
     fn upload(&mut self, state: &State) {
         let g = state.grid;
         self.grid = g;
-        self.np = state.particles.len();
+        self.np.set(state.particles.len());
+        self.reseed_pending.set(None);
+        self.last_reseed.set(None);
         self.has_vel = state.particles.has_velocity();
         self.has_aff = state.particles.has_affine();
         self.has_solid = state.has_solid_cells();
@@ -944,6 +1146,7 @@ impl Backend for GpuBackend {
     }
 
     fn download(&self) -> State {
+        self.settle();
         let g = self.grid;
         let nc = g.cells();
         let mut st = State::empty(g);
@@ -963,7 +1166,7 @@ impl Backend for GpuBackend {
         st.vel = MacVel::zeros(&g);
         st.vel.u.data = self.read_f32(&self.b.u, (g.nx + 1) * g.ny);
         st.vel.v.data = self.read_f32(&self.b.v, g.nx * (g.ny + 1));
-        let n = self.np;
+        let n = self.np.get();
         let pos = self.read_f32(&self.b.pos, 2 * n);
         let mut p = Particles {
             x: pos.iter().step_by(2).copied().collect(),
@@ -994,6 +1197,7 @@ impl Backend for GpuBackend {
     /// words at the end checks the fixed point was reached (more chunks, one readback each,
     /// if not) and brings the active region to the host.
     fn build_level_set(&mut self, band: usize) {
+        self.settle();
         if self.faulted() {
             return;
         }
@@ -1093,6 +1297,7 @@ impl Backend for GpuBackend {
     }
 
     fn classify_cells(&mut self) {
+        self.settle();
         if self.faulted() {
             return;
         }
@@ -1107,6 +1312,7 @@ impl Backend for GpuBackend {
     }
 
     fn advect_velocity(&mut self, dt: f32) {
+        self.settle();
         if self.faulted() {
             return;
         }
@@ -1135,6 +1341,7 @@ impl Backend for GpuBackend {
     }
 
     fn particles_to_grid(&mut self, affine: bool) {
+        self.settle();
         if self.faulted() || !self.has_vel {
             return;
         }
@@ -1157,6 +1364,7 @@ impl Backend for GpuBackend {
     }
 
     fn save_old_velocity(&mut self) {
+        self.settle();
         if self.faulted() {
             return;
         }
@@ -1168,6 +1376,7 @@ impl Backend for GpuBackend {
     }
 
     fn apply_forces(&mut self, accel: [f32; 2], dt: f32) {
+        self.settle();
         if self.faulted() {
             return;
         }
@@ -1190,10 +1399,12 @@ impl Backend for GpuBackend {
     }
 
     fn solve_pressure(&mut self, dt: f32, rho: f32, params: &PressureParams) -> SolveStats {
+        self.settle();
         reduce::solve_pressure(self, dt, rho, params)
     }
 
     fn project(&mut self, dt: f32, rho: f32) {
+        self.settle();
         if self.faulted() {
             return;
         }
@@ -1220,6 +1431,7 @@ impl Backend for GpuBackend {
     }
 
     fn extrapolate_velocity(&mut self, layers: usize) {
+        self.settle();
         if self.faulted() {
             return;
         }
@@ -1274,13 +1486,14 @@ impl Backend for GpuBackend {
     }
 
     fn grid_to_particles(&mut self, mode: G2p) {
-        if self.faulted() || !self.has_vel || self.np == 0 {
+        self.settle();
+        if self.faulted() || !self.has_vel || self.np.get() == 0 {
             return;
         }
         let mut enc = self.encoder();
         let mut p = self.params();
         let b = &self.b;
-        let lin = Self::lin_groups(self.np);
+        let lin = Self::lin_groups(self.np.get());
         match mode {
             G2p::Blend(r) => {
                 let use_old = r > 0.0 && self.old_saved;
@@ -1320,7 +1533,8 @@ impl Backend for GpuBackend {
     }
 
     fn advect_particles(&mut self, dt: f32) {
-        if self.faulted() || self.np == 0 {
+        self.settle();
+        if self.faulted() || self.np.get() == 0 {
             return;
         }
         let mut enc = self.encoder();
@@ -1333,13 +1547,14 @@ impl Backend for GpuBackend {
             &self.k.padvect,
             p,
             &[&b.pos, &b.u, &b.v, &b.solid_phi],
-            Self::lin_groups(self.np),
+            Self::lin_groups(self.np.get()),
         );
         self.submit(enc);
     }
 
     fn separate_particles(&mut self, params: &MaintainParams) {
-        if self.faulted() || self.np == 0 || params.separation <= 0.0 {
+        self.settle();
+        if self.faulted() || self.np.get() == 0 || params.separation <= 0.0 {
             return;
         }
         let band = 0;
@@ -1355,7 +1570,7 @@ impl Backend for GpuBackend {
                 &self.k.separate,
                 p,
                 &[&b.pos, &b.start, &b.solid_phi, &b.pos_tmp],
-                Self::lin_groups(self.np),
+                Self::lin_groups(self.np.get()),
             );
         }
         std::mem::swap(&mut self.b.pos, &mut self.b.pos_tmp);
@@ -1363,149 +1578,47 @@ impl Backend for GpuBackend {
         self.submit(enc);
     }
 
-    /// Reseeding on the device, the same particles in the same order as the CPU's
-    /// `maintain::reseed_particles` (positions bit-identical, velocities by the same
-    /// bilinear formulas): a pass per cell over the bins (`reseed.wgsl`: thins crowded
-    /// cells, marks sparse ones and what they ask for), prefix sums of the keep flags and of
-    /// the wants in the CPU's (count, i, j) order (`scan.wgsl`), the kept particles
-    /// compacted in order (`reseed_keep.wgsl`), the additions appended in sparse order
-    /// within the budget (`reseed_add.wgsl`), then a re-sort. One readback of 8 bytes
-    /// (removed, added): the host needs the new count to size later dispatches.
+    /// Reseeding on the device (see [`GpuBackend::record_reseed`]), its counts read back
+    /// at once (8 bytes).
     fn reseed_particles(&mut self, params: &MaintainParams, frame: u64) -> ReseedStats {
-        if self.faulted() || !params.reseed {
+        self.settle();
+        if !self.record_reseed(params, frame) {
             return ReseedStats::default();
         }
-        let g = self.grid;
-        let cells = g.cells();
-        let n0 = params.per_cell.max(1);
-        let high = ((params.reseed_high * n0 as f32).round() as usize).max(n0);
-        let low = (params.reseed_low * n0 as f32).round() as usize;
-        let s = (n0 as f64).sqrt().ceil() as usize;
-        if s > 256 {
-            self.ctx.set_fault(format!(
-                "reseeding on the device supports at most 65536 particles per cell (got {n0})"
-            ));
-            return ReseedStats::default();
+        self.settle();
+        self.last_reseed.take().unwrap_or_default()
+    }
+
+    /// Reseeding with its counts left on the device: they come back with the measures'
+    /// readback ([`Backend::take_reseed_stats`]), so a frame has no readback of its own
+    /// for reseeding.
+    fn reseed_particles_deferred(
+        &mut self,
+        params: &MaintainParams,
+        frame: u64,
+    ) -> Option<ReseedStats> {
+        if !self.defer_reseed {
+            return Some(self.reseed_particles(params, frame));
         }
-        let len = self.np;
-        let mut enc = self.encoder();
-        self.ensure_capacity(&mut enc, len.max(params.target_count));
-        // scratch: keep flags, sparse counts, wants (low planes of the grid), block sums
-        let dev = &self.ctx.device;
-        let sized = |buf: &mut wgpu::Buffer, label: &str, bytes: usize| {
-            if (bytes as u64) > buf.size() {
-                *buf = buffers::zeroed(dev, label, bytes);
-            }
-        };
-        let b = &mut self.b;
-        sized(&mut b.rs_keep, "reseed_keep", len * 4);
-        sized(&mut b.rs_celln, "reseed_celln", cells * 4);
-        sized(&mut b.rs_want, "reseed_want", low * cells * 4);
-        sized(
-            &mut b.rs_sums,
-            "reseed_sums",
-            len.max(low * cells).div_ceil(SCAN_BLOCK) * 4,
-        );
-        enc.clear_buffer(&self.b.ctl, buffers::CTL_RS_REMOVED as u64 * 4, Some(8));
-        let mut p = self.params();
-        p.n = len as u32;
-        p.u0 = n0 as u32;
-        p.u1 = high as u32;
-        p.u2 = low as u32;
-        let b = &self.b;
-        self.run(
-            &mut enc,
-            &self.k.rs_mark,
-            p,
-            &[
-                &b.pos,
-                &b.start,
-                &b.phi,
-                &b.kinds,
-                &b.rs_keep,
-                &b.rs_celln,
-                &b.rs_want,
-            ],
-            self.grid_groups(),
-        );
-        let flags = self.has_vel as u32 | (self.has_aff as u32) << 1;
-        if len > 0 {
-            self.record_scan(&mut enc, &b.rs_keep, &b.rs_sums, len);
-            let mut q = self.params();
-            q.n = len as u32;
-            q.u0 = flags;
-            self.run(
-                &mut enc,
-                &self.k.rs_keep,
-                q,
-                &[
-                    &b.pos, &b.vel, &b.aff, &b.rs_keep, &b.pos_tmp, &b.vel_tmp, &b.aff_tmp,
-                ],
-                Self::lin_groups(len),
-            );
+        self.settle();
+        if !self.record_reseed(params, frame) {
+            return Some(ReseedStats::default());
         }
-        if low > 0 {
-            self.record_scan(&mut enc, &b.rs_want, &b.rs_sums, low * cells);
-            let mut q = self.params();
-            q.n = len as u32;
-            q.u0 = n0 as u32;
-            q.u1 = s as u32;
-            q.u2 = flags;
-            q.u3 = params.target_count as u32;
-            q.u4 = params.seed as u32;
-            q.u5 = (params.seed >> 32) as u32;
-            let key = frame << 48;
-            q.u6 = key as u32;
-            q.u7 = (key >> 32) as u32;
-            self.run(
-                &mut enc,
-                &self.k.rs_add,
-                q,
-                &[
-                    &b.rs_celln,
-                    &b.rs_want,
-                    &b.u,
-                    &b.v,
-                    &b.pos_tmp,
-                    &b.vel_tmp,
-                    &b.aff_tmp,
-                ],
-                self.grid_groups(),
-            );
-        }
-        self.submit(enc);
-        let words: Vec<u32> = bytemuck::pod_collect_to_vec(&self.read_bytes(
-            &self.b.ctl,
-            buffers::CTL_RS_REMOVED as u64 * 4,
-            8,
-        ));
-        let stats = ReseedStats {
-            removed: words[0] as usize,
-            added: words[1] as usize,
-        };
-        if self.faulted() || (stats.added == 0 && stats.removed == 0) {
-            // nothing changed: the particles (and their bins) stand
-            return stats;
-        }
-        std::mem::swap(&mut self.b.pos, &mut self.b.pos_tmp);
-        if self.has_vel {
-            std::mem::swap(&mut self.b.vel, &mut self.b.vel_tmp);
-        }
-        if self.has_aff {
-            std::mem::swap(&mut self.b.aff, &mut self.b.aff_tmp);
-        }
-        self.np = len - stats.removed + stats.added;
-        let mut enc = self.encoder();
-        self.record_sort(&mut enc, 0, false);
-        self.submit(enc);
-        stats
+        None
+    }
+
+    fn take_reseed_stats(&mut self) -> Option<ReseedStats> {
+        self.settle();
+        self.last_reseed.take()
     }
 
     fn particle_count(&self) -> usize {
-        self.np
+        self.settle();
+        self.np.get()
     }
 
     fn max_speed(&self) -> f32 {
+        self.settle();
         if self.faulted() {
             return 0.0;
         }
@@ -1520,17 +1633,17 @@ impl Backend for GpuBackend {
             &[&b.u_tmp, &b.valid_u_tmp, &b.u, &b.base_u],
             (1, 1),
         );
-        if self.has_vel && self.np > 0 {
-            p.n = 2 * self.np as u32;
+        if self.has_vel && self.np.get() > 0 {
+            p.n = 2 * self.np.get() as u32;
             self.run(
                 &mut enc,
                 &self.k.max_abs_values,
                 p,
                 &[&b.u_tmp, &b.valid_u_tmp, &b.vel, &b.base_u],
-                Self::lin_groups(2 * self.np),
+                Self::lin_groups(2 * self.np.get()),
             );
         }
-        p.n = self.np as u32;
+        p.n = self.np.get() as u32;
         for c in 0..2 {
             p.mode = c as u32;
             let (f, _, base) = self.comp(c);
@@ -1562,6 +1675,7 @@ impl Backend for GpuBackend {
     /// read back with the frame's measures (a readback of its own only if passes were
     /// timed after them).
     fn device_stage_times(&mut self) -> Option<crate::sim::StageTimes> {
+        self.settle();
         let t = self.timer.as_ref()?;
         if t.has_unresolved() {
             self.read_many(&[], true);
@@ -1570,9 +1684,10 @@ impl Backend for GpuBackend {
     }
 
     fn view_buffers(&self) -> Option<crate::view::render::FieldBuffers<'_>> {
+        self.settle();
         Some(crate::view::render::FieldBuffers {
             grid: self.grid,
-            particles: self.np,
+            particles: self.np.get(),
             phi: &self.b.phi,
             kinds: &self.b.kinds,
             pressure: &self.b.pressure,

@@ -7,7 +7,7 @@
 //! on the host from a download of the fields, with the CPU's formulas
 //! (`cpu/measure.rs`) — one readback per frame, reported in the backend's name.
 
-use super::buffers::CTL_MAXBITS;
+use super::buffers::{CTL_MAXBITS, CTL_RS_REMOVED};
 use super::kernels::{Kernel, Params};
 use super::{Bound, GpuBackend, GpuSolver, MgLevel};
 use crate::backend::{Backend, MeasureParams, Measures};
@@ -425,7 +425,9 @@ pub fn measure(be: &mut GpuBackend, mp: &MeasureParams) -> Measures {
     let mb = [&b.phi, &b.u, &b.v, &b.kinds, &b.pressure, &b.start, &b.meas];
     be.run(&mut enc, &be.k.m_cells, p, &mb, gg);
     be.run(&mut enc, &be.k.m_finish, p, &mb, (1, 1));
-    let pg = super::buffers::groups256(be.np);
+    // while a reseeding's counts are pending the particle kernels run over its bound and
+    // take the count from the device; the control words read below bring the counts
+    let pg = super::buffers::groups256(be.np_bound());
     let mut q = p;
     q.u0 = be.has_vel as u32;
     q.u1 = pg.0 * pg.1;
@@ -440,6 +442,7 @@ pub fn measure(be: &mut GpuBackend, mp: &MeasureParams) -> Measures {
     let data = be.read_many(&[(&be.b.meas, 0, 64), (&be.b.ctl, 0, words)], true);
     let o: Vec<f32> = bytemuck::pod_collect_to_vec(&data[0]);
     let ctl: Vec<u32> = bytemuck::pod_collect_to_vec(&data[1]);
+    be.settle_with(ctl[CTL_RS_REMOVED], ctl[CTL_RS_REMOVED + 1]);
     let projected_divergence = f32::from_bits(ctl[CTL_MAXBITS + 1]) as f64;
     let cell_area = (g.dx as f64).powi(2);
     let n_liq = o[6] as usize;
