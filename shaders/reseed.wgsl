@@ -18,14 +18,6 @@
 @group(0) @binding(7) var<storage, read_write> CELLN: array<u32>;
 @group(0) @binding(8) var<storage, read_write> WANT: array<u32>;
 
-// Single thread, after the additions: the new particle count into CTL_NP (P.n = the count
-// before), so the re-sort and the measures can run before the host reads it.
-@compute @workgroup_size(1)
-fn count() {
-    let n = P.n - atomicLoad(&CTL[CTL_RS_REMOVED]) + atomicLoad(&CTL[CTL_RS_ADDED]);
-    atomicStore(&CTL[CTL_NP], n);
-}
-
 // P.u0 = n₀, P.u1 = high, P.u2 = low.
 @compute @workgroup_size(8, 8)
 fn mark(@builtin(global_invocation_id) id: vec3<u32>) {

@@ -668,3 +668,38 @@ fn gpu_reseeding_reproduces_the_cpus_particles() {
         }
     }
 }
+
+/// A reseeding that changes nothing skips its re-sort on the device (indirect dispatches
+/// of zero workgroups) and leaves the particles and bins exactly as they were.
+#[test]
+fn a_reseeding_that_changes_nothing_leaves_the_particles_alone() {
+    use wavetank::cpu::maintain::MaintainParams;
+    let Some(ctx) = context() else { return };
+    let sc = scene("sideways", 32);
+    let st = wavetank::gpu::check::warm_state(&sc, Method::Apic, 2);
+    let mut gpu = GpuBackend::with_context(ctx, &st).unwrap();
+    gpu.build_level_set(6);
+    gpu.classify_cells();
+    let (before, bins) = (gpu.download(), gpu.cell_counts());
+    let params = MaintainParams {
+        per_cell: 4,
+        reseed_low: 0.0,
+        reseed_high: 1000.0,
+        target_count: st.particles.len(),
+        ..Default::default()
+    };
+    let counters = gpu.counters();
+    let d0 = counters.snapshot().0;
+    assert_eq!(
+        gpu.reseed_particles_deferred(&params, 3),
+        None,
+        "counts left on the device"
+    );
+    let dispatched = counters.snapshot().0 - d0;
+    let stats = gpu.take_reseed_stats().expect("settled");
+    assert_eq!((stats.added, stats.removed), (0, 0));
+    assert!(gpu.fault().is_none(), "{:?}", gpu.fault());
+    assert_eq!(gpu.download().particles, before.particles);
+    assert_eq!(gpu.cell_counts(), bins);
+    eprintln!("{dispatched} dispatches recorded (the re-sort's with zero workgroups)");
+}

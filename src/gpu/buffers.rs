@@ -80,6 +80,9 @@ pub struct Buffers {
     pub rs_celln: wgpu::Buffer,
     pub rs_want: wgpu::Buffer,
     pub rs_sums: wgpu::Buffer,
+    /// Indirect arguments of the re-sort after a reseeding (3 × 16 bytes, zero workgroups
+    /// when it changed nothing).
+    pub rs_args: wgpu::Buffer,
     /// Indirect dispatch arguments of the redistancing sweeps (3 × u32 workgroups).
     pub rd_args: wgpu::Buffer,
     /// The measures' outputs (4 vec4) and partials.
@@ -229,6 +232,12 @@ impl Buffers {
             rs_celln: zeroed(device, "reseed_celln", nc * f),
             rs_want: zeroed(device, "reseed_want", 2 * nc * f),
             rs_sums: zeroed(device, "reseed_sums", (2 * nc).max(np).div_ceil(4096) * f),
+            rs_args: device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("rs_args"),
+                size: 48,
+                usage: usage() | wgpu::BufferUsages::INDIRECT,
+                mapped_at_creation: false,
+            }),
             rd_args: device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some("rd_args"),
                 size: 16,

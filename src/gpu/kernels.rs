@@ -126,6 +126,11 @@ pub const FAMILIES: &[(&str, &str, Spec)] = &[
         &[true, true, true, true, false, false, false],
     ),
     (
+        "reseed_gate",
+        include_str!("../../shaders/reseed_gate.wgsl"),
+        &[false],
+    ),
+    (
         "reseed_keep",
         include_str!("../../shaders/reseed_keep.wgsl"),
         &[true, true, true, true, false, false, false],
@@ -345,7 +350,7 @@ kernels! {
     scan_sums: "scan"::"scan_sums",
     scan_add: "scan"::"scan_add",
     rs_mark: "reseed"::"mark",
-    rs_count: "reseed"::"count",
+    rs_gate: "reseed_gate"::"gate",
     rs_keep: "reseed_keep"::"keep",
     rs_add: "reseed_add"::"add",
     rs_selftest: "reseed_add"::"selftest",

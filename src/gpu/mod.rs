@@ -144,12 +144,12 @@ pub const ASYNC_ENV: &str = "WAVETANK_GPU_ASYNC";
 /// wall-clock, each stage a submit and a wait, as on a device without `TIMESTAMP_QUERY`).
 pub const TIMESTAMPS_ENV: &str = "WAVETANK_GPU_TIMESTAMPS";
 
-/// One dispatch of a recorded pass: workgroups, or an indirect-arguments buffer (offset 0)
-/// written on the device.
+/// One dispatch of a recorded pass: workgroups, or an indirect-arguments buffer (and the
+/// arguments' byte offset in it) written on the device.
 #[derive(Clone, Copy)]
 pub(crate) enum Groups<'a> {
     Direct(u32, u32),
-    Indirect(&'a wgpu::Buffer),
+    Indirect(&'a wgpu::Buffer, u64),
 }
 
 /// The GPU backend.
@@ -476,7 +476,7 @@ impl GpuBackend {
             pass.set_bind_group(0, &b.bg, &[]);
             match g {
                 Groups::Direct(x, y) => pass.dispatch_workgroups(*x, *y, 1),
-                Groups::Indirect(buf) => pass.dispatch_workgroups_indirect(buf, 0),
+                Groups::Indirect(buf, off) => pass.dispatch_workgroups_indirect(buf, *off),
             }
             bytes += b.bytes;
         }
@@ -692,50 +692,67 @@ impl GpuBackend {
     /// `reset_prev` (as `build_level_set`); without, the regions stay (as the CPU's
     /// re-sorts after particle maintenance).
     fn record_sort(&mut self, enc: &mut wgpu::CommandEncoder, band: usize, regions: bool) {
+        self.record_sort_gated(enc, band, regions, None);
+    }
+
+    /// [`Self::record_sort`], with `gate` its dispatches indirect from the arguments a
+    /// reseeding's `reseed_gate.wgsl` wrote (offset 0: one workgroup, 16: the particles'
+    /// groups, 32: the grid's) — all zero when the reseeding changed nothing, so the sort
+    /// is skipped on the device. Skipping leaves every buffer as the sort would: the
+    /// particles were already sorted and the reseeding's copy in the twins equals them.
+    fn record_sort_gated(
+        &mut self,
+        enc: &mut wgpu::CommandEncoder,
+        band: usize,
+        regions: bool,
+        gate: Option<&wgpu::Buffer>,
+    ) {
         enc.clear_buffer(&self.b.count, 0, None);
         let mut p = self.params();
         p.u0 = band as u32;
         let lin = Self::lin_groups(self.np_bound());
+        let grid = self.grid_groups();
+        let sel = |direct: (u32, u32), off: u64| match gate {
+            Some(a) => Groups::Indirect(a, off),
+            None => Groups::Direct(direct.0, direct.1),
+        };
+        let (one, many, cells) = (sel((1, 1), 0), sel(lin, 16), sel(grid, 32));
         {
             let b = &self.b;
             let bins = [&b.pos, &b.pcell, &b.count, &b.start, &b.order];
-            self.run(enc, &self.k.bbox_reset, p, &bins, (1, 1));
-            self.run(enc, &self.k.count, p, &bins, lin);
-            self.run(enc, &self.k.scan, p, &bins, (1, 1));
-            self.run(enc, &self.k.scatter, p, &bins, lin);
-            self.run(enc, &self.k.sort_cells, p, &bins, self.grid_groups());
+            let Some(bg) = self.bind(&self.k.bbox_reset, p, &bins) else {
+                return;
+            };
+            let k = &self.k;
+            let mut list = vec![
+                (&k.bbox_reset, &bg, one),
+                (&k.count, &bg, many),
+                (&k.scan, &bg, one),
+                (&k.scatter, &bg, many),
+                (&k.sort_cells, &bg, cells),
+            ];
             if regions {
-                self.run(enc, &self.k.region_final, p, &bins, (1, 1));
+                list.push((&k.region_final, &bg, one));
+            }
+            for item in list {
+                self.record_groups(enc, &[item]);
             }
         }
         if self.np_bound() > 0 {
             let mut pp = p;
-            pp.mode = 2;
-            self.run(
-                enc,
-                &self.k.permute,
-                pp,
-                &[&self.b.order, &self.b.pos, &self.b.pos_tmp],
-                lin,
-            );
+            let b = &self.b;
+            let mut arrays = vec![(2, &b.pos, &b.pos_tmp)];
             if self.has_vel {
-                self.run(
-                    enc,
-                    &self.k.permute,
-                    pp,
-                    &[&self.b.order, &self.b.vel, &self.b.vel_tmp],
-                    lin,
-                );
+                arrays.push((2, &b.vel, &b.vel_tmp));
             }
             if self.has_aff {
-                pp.mode = 4;
-                self.run(
-                    enc,
-                    &self.k.permute,
-                    pp,
-                    &[&self.b.order, &self.b.aff, &self.b.aff_tmp],
-                    lin,
-                );
+                arrays.push((4, &b.aff, &b.aff_tmp));
+            }
+            for (mode, src, dst) in arrays {
+                pp.mode = mode;
+                if let Some(bg) = self.bind(&self.k.permute, pp, &[&b.order, src, dst]) {
+                    self.record_groups(enc, &[(&self.k.permute, &bg, many)]);
+                }
             }
             std::mem::swap(&mut self.b.pos, &mut self.b.pos_tmp);
             if self.has_vel {
@@ -985,23 +1002,12 @@ impl GpuBackend {
                 self.grid_groups(),
             );
         }
+        let bound = len.max(params.target_count);
         let mut q = self.params();
         q.n = len as u32;
-        self.run(
-            &mut enc,
-            &self.k.rs_count,
-            q,
-            &[
-                &b.pos,
-                &b.start,
-                &b.phi,
-                &b.kinds,
-                &b.rs_keep,
-                &b.rs_celln,
-                &b.rs_want,
-            ],
-            (1, 1),
-        );
+        (q.u0, q.u1) = Self::lin_groups(bound);
+        (q.u2, q.u3) = self.grid_groups();
+        self.run(&mut enc, &self.k.rs_gate, q, &[&b.rs_args], (1, 1));
         // the new arrays (a full copy when nothing changed), re-sorted with the count the
         // device holds: the host knows only its bound until the counts are read
         std::mem::swap(&mut self.b.pos, &mut self.b.pos_tmp);
@@ -1011,9 +1017,9 @@ impl GpuBackend {
         if self.has_aff {
             std::mem::swap(&mut self.b.aff, &mut self.b.aff_tmp);
         }
-        self.reseed_pending
-            .set(Some((len, len.max(params.target_count))));
-        self.record_sort(&mut enc, 0, false);
+        self.reseed_pending.set(Some((len, bound)));
+        let args = self.b.rs_args.clone();
+        self.record_sort_gated(&mut enc, 0, false, Some(&args));
         self.submit(enc);
         true
     }
@@ -1261,7 +1267,7 @@ impl Backend for GpuBackend {
         let mut chunk: Vec<_> = vec![(&self.k.rd_gate, &gate, Groups::Direct(1, 1))];
         for s in 0..REDIST_CHUNK {
             let bg = if s % 2 == 0 { &fwd } else { &back };
-            chunk.push((&self.k.rd_tiled, bg, Groups::Indirect(&b.rd_args)));
+            chunk.push((&self.k.rd_tiled, bg, Groups::Indirect(&b.rd_args, 0)));
         }
         let first = self.redist_chunks.get().max(1);
         let list: Vec<_> = (0..first).flat_map(|_| chunk.iter().copied()).collect();
