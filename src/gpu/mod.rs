@@ -20,8 +20,9 @@
 //!   runs a fixed number of gated chunks of sweeps, made no-ops on the device once one
 //!   changes nothing, and is checked once), the CG scalars after the first batch of
 //!   iterations (more batches only if it did not converge), `max_speed` (4 bytes); per
-//!   frame: reseeding's counts (8 bytes: it runs on the device, `docs/gpu.md`), the
-//!   measures, the coincident count and the timestamps (one readback).
+//!   frame: the measures, the coincident count, reseeding's counts and the timestamps (one
+//!   readback). Reseeding runs on the device and leaves its counts there for that readback
+//!   (`docs/gpu.md`); until then the particle kernels take the count from the device.
 //!
 //! Faults (validation errors, a lost device, a failed map) are recorded and reported by
 //! [`Backend::fault`]; after one, stages do nothing and the run ends with the message.
@@ -896,10 +897,11 @@ impl GpuBackend {
     /// cells, marks sparse ones and what they ask for), prefix sums of the keep flags and of
     /// the wants in the CPU's (count, i, j) order (`scan.wgsl`), the kept particles
     /// compacted in order (`reseed_keep.wgsl`), the additions appended in sparse order
-    /// within the budget (`reseed_add.wgsl`), the new count into control word 31 and a
-    /// re-sort that takes its count from there. Nothing is read back: the counts
-    /// (removed, added) stay in control words 29–30 until [`Self::settle`] or the measures'
-    /// readback brings them. Returns whether anything was recorded.
+    /// within the budget (`reseed_add.wgsl`), the new count into control word 31 and the
+    /// re-sort's indirect arguments (`reseed_gate.wgsl`: zero workgroups when nothing
+    /// changed), and a re-sort that takes its count from word 31. Nothing is read back:
+    /// the counts (removed, added) stay in control words 29–30 until [`Self::settle`] or
+    /// the measures' readback brings them. Returns whether anything was recorded.
     fn record_reseed(&mut self, params: &MaintainParams, frame: u64) -> bool {
         if self.faulted() || !params.reseed {
             return false;
@@ -1584,8 +1586,8 @@ impl Backend for GpuBackend {
         self.submit(enc);
     }
 
-    /// Reseeding on the device (see [`GpuBackend::record_reseed`]), its counts read back
-    /// at once (8 bytes).
+    /// Reseeding on the device (`GpuBackend::record_reseed`, `docs/gpu.md`), its counts
+    /// read back at once (8 bytes).
     fn reseed_particles(&mut self, params: &MaintainParams, frame: u64) -> ReseedStats {
         self.settle();
         if !self.record_reseed(params, frame) {
