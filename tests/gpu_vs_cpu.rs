@@ -703,3 +703,93 @@ fn a_reseeding_that_changes_nothing_leaves_the_particles_alone() {
     assert_eq!(gpu.cell_counts(), bins);
     eprintln!("{dispatched} dispatches recorded (the re-sort's with zero workgroups)");
 }
+
+/// Reseeding at a large grid (many prefix-sum blocks for the keep flags and the wants)
+/// against the CPU, from an initial state (`WAVETANK_RESEED_SCENE`, default `sideways`)
+/// with some deep cells emptied and some crowded. Slow on lavapipe: `cargo test --release
+/// --test gpu_vs_cpu large_grid_reseed -- --ignored` (`WAVETANK_RESEED_CELLS`, default 512).
+/// Run on lavapipe: sideways 256², 512², 1024² (1.35M particles, 20 s) and still 1024²
+/// (2.39M) and 1448² (4.79M particles, 2.1M cells, 43 s): the CPU's counts and positions.
+#[test]
+#[ignore]
+fn large_grid_reseed_matches_the_cpu() {
+    use wavetank::cpu::maintain::MaintainParams;
+    let cells: usize = std::env::var("WAVETANK_RESEED_CELLS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(512);
+    let name = std::env::var("WAVETANK_RESEED_SCENE").unwrap_or_else(|_| "sideways".into());
+    let Some(ctx) = context() else { return };
+    let sc = scene(&name, cells);
+    let mut st = wavetank::sim::initial_state(&sc, Method::Apic, 1);
+    let g = st.grid;
+    let dx = g.dx;
+    let t = std::time::Instant::now();
+    // cells at least 3 cells deep in the initial level set: emptied (hash % 5 == 0) or
+    // crowded (hash % 7 == 0)
+    let phi = {
+        let mut c = CpuBackend::new(&st, 2);
+        c.build_level_set(6);
+        c.download().phi
+    };
+    let p = st.particles.clone();
+    let key = |k: usize| {
+        let (i, j) = ((p.x[k] / dx) as usize, (p.y[k] / dx) as usize);
+        (phi.at(i, j) <= -3.0 * dx, i * 31 + j * 17)
+    };
+    let mut q = wavetank::state::Particles::default();
+    for k in 0..p.len() {
+        let (deep, h) = key(k);
+        let copies = if !deep {
+            1
+        } else if h % 5 == 0 {
+            0
+        } else if h % 7 == 0 {
+            4
+        } else {
+            1
+        };
+        for c in 0..copies {
+            q.x.push(p.x[k] + c as f32 * 0.01 * dx);
+            q.y.push(p.y[k]);
+            q.vx.push(p.vx[k]);
+            q.vy.push(p.vy[k]);
+            for m in 0..4 {
+                q.c[m].push(p.c[m][k]);
+            }
+        }
+    }
+    st.particles = q;
+    let len = st.particles.len();
+    let mut cpu = CpuBackend::new(&st, 2);
+    let mut gpu = GpuBackend::with_context(ctx, &st).unwrap();
+    for b in [&mut cpu as &mut dyn Backend, &mut gpu] {
+        b.build_level_set(6);
+        b.classify_cells();
+    }
+    assert_eq!(cpu.download().kinds, gpu.download().kinds);
+    let params = MaintainParams {
+        per_cell: 4,
+        target_count: p.len(),
+        seed: 99,
+        ..Default::default()
+    };
+    let (a, b) = (
+        cpu.reseed_particles(&params, 2),
+        gpu.reseed_particles(&params, 2),
+    );
+    eprintln!(
+        "{cells}²: {len} particles, cpu {a:?} gpu {b:?} ({:.1} s)",
+        t.elapsed().as_secs_f64()
+    );
+    assert_eq!(a, b);
+    assert!(a.added > 0 && a.removed > 0);
+    let (c, d) = (cpu.download().particles, gpu.download().particles);
+    assert_eq!(c.len(), d.len());
+    assert_eq!(c.x, d.x, "x");
+    assert_eq!(c.y, d.y, "y");
+    let scale = c.vx.iter().fold(1e-3f32, |m, v| m.max(v.abs()));
+    for (x, y) in c.vx.iter().zip(&d.vx).chain(c.vy.iter().zip(&d.vy)) {
+        assert!((x - y).abs() <= 1e-5 * scale, "velocity {x} vs {y}");
+    }
+}
