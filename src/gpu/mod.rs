@@ -20,8 +20,9 @@
 //!   runs a fixed number of gated chunks of sweeps, made no-ops on the device once one
 //!   changes nothing, and is checked once), the CG scalars after the first batch of
 //!   iterations (more batches only if it did not converge), `max_speed` (4 bytes); per
-//!   frame: reseeding's download (one readback), the measures, the coincident count and
-//!   the timestamps (one readback).
+//!   frame: the measures, the coincident count, reseeding's counts and the timestamps (one
+//!   readback). Reseeding runs on the device and leaves its counts there for that readback
+//!   (`docs/gpu.md`); until then the particle kernels take the count from the device.
 //!
 //! Faults (validation errors, a lost device, a failed map) are recorded and reported by
 //! [`Backend::fault`]; after one, stages do nothing and the run ends with the message.
@@ -56,6 +57,9 @@ pub const REDIST_INNER: u32 = 8;
 /// Jacobi-PCG iterations per submit: the first batch follows the previous solve's count
 /// (at most `4 · CG_BATCH`), later ones are `CG_BATCH / 2`.
 pub const CG_BATCH: usize = 32;
+
+/// Elements per workgroup of the prefix sums (`SCAN_BLOCK` in `shaders/scan.wgsl`).
+pub const SCAN_BLOCK: usize = 4096;
 
 /// The pressure solver of the GPU backend.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -141,12 +145,12 @@ pub const ASYNC_ENV: &str = "WAVETANK_GPU_ASYNC";
 /// wall-clock, each stage a submit and a wait, as on a device without `TIMESTAMP_QUERY`).
 pub const TIMESTAMPS_ENV: &str = "WAVETANK_GPU_TIMESTAMPS";
 
-/// One dispatch of a recorded pass: workgroups, or an indirect-arguments buffer (offset 0)
-/// written on the device.
+/// One dispatch of a recorded pass: workgroups, or an indirect-arguments buffer (and the
+/// arguments' byte offset in it) written on the device.
 #[derive(Clone, Copy)]
 pub(crate) enum Groups<'a> {
     Direct(u32, u32),
-    Indirect(&'a wgpu::Buffer),
+    Indirect(&'a wgpu::Buffer, u64),
 }
 
 /// The GPU backend.
@@ -174,7 +178,18 @@ pub struct GpuBackend {
     k: Kernels,
     b: Buffers,
     grid: GridSize,
-    np: usize,
+    /// The particle count the host knows (see `reseed_pending`).
+    np: Cell<usize>,
+    /// A reseeding recorded whose counts (control words 29–30) the host has not read yet:
+    /// its particle count before and the upper bound of the count after. Until the
+    /// measures' readback brings them (or [`Self::settle`] reads them), only the kernels
+    /// that take the count from the device (`live_n` in common.wgsl) run.
+    reseed_pending: Cell<Option<(usize, usize)>>,
+    /// The last reseeding's counts, once read.
+    last_reseed: Cell<Option<ReseedStats>>,
+    /// Whether [`Backend::reseed_particles_deferred`] leaves the counts for the measures'
+    /// readback (default), else reads them at once.
+    defer_reseed: bool,
     has_vel: bool,
     has_aff: bool,
     has_solid: bool,
@@ -228,7 +243,10 @@ impl GpuBackend {
             k,
             b,
             grid: g,
-            np: 0,
+            np: Cell::new(0),
+            reseed_pending: Cell::new(None),
+            last_reseed: Cell::new(None),
+            defer_reseed: true,
             has_vel: false,
             has_aff: false,
             has_solid: false,
@@ -296,6 +314,13 @@ impl GpuBackend {
         self.solver = s;
     }
 
+    /// Whether a simulation's reseeding leaves its counts on the device for the frame's
+    /// measures' readback (default `true`); `false` reads them at once (one more readback
+    /// per frame, the same results: tested).
+    pub fn set_reseed_deferred(&mut self, on: bool) {
+        self.defer_reseed = on;
+    }
+
     /// The pressure solver in use.
     pub fn solver(&self) -> GpuSolver {
         self.solver
@@ -354,7 +379,7 @@ impl GpuBackend {
         Params {
             nx: g.nx as u32,
             ny: g.ny as u32,
-            n: self.np as u32,
+            n: self.np_bound() as u32,
             dx: g.dx,
             inv_dx: 1.0 / g.dx,
             ..Default::default()
@@ -452,7 +477,7 @@ impl GpuBackend {
             pass.set_bind_group(0, &b.bg, &[]);
             match g {
                 Groups::Direct(x, y) => pass.dispatch_workgroups(*x, *y, 1),
-                Groups::Indirect(buf) => pass.dispatch_workgroups_indirect(buf, 0),
+                Groups::Indirect(buf, off) => pass.dispatch_workgroups_indirect(buf, *off),
             }
             bytes += b.bytes;
         }
@@ -668,50 +693,67 @@ impl GpuBackend {
     /// `reset_prev` (as `build_level_set`); without, the regions stay (as the CPU's
     /// re-sorts after particle maintenance).
     fn record_sort(&mut self, enc: &mut wgpu::CommandEncoder, band: usize, regions: bool) {
+        self.record_sort_gated(enc, band, regions, None);
+    }
+
+    /// [`Self::record_sort`], with `gate` its dispatches indirect from the arguments a
+    /// reseeding's `reseed_gate.wgsl` wrote (offset 0: one workgroup, 16: the particles'
+    /// groups, 32: the grid's) — all zero when the reseeding changed nothing, so the sort
+    /// is skipped on the device. Skipping leaves every buffer as the sort would: the
+    /// particles were already sorted and the reseeding's copy in the twins equals them.
+    fn record_sort_gated(
+        &mut self,
+        enc: &mut wgpu::CommandEncoder,
+        band: usize,
+        regions: bool,
+        gate: Option<&wgpu::Buffer>,
+    ) {
         enc.clear_buffer(&self.b.count, 0, None);
         let mut p = self.params();
         p.u0 = band as u32;
-        let lin = Self::lin_groups(self.np);
+        let lin = Self::lin_groups(self.np_bound());
+        let grid = self.grid_groups();
+        let sel = |direct: (u32, u32), off: u64| match gate {
+            Some(a) => Groups::Indirect(a, off),
+            None => Groups::Direct(direct.0, direct.1),
+        };
+        let (one, many, cells) = (sel((1, 1), 0), sel(lin, 16), sel(grid, 32));
         {
             let b = &self.b;
             let bins = [&b.pos, &b.pcell, &b.count, &b.start, &b.order];
-            self.run(enc, &self.k.bbox_reset, p, &bins, (1, 1));
-            self.run(enc, &self.k.count, p, &bins, lin);
-            self.run(enc, &self.k.scan, p, &bins, (1, 1));
-            self.run(enc, &self.k.scatter, p, &bins, lin);
-            self.run(enc, &self.k.sort_cells, p, &bins, self.grid_groups());
+            let Some(bg) = self.bind(&self.k.bbox_reset, p, &bins) else {
+                return;
+            };
+            let k = &self.k;
+            let mut list = vec![
+                (&k.bbox_reset, &bg, one),
+                (&k.count, &bg, many),
+                (&k.scan, &bg, one),
+                (&k.scatter, &bg, many),
+                (&k.sort_cells, &bg, cells),
+            ];
             if regions {
-                self.run(enc, &self.k.region_final, p, &bins, (1, 1));
+                list.push((&k.region_final, &bg, one));
+            }
+            for item in list {
+                self.record_groups(enc, &[item]);
             }
         }
-        if self.np > 0 {
+        if self.np_bound() > 0 {
             let mut pp = p;
-            pp.mode = 2;
-            self.run(
-                enc,
-                &self.k.permute,
-                pp,
-                &[&self.b.order, &self.b.pos, &self.b.pos_tmp],
-                lin,
-            );
+            let b = &self.b;
+            let mut arrays = vec![(2, &b.pos, &b.pos_tmp)];
             if self.has_vel {
-                self.run(
-                    enc,
-                    &self.k.permute,
-                    pp,
-                    &[&self.b.order, &self.b.vel, &self.b.vel_tmp],
-                    lin,
-                );
+                arrays.push((2, &b.vel, &b.vel_tmp));
             }
             if self.has_aff {
-                pp.mode = 4;
-                self.run(
-                    enc,
-                    &self.k.permute,
-                    pp,
-                    &[&self.b.order, &self.b.aff, &self.b.aff_tmp],
-                    lin,
-                );
+                arrays.push((4, &b.aff, &b.aff_tmp));
+            }
+            for (mode, src, dst) in arrays {
+                pp.mode = mode;
+                if let Some(bg) = self.bind(&self.k.permute, pp, &[&b.order, src, dst]) {
+                    self.record_groups(enc, &[(&self.k.permute, &bg, many)]);
+                }
             }
             std::mem::swap(&mut self.b.pos, &mut self.b.pos_tmp);
             if self.has_vel {
@@ -723,57 +765,306 @@ impl GpuBackend {
         }
     }
 
-    /// Replaces the particles (count, positions, velocities, APIC matrices), growing the
-    /// particle buffers when the new count does not fit.
-    fn replace_particles(&mut self, p: &Particles) {
-        let np = p.len();
+    /// Grows the particle buffers to hold `cap` particles (a reseeding may add up to its
+    /// target count), copying the current particles' arrays into the new buffers (recorded
+    /// in `enc`, so no queue write overtakes pending work). The scratch twins, the sort's
+    /// per-particle buffers and the measures' partials are reallocated to match.
+    fn ensure_capacity(&mut self, enc: &mut wgpu::CommandEncoder, cap: usize) {
+        if (cap * 8) as u64 <= self.b.pos.size() {
+            return;
+        }
         let dev = &self.ctx.device;
-        let f = 4usize;
-        let pos: Vec<f32> = (0..np).flat_map(|k| [p.x[k], p.y[k]]).collect();
-        let fits = (np * 8) as u64 <= self.b.pos.size();
-        if !fits {
-            let b = &mut self.b;
-            b.pos = buffers::zeroed(dev, "pos", np * 2 * f);
-            b.pos_tmp = buffers::zeroed(dev, "pos_tmp", np * 2 * f);
-            if self.has_vel {
-                b.vel = buffers::zeroed(dev, "vel", np * 2 * f);
-                b.vel_tmp = buffers::zeroed(dev, "vel_tmp", np * 2 * f);
+        let n = self.np.get() as u64;
+        let b = &mut self.b;
+        let grow = |enc: &mut wgpu::CommandEncoder, old: &mut wgpu::Buffer, label, per: usize| {
+            let new = buffers::zeroed(dev, label, cap * per);
+            let bytes = n * per as u64;
+            if bytes > 0 {
+                enc.copy_buffer_to_buffer(old, 0, &new, 0, bytes);
             }
-            if self.has_aff {
-                b.aff = buffers::zeroed(dev, "aff", np * 4 * f);
-                b.aff_tmp = buffers::zeroed(dev, "aff_tmp", np * 4 * f);
-            }
-            b.pcell = buffers::zeroed(dev, "pcell", np * f);
-            b.order = buffers::zeroed(dev, "order", np * f);
-            let g = self.grid;
-            let cells = ((g.nx + 1).div_ceil(8) * (g.ny + 1).div_ceil(8)) as u32;
-            let (px, py) = groups256(np);
-            b.meas = buffers::zeroed(dev, "measures", (4 + 2 * cells.max(px * py) as usize) * 16);
+            *old = new;
+        };
+        grow(enc, &mut b.pos, "pos", 8);
+        b.pos_tmp = buffers::zeroed(dev, "pos_tmp", cap * 8);
+        if self.has_vel {
+            grow(enc, &mut b.vel, "vel", 8);
+            b.vel_tmp = buffers::zeroed(dev, "vel_tmp", cap * 8);
         }
-        // earlier recorded work first: a queue write overtakes unsubmitted commands
-        self.flush();
-        let q = &self.ctx.queue;
-        if np > 0 {
-            q.write_buffer(&self.b.pos, 0, bytemuck::cast_slice(&pos));
-            if self.has_vel {
-                let vel: Vec<f32> = (0..np).flat_map(|k| [p.vx[k], p.vy[k]]).collect();
-                q.write_buffer(&self.b.vel, 0, bytemuck::cast_slice(&vel));
-            }
-            if self.has_aff {
-                let aff: Vec<f32> = (0..np)
-                    .flat_map(|k| [p.c[0][k], p.c[1][k], p.c[2][k], p.c[3][k]])
-                    .collect();
-                q.write_buffer(&self.b.aff, 0, bytemuck::cast_slice(&aff));
-            }
+        if self.has_aff {
+            grow(enc, &mut b.aff, "aff", 16);
+            b.aff_tmp = buffers::zeroed(dev, "aff_tmp", cap * 16);
         }
-        self.np = np;
+        b.pcell = buffers::zeroed(dev, "pcell", cap * 4);
+        b.order = buffers::zeroed(dev, "order", cap * 4);
+        let g = self.grid;
+        let cells = ((g.nx + 1).div_ceil(8) * (g.ny + 1).div_ceil(8)) as u32;
+        let (px, py) = groups256(cap);
+        b.meas = buffers::zeroed(dev, "measures", (4 + 2 * cells.max(px * py) as usize) * 16);
+    }
+
+    /// Records the inclusive prefix sum of the first `n` u32 of `data` in place
+    /// (`scan.wgsl`: blocks of 4096 scanned locally, their totals by one workgroup, then
+    /// added back), with `sums` holding at least `n / 4096` words.
+    fn record_scan(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
+        data: &wgpu::Buffer,
+        sums: &wgpu::Buffer,
+        n: usize,
+    ) {
+        if n == 0 {
+            return;
+        }
+        let blocks = n.div_ceil(SCAN_BLOCK);
+        let mut p = self.params();
+        p.n = n as u32;
+        p.u0 = blocks as u32;
+        let (Some(bg),) = (self.bind(&self.k.scan_local, p, &[data, sums]),) else {
+            return;
+        };
+        let gb = fold(blocks as u32);
+        self.record(
+            enc,
+            &[
+                (&self.k.scan_local, &bg, gb),
+                (&self.k.scan_sums, &bg, (1, 1)),
+                (&self.k.scan_add, &bg, gb),
+            ],
+        );
+    }
+
+    /// The device's inclusive prefix sum (`scan.wgsl`, as reseeding runs it) of `data`:
+    /// the multi-block scan against a host sum in the tests.
+    pub fn prefix_sum_selftest(&self, data: &[u32]) -> Vec<u32> {
+        let dev = &self.ctx.device;
+        let buf = buffers::init(dev, "selftest_scan", data);
+        let sums = buffers::zeroed(dev, "selftest_sums", data.len().div_ceil(SCAN_BLOCK) * 4);
+        let mut enc = self.encoder();
+        self.record_scan(&mut enc, &buf, &sums, data.len());
+        self.submit(enc);
+        bytemuck::pod_collect_to_vec(&self.read_bytes(&buf, 0, data.len() as u64 * 4))
+    }
+
+    /// Runs the reseeding jitter hash (`hash01_64` in `shaders/reseed_add.wgsl`) on the
+    /// device for `keys` with `seed`, and its correctly rounded division `t / s` for
+    /// `nums` (as many as `keys`): the device side of the bit-exactness tests against
+    /// `cpu::maintain::hash01` and f32 division.
+    pub fn reseed_selftest(
+        &self,
+        seed: u64,
+        keys: &[u64],
+        nums: &[f32],
+        s: u32,
+    ) -> (Vec<f32>, Vec<f32>) {
+        assert_eq!(keys.len(), nums.len(), "one number per key");
+        let dev = &self.ctx.device;
+        let n = keys.len();
+        let words: Vec<u32> = keys
+            .iter()
+            .flat_map(|&k| [k as u32, (k >> 32) as u32])
+            .collect();
+        let kb = buffers::init(dev, "selftest_keys", &words);
+        let nb = buffers::init(dev, "selftest_nums", nums);
+        let o1 = buffers::zeroed(dev, "selftest_hash", n * 8);
+        let o2 = buffers::zeroed(dev, "selftest_div", n * 8);
+        let mut p = self.params();
+        p.n = n as u32;
+        p.u1 = s;
+        p.u4 = seed as u32;
+        p.u5 = (seed >> 32) as u32;
+        let mut enc = self.encoder();
+        let sp = &self.spare;
+        self.run(
+            &mut enc,
+            &self.k.rs_selftest,
+            p,
+            &[&kb, &sp[0], &nb, &sp[1], &o1, &o2, &sp[2]],
+            Self::lin_groups(n),
+        );
+        self.submit(enc);
+        let d = self.read_many(&[(&o1, 0, n as u64 * 8), (&o2, 0, n as u64 * 8)], false);
+        let h: Vec<f32> = bytemuck::pod_collect_to_vec(&d[0]);
+        let q: Vec<f32> = bytemuck::pod_collect_to_vec(&d[1]);
+        (
+            h.into_iter().step_by(2).collect(),
+            q.into_iter().step_by(2).collect(),
+        )
+    }
+
+    /// Reseeding on the device, the same particles in the same order as the CPU's
+    /// `maintain::reseed_particles` (positions bit-identical, velocities by the same
+    /// bilinear formulas): a pass per cell over the bins (`reseed.wgsl`: thins crowded
+    /// cells, marks sparse ones and what they ask for), prefix sums of the keep flags and of
+    /// the wants in the CPU's (count, i, j) order (`scan.wgsl`), the kept particles
+    /// compacted in order (`reseed_keep.wgsl`), the additions appended in sparse order
+    /// within the budget (`reseed_add.wgsl`), the new count into control word 31 and the
+    /// re-sort's indirect arguments (`reseed_gate.wgsl`: zero workgroups when nothing
+    /// changed), and a re-sort that takes its count from word 31. Nothing is read back:
+    /// the counts (removed, added) stay in control words 29–30 until [`Self::settle`] or
+    /// the measures' readback brings them. Returns whether anything was recorded.
+    fn record_reseed(&mut self, params: &MaintainParams, frame: u64) -> bool {
+        if self.faulted() || !params.reseed {
+            return false;
+        }
+        let g = self.grid;
+        let cells = g.cells();
+        let n0 = params.per_cell.max(1);
+        let high = ((params.reseed_high * n0 as f32).round() as usize).max(n0);
+        let low = (params.reseed_low * n0 as f32).round() as usize;
+        let s = (n0 as f64).sqrt().ceil() as usize;
+        if s > 256 {
+            self.ctx.set_fault(format!(
+                "reseeding on the device supports at most 65536 particles per cell (got {n0})"
+            ));
+            return false;
+        }
+        let len = self.np.get();
+        let mut enc = self.encoder();
+        self.ensure_capacity(&mut enc, len.max(params.target_count));
+        // scratch: keep flags, sparse counts, wants (low planes of the grid), block sums
+        let dev = &self.ctx.device;
+        let sized = |buf: &mut wgpu::Buffer, label: &str, bytes: usize| {
+            if (bytes as u64) > buf.size() {
+                *buf = buffers::zeroed(dev, label, bytes);
+            }
+        };
+        let b = &mut self.b;
+        sized(&mut b.rs_keep, "reseed_keep", len * 4);
+        sized(&mut b.rs_celln, "reseed_celln", cells * 4);
+        sized(&mut b.rs_want, "reseed_want", low * cells * 4);
+        sized(
+            &mut b.rs_sums,
+            "reseed_sums",
+            len.max(low * cells).div_ceil(SCAN_BLOCK) * 4,
+        );
+        enc.clear_buffer(&self.b.ctl, buffers::CTL_RS_REMOVED as u64 * 4, Some(8));
+        let mut p = self.params();
+        p.n = len as u32;
+        p.u0 = n0 as u32;
+        p.u1 = high as u32;
+        p.u2 = low as u32;
+        let b = &self.b;
+        self.run(
+            &mut enc,
+            &self.k.rs_mark,
+            p,
+            &[
+                &b.pos,
+                &b.start,
+                &b.phi,
+                &b.kinds,
+                &b.rs_keep,
+                &b.rs_celln,
+                &b.rs_want,
+            ],
+            self.grid_groups(),
+        );
+        let flags = self.has_vel as u32 | (self.has_aff as u32) << 1;
+        if len > 0 {
+            self.record_scan(&mut enc, &b.rs_keep, &b.rs_sums, len);
+            let mut q = self.params();
+            q.n = len as u32;
+            q.u0 = flags;
+            self.run(
+                &mut enc,
+                &self.k.rs_keep,
+                q,
+                &[
+                    &b.pos, &b.vel, &b.aff, &b.rs_keep, &b.pos_tmp, &b.vel_tmp, &b.aff_tmp,
+                ],
+                Self::lin_groups(len),
+            );
+        }
+        if low > 0 {
+            self.record_scan(&mut enc, &b.rs_want, &b.rs_sums, low * cells);
+            let mut q = self.params();
+            q.n = len as u32;
+            q.u0 = n0 as u32;
+            q.u1 = s as u32;
+            q.u2 = flags;
+            q.u3 = params.target_count as u32;
+            q.u4 = params.seed as u32;
+            q.u5 = (params.seed >> 32) as u32;
+            let key = frame << 48;
+            q.u6 = key as u32;
+            q.u7 = (key >> 32) as u32;
+            self.run(
+                &mut enc,
+                &self.k.rs_add,
+                q,
+                &[
+                    &b.rs_celln,
+                    &b.rs_want,
+                    &b.u,
+                    &b.v,
+                    &b.pos_tmp,
+                    &b.vel_tmp,
+                    &b.aff_tmp,
+                ],
+                self.grid_groups(),
+            );
+        }
+        let bound = len.max(params.target_count);
+        let mut q = self.params();
+        q.n = len as u32;
+        (q.u0, q.u1) = Self::lin_groups(bound);
+        (q.u2, q.u3) = self.grid_groups();
+        self.run(&mut enc, &self.k.rs_gate, q, &[&b.rs_args], (1, 1));
+        // the new arrays (a full copy when nothing changed), re-sorted with the count the
+        // device holds: the host knows only its bound until the counts are read
+        std::mem::swap(&mut self.b.pos, &mut self.b.pos_tmp);
+        if self.has_vel {
+            std::mem::swap(&mut self.b.vel, &mut self.b.vel_tmp);
+        }
+        if self.has_aff {
+            std::mem::swap(&mut self.b.aff, &mut self.b.aff_tmp);
+        }
+        self.reseed_pending.set(Some((len, bound)));
+        let args = self.b.rs_args.clone();
+        self.record_sort_gated(&mut enc, 0, false, Some(&args));
+        self.submit(enc);
+        true
+    }
+
+    /// Reads a pending reseeding's counts (one 8-byte readback), if there is one.
+    fn settle(&self) {
+        if self.reseed_pending.get().is_some() {
+            let words: Vec<u32> = bytemuck::pod_collect_to_vec(&self.read_bytes(
+                &self.b.ctl,
+                buffers::CTL_RS_REMOVED as u64 * 4,
+                8,
+            ));
+            self.settle_with(words[0], words[1]);
+        }
+    }
+
+    /// Ends a pending reseeding with its counts (removed, added) read from the device.
+    pub(crate) fn settle_with(&self, removed: u32, added: u32) {
+        if let Some((len, _)) = self.reseed_pending.take() {
+            let stats = ReseedStats {
+                removed: removed as usize,
+                added: added as usize,
+            };
+            self.np
+                .set((len + stats.added).saturating_sub(stats.removed));
+            self.last_reseed.set(Some(stats));
+        }
+    }
+
+    /// The particle count, or its upper bound while a reseeding's counts are pending (the
+    /// kernels that run then take the count from control word 31).
+    fn np_bound(&self) -> usize {
+        match self.reseed_pending.get() {
+            Some((_, bound)) => bound,
+            None => self.np.get(),
+        }
     }
 
     /// Records the count of particles sharing a snapped position with another (the failure
     /// detector's coincident count, into control word 27; needs the particles binned).
     pub(crate) fn record_coincident(&self, enc: &mut wgpu::CommandEncoder) {
         enc.clear_buffer(&self.b.ctl, 27 * 4, Some(4));
-        if self.np == 0 {
+        if self.np_bound() == 0 {
             return;
         }
         let mut p = self.params();
@@ -784,7 +1075,7 @@ impl GpuBackend {
             &self.k.coincident,
             p,
             &[&b.pos, &b.start, &b.solid_phi, &b.pos_tmp],
-            Self::lin_groups(self.np),
+            Self::lin_groups(self.np_bound()),
         );
     }
 
@@ -835,7 +1126,9 @@ impl Backend for GpuBackend {
     fn upload(&mut self, state: &State) {
         let g = state.grid;
         self.grid = g;
-        self.np = state.particles.len();
+        self.np.set(state.particles.len());
+        self.reseed_pending.set(None);
+        self.last_reseed.set(None);
         self.has_vel = state.particles.has_velocity();
         self.has_aff = state.particles.has_affine();
         self.has_solid = state.has_solid_cells();
@@ -861,6 +1154,7 @@ impl Backend for GpuBackend {
     }
 
     fn download(&self) -> State {
+        self.settle();
         let g = self.grid;
         let nc = g.cells();
         let mut st = State::empty(g);
@@ -880,7 +1174,7 @@ impl Backend for GpuBackend {
         st.vel = MacVel::zeros(&g);
         st.vel.u.data = self.read_f32(&self.b.u, (g.nx + 1) * g.ny);
         st.vel.v.data = self.read_f32(&self.b.v, g.nx * (g.ny + 1));
-        let n = self.np;
+        let n = self.np.get();
         let pos = self.read_f32(&self.b.pos, 2 * n);
         let mut p = Particles {
             x: pos.iter().step_by(2).copied().collect(),
@@ -911,6 +1205,7 @@ impl Backend for GpuBackend {
     /// words at the end checks the fixed point was reached (more chunks, one readback each,
     /// if not) and brings the active region to the host.
     fn build_level_set(&mut self, band: usize) {
+        self.settle();
         if self.faulted() {
             return;
         }
@@ -974,7 +1269,7 @@ impl Backend for GpuBackend {
         let mut chunk: Vec<_> = vec![(&self.k.rd_gate, &gate, Groups::Direct(1, 1))];
         for s in 0..REDIST_CHUNK {
             let bg = if s % 2 == 0 { &fwd } else { &back };
-            chunk.push((&self.k.rd_tiled, bg, Groups::Indirect(&b.rd_args)));
+            chunk.push((&self.k.rd_tiled, bg, Groups::Indirect(&b.rd_args, 0)));
         }
         let first = self.redist_chunks.get().max(1);
         let list: Vec<_> = (0..first).flat_map(|_| chunk.iter().copied()).collect();
@@ -1010,6 +1305,7 @@ impl Backend for GpuBackend {
     }
 
     fn classify_cells(&mut self) {
+        self.settle();
         if self.faulted() {
             return;
         }
@@ -1024,6 +1320,7 @@ impl Backend for GpuBackend {
     }
 
     fn advect_velocity(&mut self, dt: f32) {
+        self.settle();
         if self.faulted() {
             return;
         }
@@ -1052,6 +1349,7 @@ impl Backend for GpuBackend {
     }
 
     fn particles_to_grid(&mut self, affine: bool) {
+        self.settle();
         if self.faulted() || !self.has_vel {
             return;
         }
@@ -1074,6 +1372,7 @@ impl Backend for GpuBackend {
     }
 
     fn save_old_velocity(&mut self) {
+        self.settle();
         if self.faulted() {
             return;
         }
@@ -1085,6 +1384,7 @@ impl Backend for GpuBackend {
     }
 
     fn apply_forces(&mut self, accel: [f32; 2], dt: f32) {
+        self.settle();
         if self.faulted() {
             return;
         }
@@ -1107,10 +1407,12 @@ impl Backend for GpuBackend {
     }
 
     fn solve_pressure(&mut self, dt: f32, rho: f32, params: &PressureParams) -> SolveStats {
+        self.settle();
         reduce::solve_pressure(self, dt, rho, params)
     }
 
     fn project(&mut self, dt: f32, rho: f32) {
+        self.settle();
         if self.faulted() {
             return;
         }
@@ -1137,6 +1439,7 @@ impl Backend for GpuBackend {
     }
 
     fn extrapolate_velocity(&mut self, layers: usize) {
+        self.settle();
         if self.faulted() {
             return;
         }
@@ -1191,13 +1494,14 @@ impl Backend for GpuBackend {
     }
 
     fn grid_to_particles(&mut self, mode: G2p) {
-        if self.faulted() || !self.has_vel || self.np == 0 {
+        self.settle();
+        if self.faulted() || !self.has_vel || self.np.get() == 0 {
             return;
         }
         let mut enc = self.encoder();
         let mut p = self.params();
         let b = &self.b;
-        let lin = Self::lin_groups(self.np);
+        let lin = Self::lin_groups(self.np.get());
         match mode {
             G2p::Blend(r) => {
                 let use_old = r > 0.0 && self.old_saved;
@@ -1237,7 +1541,8 @@ impl Backend for GpuBackend {
     }
 
     fn advect_particles(&mut self, dt: f32) {
-        if self.faulted() || self.np == 0 {
+        self.settle();
+        if self.faulted() || self.np.get() == 0 {
             return;
         }
         let mut enc = self.encoder();
@@ -1250,13 +1555,14 @@ impl Backend for GpuBackend {
             &self.k.padvect,
             p,
             &[&b.pos, &b.u, &b.v, &b.solid_phi],
-            Self::lin_groups(self.np),
+            Self::lin_groups(self.np.get()),
         );
         self.submit(enc);
     }
 
     fn separate_particles(&mut self, params: &MaintainParams) {
-        if self.faulted() || self.np == 0 || params.separation <= 0.0 {
+        self.settle();
+        if self.faulted() || self.np.get() == 0 || params.separation <= 0.0 {
             return;
         }
         let band = 0;
@@ -1272,7 +1578,7 @@ impl Backend for GpuBackend {
                 &self.k.separate,
                 p,
                 &[&b.pos, &b.start, &b.solid_phi, &b.pos_tmp],
-                Self::lin_groups(self.np),
+                Self::lin_groups(self.np.get()),
             );
         }
         std::mem::swap(&mut self.b.pos, &mut self.b.pos_tmp);
@@ -1280,89 +1586,47 @@ impl Backend for GpuBackend {
         self.submit(enc);
     }
 
-    /// Reseeding is a hybrid stage: the particles, phi, kinds and face velocities are
-    /// read back, the CPU's `maintain::reseed_particles` runs (its count bookkeeping is a
-    /// sequential scan over cells), and the new particles are written back and re-binned
-    /// on the device. Once per frame; `docs/gpu.md` says so.
+    /// Reseeding on the device (`GpuBackend::record_reseed`, `docs/gpu.md`), its counts
+    /// read back at once (8 bytes).
     fn reseed_particles(&mut self, params: &MaintainParams, frame: u64) -> ReseedStats {
-        if self.faulted() || !params.reseed {
+        self.settle();
+        if !self.record_reseed(params, frame) {
             return ReseedStats::default();
         }
-        let g = self.grid;
-        let nc = g.cells() as u64;
-        let n = self.np as u64;
-        let b = &self.b;
-        // one readback: particles, phi, kinds, faces
-        let mut parts = vec![
-            (&b.phi, 0, nc * 4),
-            (&b.kinds, 0, nc * 4),
-            (&b.u, 0, ((g.nx + 1) * g.ny) as u64 * 4),
-            (&b.v, 0, (g.nx * (g.ny + 1)) as u64 * 4),
-            (&b.pos, 0, n * 8),
-        ];
-        if self.has_vel {
-            parts.push((&b.vel, 0, n * 8));
+        self.settle();
+        self.last_reseed.take().unwrap_or_default()
+    }
+
+    /// Reseeding with its counts left on the device: they come back with the measures'
+    /// readback ([`Backend::take_reseed_stats`]), so a frame has no readback of its own
+    /// for reseeding.
+    fn reseed_particles_deferred(
+        &mut self,
+        params: &MaintainParams,
+        frame: u64,
+    ) -> Option<ReseedStats> {
+        if !self.defer_reseed {
+            return Some(self.reseed_particles(params, frame));
         }
-        if self.has_aff {
-            parts.push((&b.aff, 0, n * 16));
+        self.settle();
+        if !self.record_reseed(params, frame) {
+            return Some(ReseedStats::default());
         }
-        let data = self.read_many(&parts, false);
-        let f32s = |i: usize| -> Vec<f32> { bytemuck::pod_collect_to_vec(&data[i]) };
-        let phi = Field2 {
-            w: g.nx,
-            h: g.ny,
-            data: f32s(0),
-        };
-        let kinds = Field2 {
-            w: g.nx,
-            h: g.ny,
-            data: bytemuck::pod_collect_to_vec::<u8, u32>(&data[1])
-                .into_iter()
-                .map(buffers::kind_of)
-                .collect(),
-        };
-        let mut vel = MacVel::zeros(&g);
-        vel.u.data = f32s(2);
-        vel.v.data = f32s(3);
-        let pos = f32s(4);
-        let mut src = Particles {
-            x: pos.iter().step_by(2).copied().collect(),
-            y: pos.iter().skip(1).step_by(2).copied().collect(),
-            ..Default::default()
-        };
-        if self.has_vel {
-            let v = f32s(5);
-            src.vx = v.iter().step_by(2).copied().collect();
-            src.vy = v.iter().skip(1).step_by(2).copied().collect();
-        }
-        if self.has_aff {
-            let a = f32s(parts.len() - 1);
-            for c in 0..4 {
-                src.c[c] = a.iter().skip(c).step_by(4).copied().collect();
-            }
-        }
-        let mut bins = crate::cpu::bins::Bins::default();
-        let mut tmp = Particles::default();
-        crate::cpu::bins::sort_by_cell(&g, &mut src, &mut tmp, &mut bins);
-        let mut dst = Particles::default();
-        let stats = crate::cpu::maintain::reseed_particles(
-            &g, &src, &bins, &phi, &kinds, &vel, params, frame, &mut dst,
-        );
-        if stats.added == 0 && stats.removed == 0 {
-            return stats;
-        }
-        self.replace_particles(&dst);
-        let mut enc = self.encoder();
-        self.record_sort(&mut enc, 0, false);
-        self.submit(enc);
-        stats
+        None
+    }
+
+    fn take_reseed_stats(&mut self) -> Option<ReseedStats> {
+        self.settle();
+        self.last_reseed.take()
     }
 
     fn particle_count(&self) -> usize {
-        self.np
+        self.settle();
+        self.np.get()
     }
 
     fn max_speed(&self) -> f32 {
+        self.settle();
         if self.faulted() {
             return 0.0;
         }
@@ -1377,17 +1641,17 @@ impl Backend for GpuBackend {
             &[&b.u_tmp, &b.valid_u_tmp, &b.u, &b.base_u],
             (1, 1),
         );
-        if self.has_vel && self.np > 0 {
-            p.n = 2 * self.np as u32;
+        if self.has_vel && self.np.get() > 0 {
+            p.n = 2 * self.np.get() as u32;
             self.run(
                 &mut enc,
                 &self.k.max_abs_values,
                 p,
                 &[&b.u_tmp, &b.valid_u_tmp, &b.vel, &b.base_u],
-                Self::lin_groups(2 * self.np),
+                Self::lin_groups(2 * self.np.get()),
             );
         }
-        p.n = self.np as u32;
+        p.n = self.np.get() as u32;
         for c in 0..2 {
             p.mode = c as u32;
             let (f, _, base) = self.comp(c);
@@ -1419,6 +1683,7 @@ impl Backend for GpuBackend {
     /// read back with the frame's measures (a readback of its own only if passes were
     /// timed after them).
     fn device_stage_times(&mut self) -> Option<crate::sim::StageTimes> {
+        self.settle();
         let t = self.timer.as_ref()?;
         if t.has_unresolved() {
             self.read_many(&[], true);
@@ -1427,9 +1692,10 @@ impl Backend for GpuBackend {
     }
 
     fn view_buffers(&self) -> Option<crate::view::render::FieldBuffers<'_>> {
+        self.settle();
         Some(crate::view::render::FieldBuffers {
             grid: self.grid,
-            particles: self.np,
+            particles: self.np.get(),
             phi: &self.b.phi,
             kinds: &self.b.kinds,
             pressure: &self.b.pressure,
