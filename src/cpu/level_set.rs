@@ -35,6 +35,19 @@ impl Default for LevelSetParams {
     }
 }
 
+/// Adds a particle at `(px, py)` at squared kernel distance `s2 = |x − x_c|²/R²` to a
+/// cell's sums `[Σw, Σw·x, Σw·y]`, with Zhu–Bridson's kernel `w = max(0, 1 − s²)³`.
+#[inline(always)]
+fn add_weighted(a: &mut [f32; 3], s2: f32, px: f32, py: f32) {
+    if s2 < 1.0 {
+        let t = 1.0 - s2;
+        let w = t * t * t;
+        a[0] += w;
+        a[1] += w * px;
+        a[2] += w * py;
+    }
+}
+
 /// Cell rows per band of the level-set scatter (fixed, so the work split does not depend
 /// on the thread count).
 const BAND_ROWS: usize = 16;
@@ -106,14 +119,7 @@ pub fn phi_from_particles(
             let mut acc = vec![[0.0f32; 3]; (jb - ja) * rw];
             let add = |a: &mut [f32; 3], cx: f32, cy: f32, px: f32, py: f32| {
                 let (ddx, ddy) = (px - cx, py - cy);
-                let s2 = (ddx * ddx + ddy * ddy) * inv_r2;
-                if s2 < 1.0 {
-                    let t = 1.0 - s2;
-                    let w = t * t * t;
-                    a[0] += w;
-                    a[1] += w * px;
-                    a[2] += w * py;
-                }
+                add_weighted(a, (ddx * ddx + ddy * ddy) * inv_r2, px, py);
             };
             // squared x offsets of one particle's cells (at most 2·reach + 1 of them)
             let mut ex2 = vec![0.0f32; 2 * reach as usize + 1];
@@ -162,14 +168,7 @@ pub fn phi_from_particles(
                                 let ey2 = ddy * ddy;
                                 let row = &mut acc[jl * rw + (ia as usize - i0)..][..nxw];
                                 for (a, &e) in row.iter_mut().zip(&ex2[..nxw]) {
-                                    let s2 = (e + ey2) * inv_r2;
-                                    if s2 < 1.0 {
-                                        let t = 1.0 - s2;
-                                        let w = t * t * t;
-                                        a[0] += w;
-                                        a[1] += w * px;
-                                        a[2] += w * py;
-                                    }
+                                    add_weighted(a, (e + ey2) * inv_r2, px, py);
                                 }
                             }
                             continue;
@@ -359,14 +358,7 @@ mod tests {
                                 let px = ox.map_or(p.x[k], |w| 2.0 * w - p.x[k]);
                                 let py = oy.map_or(p.y[k], |h| 2.0 * h - p.y[k]);
                                 let (ddx, ddy) = (px - cx, py - cy);
-                                let s2 = (ddx * ddx + ddy * ddy) * inv_r2;
-                                if s2 < 1.0 {
-                                    let t = 1.0 - s2;
-                                    let w = t * t * t;
-                                    acc[0] += w;
-                                    acc[1] += w * px;
-                                    acc[2] += w * py;
-                                }
+                                add_weighted(&mut acc, (ddx * ddx + ddy * ddy) * inv_r2, px, py);
                             }
                         }
                     }
