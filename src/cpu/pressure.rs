@@ -304,13 +304,17 @@ impl Poisson {
         let n = s.len();
         out[..w + 1].iter_mut().for_each(|x| *x = 0.0);
         out[n - w - 1..].iter_mut().for_each(|x| *x = 0.0);
-        // interior entries only: the padding ring is always zero
-        for k in w + 1..n - w - 1 {
-            out[k] = self.diag[k] * s[k]
-                + self.ax[k] * s[k + 1]
-                + self.ax[k - 1] * s[k - 1]
-                + self.ay[k] * s[k + w]
-                + self.ay[k - w] * s[k - w];
+        // interior entries only: the padding ring is always zero. Equal-length slices
+        // shifted by -w, -1, 0, +1, +w, so the loop carries no bounds checks
+        let r = w + 1..n - w - 1;
+        let m = r.len();
+        let (d, sc) = (&self.diag[r.clone()], &s[r.clone()]);
+        let (axc, axl) = (&self.ax[r.clone()], &self.ax[w..w + m]);
+        let (ayc, ayd) = (&self.ay[r.clone()], &self.ay[1..1 + m]);
+        let (sr, sl) = (&s[w + 2..w + 2 + m], &s[w..w + m]);
+        let (su, sd) = (&s[2 * w + 1..2 * w + 1 + m], &s[1..1 + m]);
+        for (k, o) in out[r].iter_mut().enumerate() {
+            *o = d[k] * sc[k] + axc[k] * sr[k] + axl[k] * sl[k] + ayc[k] * su[k] + ayd[k] * sd[k];
         }
     }
 
