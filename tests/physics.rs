@@ -145,6 +145,10 @@ fn check_volume_and_energy(cells: Option<usize>, frames: u64, bound_pct: f64) {
 /// 116 of 1084 liquid cells unmatched at frame 50). The asymmetry starts at rounding level
 /// (1e-5 dx at frame 10: summation order and the sequential MIC(0) factorisation are not
 /// mirror-symmetric) and grows through the splash (0.05 dx at 30 frames, 1.6 dx at 50).
+/// The growth (~100× per 10 frames) is the same with the fixes off, zero jitter, a 1e-12
+/// pressure tolerance or the symmetric MGPCG preconditioner: 1e-5 dx is a few f32 ulps of
+/// positions measured from the wall, so holding symmetry through the splash would take
+/// mirror-exact arithmetic, not a rounding fix.
 #[test]
 #[ignore = "known defect: block loses mirror symmetry within 50 frames (pic: 116 of 1084 cells at frame 50; 1e-5 dx at frame 10)"]
 fn symmetric_scenes_stay_symmetric() {
