@@ -1,8 +1,9 @@
 //! Particles binned by cell: a stable counting sort each step.
 //!
-//! Sorting makes every particle-to-grid gather a contiguous read, keeps neighbouring
-//! particles together in memory, and makes the gathers' summation order fixed, so results
-//! do not depend on the thread count. The sort writes into a second particle buffer and
+//! Sorting makes the particles of a cell, or of a row of cells, one contiguous range,
+//! keeps neighbouring particles together in memory, and fixes the summation order of every
+//! particle-to-grid sum (particle-index order), so results do not depend on the thread
+//! count. The sort writes into a second particle buffer and
 //! the two are swapped (no in-place permutation).
 
 use crate::grid::{GridSize, Region};

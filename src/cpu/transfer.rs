@@ -7,9 +7,10 @@
 //!   velocity gradient `C`, particle→grid transfers `u_p + C·(x_f − x_p)`, grid→particle sets
 //!   `C = Σ u_f ∇w_f` (multilinear weights, their §5.3).
 //!
-//! Particle→grid is a *gather*: each face reads the particles of the cells its kernel
-//! touches, from the cell-sorted arrays, in a fixed order — deterministic for any thread
-//! count, and the same scheme the GPU uses.
+//! Particle→grid sums, per face, the particles of the cells its kernel touches, from the
+//! cell-sorted arrays, in particle-index order — deterministic for any thread count. The
+//! GPU gathers those sums face by face; the CPU scatters the particles in bands of rows
+//! in the same order ([`particles_to_grid`]), which gives the same sums bit for bit.
 
 use super::bins::Bins;
 use super::interp::{bilinear_stencil, sample_bilinear};
@@ -44,7 +45,7 @@ enum Comp {
 /// 2×3 bins around it (the GPU's `p2g.wgsl`) — bit for bit, with each particle visited
 /// once per face it can touch instead of once per face of six bins.
 #[allow(clippy::too_many_arguments)]
-fn gather_component(
+fn transfer_component(
     g: &GridSize,
     p: &Particles,
     bins: &Bins,
@@ -167,8 +168,8 @@ pub fn particles_to_grid(
     valid_u: &mut [u8],
     valid_v: &mut [u8],
 ) {
-    gather_component(g, p, bins, Comp::U, affine, region, &mut vel.u, valid_u);
-    gather_component(g, p, bins, Comp::V, affine, region, &mut vel.v, valid_v);
+    transfer_component(g, p, bins, Comp::U, affine, region, &mut vel.u, valid_u);
+    transfer_component(g, p, bins, Comp::V, affine, region, &mut vel.v, valid_v);
 }
 
 /// How grid velocities return to the particles.
