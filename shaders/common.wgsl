@@ -12,7 +12,17 @@ struct Params {
     u4: u32, u5: u32, u6: u32, u7: u32,
 }
 
-@group(0) @binding(0) var<uniform> P: Params;
+// The stage files read the params as `P.field`. `kernels::source` rewrites every `P.` to
+// `PB.p[PB.sel.x].`: element 0 of a two-element array, chosen by an index that is itself in
+// the uniform (always 0). The values are then loaded at a run-time offset, which lavapipe
+// cannot inline: it compiles and keeps one shader variant per distinct set of the uniform
+// values a kernel branches on, so a direct `var<uniform> P` grew the process by megabytes
+// per frame (docs/gpu.md, "Memory on lavapipe"). Hardware drivers pay one more load.
+struct ParamsBlock {
+    p: array<Params, 2>,
+    sel: vec4<u32>,
+}
+@group(0) @binding(0) var<uniform> PB: ParamsBlock;
 // control words: regions and small reductions (see CTL_* below)
 @group(0) @binding(1) var<storage, read_write> CTL: array<atomic<u32>>;
 

@@ -104,3 +104,43 @@ fn projection_leaves_no_divergence_on_the_gpu() {
         eprintln!("{m}: worst relative divergence {worst:.2e}");
     }
 }
+
+/// Resident memory (kB) of this process, from `/proc/self/status` (Linux).
+fn rss_kb() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmRSS:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+/// A long GPU run does not grow: 60 frames of `shake` at 32² after a 20-frame warm-up
+/// add less than 60 MB. Regression guard for lavapipe's uniform inlining, which compiled and
+/// kept a shader variant per distinct params value (6.4 MB per frame here, 384 MB over
+/// these 60 frames; `docs/gpu.md`, "Memory on lavapipe").
+#[test]
+fn gpu_memory_stays_flat_over_a_long_run() {
+    let Some(ctx) = context() else { return };
+    if rss_kb().is_none() {
+        eprintln!("skipping: no /proc/self/status on this system");
+        return;
+    }
+    let sc = Scene::builtin("shake").unwrap().with_cells_x(32).unwrap();
+    let mut cfg = SimConfig::from_scene(&sc);
+    cfg.method = Method::Apic;
+    let st = wavetank::sim::initial_state(&sc, cfg.method, cfg.seed);
+    let gpu = GpuBackend::with_context(ctx, &st).expect("gpu backend");
+    let mut sim = Simulation::from_state_on(&sc, cfg, st, Some(Box::new(gpu))).unwrap();
+    for _ in 0..20 {
+        sim.step_frame();
+    }
+    let before = rss_kb().unwrap();
+    for _ in 0..60 {
+        sim.step_frame();
+        assert_eq!(sim.fault(), None);
+    }
+    let grown = rss_kb().unwrap().saturating_sub(before);
+    assert!(
+        grown < 60 * 1024,
+        "resident memory grew by {} MB over 60 frames",
+        grown / 1024
+    );
+}

@@ -147,9 +147,33 @@ pub const FAMILIES: &[(&str, &str, Spec)] = &[
     ),
 ];
 
-/// The full WGSL source of a family (common + file).
+/// The full WGSL source of a family (common + file), with every `P.` (the params, as the
+/// stage files write them) read as `PB.p[PB.sel.x].`: through a run-time index, so
+/// lavapipe cannot specialise the kernels on the values (see `common.wgsl`).
 pub fn source(file: &str) -> String {
-    format!("{COMMON}\n{file}")
+    let full = format!("{COMMON}\n{file}");
+    let mut out = String::with_capacity(full.len() + full.len() / 8);
+    let mut prev: Option<char> = None;
+    let mut chars = full.chars().peekable();
+    while let Some(c) = chars.next() {
+        let word_start = !prev.is_some_and(|p| p.is_ascii_alphanumeric() || p == '_');
+        if c == 'P' && word_start && chars.peek() == Some(&'.') {
+            out.push_str("PB.p[PB.sel.x]");
+        } else {
+            out.push(c);
+        }
+        prev = Some(c);
+    }
+    out
+}
+
+/// The bytes of the params uniform: `p` as element 0 of `ParamsBlock.p`, a zero element 1,
+/// and the selector 0 (`common.wgsl`).
+pub fn params_block(p: &Params) -> Vec<u8> {
+    let mut b = Vec::with_capacity(2 * std::mem::size_of::<Params>() + 16);
+    b.extend_from_slice(bytemuck::bytes_of(p));
+    b.resize(2 * std::mem::size_of::<Params>() + 16, 0);
+    b
 }
 
 /// The uniform every kernel reads (`Params` in common.wgsl); the meaning of the generic
@@ -386,4 +410,20 @@ kernels! {
     m_finish: "measure"::"finish",
     mp_particles: "measure_p"::"particles",
     mp_finish: "measure_p"::"finish",
+}
+
+#[cfg(test)]
+mod source_tests {
+    use super::*;
+
+    #[test]
+    fn only_the_params_name_is_rewritten() {
+        let s = source("let a = P.nx + SP.x + TMP.y + f(P.u0) + P_X.z;");
+        let body = s.rsplit('\n').next().unwrap();
+        assert_eq!(
+            body,
+            "let a = PB.p[PB.sel.x].nx + SP.x + TMP.y + f(PB.p[PB.sel.x].u0) + P_X.z;"
+        );
+        assert_eq!(params_block(&Params::default()).len(), 176);
+    }
 }

@@ -416,7 +416,7 @@ impl GpuBackend {
         let dev = &self.ctx.device;
         let ub = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("params"),
-            contents: bytemuck::bytes_of(&p),
+            contents: &kernels::params_block(&p),
             usage: wgpu::BufferUsages::UNIFORM,
         });
         let mut entries = vec![
