@@ -48,22 +48,6 @@ impl Bins {
         self.start[a] as usize..self.start[b] as usize
     }
 
-    /// Particles of every cell in rows `ja..=jb` (one contiguous range; clipped to the
-    /// region).
-    #[inline]
-    pub fn rows_range(&self, ja: isize, jb: isize) -> Range<usize> {
-        let r = &self.region;
-        let ja = ja.max(r.j0 as isize);
-        let jb = jb.min(r.j1 as isize - 1);
-        if ja > jb || r.i0 >= r.i1 {
-            return 0..0;
-        }
-        let w = r.i1 - r.i0;
-        let a = (ja as usize - r.j0) * w;
-        let b = (jb as usize - r.j0 + 1) * w;
-        self.start[a] as usize..self.start[b] as usize
-    }
-
     /// Number of particles in cell `(i, j)`.
     pub fn count(&self, i: usize, j: usize) -> usize {
         self.row_range(i as isize, i as isize, j as isize).len()

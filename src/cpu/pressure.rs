@@ -445,14 +445,13 @@ impl MicFactors {
             })
     }
 
-    /// `z = M⁻¹ r`: forward then backward substitution. `q` is scratch. Only the
-    /// columns between a row group's first and last unknown are visited: every other
-    /// entry of `q` and `z` is 0 and must already be (fresh buffers, or ones only this
-    /// function wrote). Both sweeps run
+    /// `z = M⁻¹ r`: forward then backward substitution. `q` is scratch. Both sweeps run
     /// [`MIC_ROWS`] rows at a time, row `j + m` one entry behind row `j + m − 1`, so each
     /// entry still reads finished neighbours below/left (forward) or above/right
     /// (backward); every entry uses the same expression, so the result does not depend on
-    /// the grouping. The padding ring of `q` and `z` must be (and stays) zero.
+    /// the grouping. Only the columns between a row group's first and last unknown are
+    /// visited: every other entry of `q` and `z` (the padding ring included) is 0 and must
+    /// already be (fresh buffers, or ones only this function wrote).
     pub fn apply(&self, r: &[f64], q: &mut [f64], z: &mut [f64]) {
         let (w, h) = (self.w, self.h);
         let (pc, lx, ly, ux, uy) = (&self.pc, &self.lx, &self.ly, &self.ux, &self.uy);

@@ -83,14 +83,13 @@ fn transfer_component(
         Comp::V => (-1, 1, 0, 1),
     };
     let br = bins.region;
-    let rows = jb.saturating_sub(ja);
     field.data[ja * w..jb * w]
         .par_chunks_mut(BAND_ROWS * w)
         .zip(valid[ja * w..jb * w].par_chunks_mut(BAND_ROWS * w))
         .enumerate()
         .for_each(|(band, (frows, vrows))| {
             let fa = ja + band * BAND_ROWS;
-            let fb = (fa + BAND_ROWS).min(ja + rows);
+            let fb = (fa + BAND_ROWS).min(jb);
             // Σw and Σw·u per face of the band
             let mut sw = vec![0.0f32; (fb - fa) * w];
             let mut su = vec![0.0f32; (fb - fa) * w];

@@ -167,13 +167,25 @@ pub fn source(file: &str) -> String {
     out
 }
 
-/// The bytes of the params uniform: `p` as element 0 of `ParamsBlock.p`, a zero element 1,
-/// and the selector 0 (`common.wgsl`).
-pub fn params_block(p: &Params) -> Vec<u8> {
-    let mut b = Vec::with_capacity(2 * std::mem::size_of::<Params>() + 16);
-    b.extend_from_slice(bytemuck::bytes_of(p));
-    b.resize(2 * std::mem::size_of::<Params>() + 16, 0);
-    b
+/// The params uniform as `common.wgsl` declares it (`ParamsBlock`): the params as
+/// element 0 of `p`, a zero element 1, and the selector `sel = 0`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+pub struct ParamsBlock {
+    /// `p[0]` is read; `p[1]` only pads the run-time-indexed array.
+    pub p: [Params; 2],
+    /// `sel[0]` indexes `p` (always 0).
+    pub sel: [u32; 4],
+}
+
+impl ParamsBlock {
+    /// The block holding `p`.
+    pub fn new(p: Params) -> Self {
+        ParamsBlock {
+            p: [p, Params::default()],
+            sel: [0; 4],
+        }
+    }
 }
 
 /// The uniform every kernel reads (`Params` in common.wgsl); the meaning of the generic
@@ -424,6 +436,6 @@ mod source_tests {
             body,
             "let a = PB.p[PB.sel.x].nx + SP.x + TMP.y + f(PB.p[PB.sel.x].u0) + P_X.z;"
         );
-        assert_eq!(params_block(&Params::default()).len(), 176);
+        assert_eq!(std::mem::size_of::<ParamsBlock>(), 176);
     }
 }

@@ -416,7 +416,7 @@ impl GpuBackend {
         let dev = &self.ctx.device;
         let ub = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("params"),
-            contents: &kernels::params_block(&p),
+            contents: bytemuck::bytes_of(&kernels::ParamsBlock::new(p)),
             usage: wgpu::BufferUsages::UNIFORM,
         });
         let mut entries = vec![
