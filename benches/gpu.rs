@@ -4,8 +4,10 @@
 //! per frame recorded after a level-set check (each one more readback).
 //!
 //! `cargo bench --bench gpu` (sizes: `WAVETANK_BENCH_SIZES=128,256,512`, frames:
-//! `WAVETANK_BENCH_FRAMES=5`, adapter: `WAVETANK_ADAPTER`, default hardware then lavapipe).
-//! Never asserted on time.
+//! `WAVETANK_BENCH_FRAMES=5`, adapter: `WAVETANK_ADAPTER`, default hardware then lavapipe;
+//! `WAVETANK_BENCH_FOLD_SPEED=0`: the substep plan's max speed read back on its own, as
+//! before it rode along with the level set's and the measures' readbacks). Never asserted
+//! on time.
 
 use std::sync::atomic::Ordering;
 use std::time::Instant;
@@ -31,6 +33,7 @@ fn main() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(3);
+    let fold = std::env::var("WAVETANK_BENCH_FOLD_SPEED").map_or(true, |v| v != "0");
     let Some(probe) = context() else {
         println!("gpu bench skipped: no wgpu adapter");
         return;
@@ -71,6 +74,7 @@ fn main() {
                 }
             };
             gpu.set_solver(GpuSolver::Mgpcg);
+            gpu.set_speed_folding(fold);
             let counters = gpu.counters();
             let mut sim = Simulation::from_state_on(&scene, cfg, st, Some(Box::new(gpu))).unwrap();
             sim.step_frame(); // warm-up

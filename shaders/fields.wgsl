@@ -72,12 +72,14 @@ fn max_abs(@builtin(global_invocation_id) id: vec3<u32>) {
     }
 }
 
-// max |G[k]| over the first P.n values (particle velocities) into CTL[CTL_MAXBITS].
+// max |G[k]| over the first P.n values (particle velocities, two per particle) into
+// CTL[CTL_MAXBITS]; P.n may be an upper bound while a reseeding's count is pending, the
+// live count is CTL[CTL_NP].
 @compute @workgroup_size(64)
 fn max_abs_values(@builtin(global_invocation_id) gid: vec3<u32>,
                   @builtin(num_workgroups) nwg: vec3<u32>) {
     let k = linear_id(gid, nwg);
-    if (k >= P.n) { return; }
+    if (k >= min(P.n, 2u * atomicLoad(&CTL[CTL_NP]))) { return; }
     max_bits(CTL_MAXBITS, G[k]);
 }
 

@@ -109,6 +109,16 @@ pub trait Backend: Send {
     fn particle_count(&self) -> usize;
     /// Largest particle or face speed near the liquid (m/s), for the CFL substep count.
     fn max_speed(&self) -> f32;
+    /// [`Self::max_speed`] of the current state, then [`Self::build_level_set`] with
+    /// `band`: one call, so that a device backend can bring the speed back with the level
+    /// set's own readback (the GPU's control words carry both) instead of a readback each.
+    /// The speed is the one `max_speed` gives before the build (it reads the active region
+    /// the build replaces).
+    fn max_speed_and_level_set(&mut self, band: usize) -> f32 {
+        let v = self.max_speed();
+        self.build_level_set(band);
+        v
+    }
     /// The frame's reductions.
     fn measure(&mut self, params: &MeasureParams) -> Measures;
     /// A failure that ended the backend's work (e.g. a lost GPU device), if any: stages

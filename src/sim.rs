@@ -223,6 +223,17 @@ pub struct FrameMetrics {
     pub failures: Vec<&'static str>,
 }
 
+/// How phi and the cell kinds relate to the particles.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum LevelSetState {
+    /// Both match the particles (built and classified since they last moved).
+    Fresh,
+    /// phi was rebuilt with this band ([`Simulation::planning_speed`]); the kinds were not.
+    Built(usize),
+    /// The particles moved since the last build.
+    Stale,
+}
+
 /// A running simulation.
 pub struct Simulation {
     scene: Scene,
@@ -234,8 +245,8 @@ pub struct Simulation {
     frame: u64,
     volume0: f64,
     measure_params: MeasureParams,
-    /// Whether phi and the cell kinds match the particles (no substep since the last build).
-    level_set_fresh: bool,
+    /// Whether phi and the cell kinds match the particles.
+    level_set: LevelSetState,
     /// Whether the note on an approximate (`jacobi:N`) solve was printed.
     said_approximate: bool,
     /// Particle maintenance settings (count target = the initial count).
@@ -387,7 +398,7 @@ impl Simulation {
             frame: 0,
             volume0: 0.0,
             measure_params,
-            level_set_fresh: true,
+            level_set: LevelSetState::Fresh,
             said_approximate: false,
             maintain: MaintainParams {
                 per_cell: scene.particles.per_cell as usize,
@@ -564,14 +575,15 @@ impl Simulation {
     }
 
     /// The next substep's length (s) and CFL number, re-planned before every substep from
-    /// the current speeds (adaptive substepping): the `remaining` time of the frame is split
-    /// evenly into `ceil(remaining·v/(cfl·dx))` parts, `v` being the fastest particle/face
-    /// plus what the acceleration adds over the remaining time. After `done` substeps, the
-    /// one that reaches the cap takes all of the remaining time.
-    fn plan_substep(&self, remaining: f64, done: u32) -> (f64, f64) {
+    /// the current `speed` (m/s, [`Self::planning_speed`]; adaptive substepping): the
+    /// `remaining` time of the frame is split evenly into `ceil(remaining·v/(cfl·dx))`
+    /// parts, `v` being the fastest particle/face plus what the acceleration adds over the
+    /// remaining time. After `done` substeps, the one that reaches the cap takes all of the
+    /// remaining time.
+    fn plan_substep(&self, remaining: f64, done: u32, speed: f32) -> (f64, f64) {
         let a = self.scene.acceleration_at(self.time);
         let amag = (a[0] * a[0] + a[1] * a[1]).sqrt();
-        let v = self.backend.max_speed() as f64 + amag * remaining;
+        let v = speed as f64 + amag * remaining;
         let cells = remaining * v / self.grid.dx as f64;
         let left = self.cfg.max_substeps.max(1).saturating_sub(done).max(1) as f64;
         // a non-finite speed (a blown-up state) takes the rest of the frame in one substep;
@@ -582,6 +594,27 @@ impl Simulation {
             1.0
         };
         (remaining / n, cells / n)
+    }
+
+    /// The backend's max speed (m/s) for [`Self::plan_substep`]. When the level set is
+    /// stale (a substep ran since it was built), the rebuild the next substep needs is done
+    /// in the same call ([`Backend::max_speed_and_level_set`], so the GPU reads both back
+    /// at once) with `band`, the band the plan is expected to keep; the substep rebuilds
+    /// again only if its band differs (when the substep cap binds). The speed is the one
+    /// measured before the rebuild either way, so the results do not depend on it.
+    fn planning_speed(&mut self, band: usize, times: &mut StageTimes) -> f32 {
+        if self.level_set != LevelSetState::Stale {
+            return self.backend.max_speed();
+        }
+        let t0 = Instant::now();
+        self.backend.set_stage(Some(Stage::BuildLevelSet as usize));
+        let v = self
+            .pool
+            .install(|| self.backend.max_speed_and_level_set(band));
+        self.backend.set_stage(None);
+        times.0[Stage::BuildLevelSet as usize] += t0.elapsed().as_secs_f64() * 1e3;
+        self.level_set = LevelSetState::Built(band);
+        v
     }
 
     /// Advances one frame (`frame_dt`), substepping by CFL, maintains the particles, and
@@ -596,10 +629,12 @@ impl Simulation {
         };
         let frame_end = self.time + self.cfg.frame_dt;
         let (mut n, mut cfl) = (0u32, 0.0f64);
-        let (mut sub_dt, mut band);
+        let mut sub_dt;
+        let mut band = self.band_for(self.cfg.cfl);
         loop {
             let remaining = frame_end - self.time;
-            let (h, c) = self.plan_substep(remaining, n);
+            let speed = self.planning_speed(band, &mut times);
+            let (h, c) = self.plan_substep(remaining, n, speed);
             let layers = Self::layers_for(c.max(self.cfg.cfl));
             band = layers + 2;
             let st = self.substep(h, layers, band, volume_divergence, &mut times);
@@ -615,9 +650,6 @@ impl Simulation {
         }
         self.time = frame_end;
         self.frame += 1;
-        // the CFL number the substeps actually had: the planned one, or the speed the
-        // frame ended with if the flow sped up beyond the plan
-        let cfl = cfl.max(self.backend.max_speed() as f64 * sub_dt / self.grid.dx as f64);
         // particle maintenance, then phi and the kinds brought up to the particles' new
         // positions, so the frame's volume and energies describe one instant (the next
         // substep reuses them); reseeding only touches deep or crowded liquid cells, so
@@ -634,13 +666,19 @@ impl Simulation {
             }
         });
         times.0[Stage::SeparateParticles as usize] += t0.elapsed().as_secs_f64() * 1e3;
+        // the CFL number the substeps actually had: the planned one, or the speed the
+        // frame ended with if the flow sped up beyond the plan (measured after the
+        // separation, which moves particles but keeps every velocity, and before the
+        // level set replaces the active region: the speed of the substeps' end)
         let t0 = Instant::now();
         self.backend.set_stage(Some(Stage::BuildLevelSet as usize));
-        self.pool.install(|| {
-            self.backend.build_level_set(band);
+        let end_speed = self.pool.install(|| {
+            let v = self.backend.max_speed_and_level_set(band);
             self.backend.classify_cells();
+            v
         });
-        self.level_set_fresh = true;
+        let cfl = cfl.max(end_speed as f64 * sub_dt / self.grid.dx as f64);
+        self.level_set = LevelSetState::Fresh;
         times.0[Stage::BuildLevelSet as usize] += t0.elapsed().as_secs_f64() * 1e3;
         let t0 = Instant::now();
         self.backend
@@ -722,7 +760,7 @@ impl Simulation {
     ) -> SolveStats {
         let mut cfg = self.cfg.clone();
         cfg.pressure.volume_divergence = volume_divergence;
-        let fresh = std::mem::replace(&mut self.level_set_fresh, false);
+        let level_set = std::mem::replace(&mut self.level_set, LevelSetState::Stale);
         let a = self.scene.acceleration_at(self.time + 0.5 * dt);
         let accel = [a[0] as f32, a[1] as f32];
         let rho = self.scene.physics.density as f32;
@@ -737,9 +775,15 @@ impl Simulation {
         };
         let mut stats = SolveStats::default();
         self.pool.install(|| {
-            if !fresh {
-                timed(Stage::BuildLevelSet, &mut |b| b.build_level_set(band));
-                timed(Stage::ClassifyCells, &mut |b| b.classify_cells());
+            match level_set {
+                LevelSetState::Fresh => {}
+                LevelSetState::Built(b) if b == band => {
+                    timed(Stage::ClassifyCells, &mut |b| b.classify_cells())
+                }
+                _ => {
+                    timed(Stage::BuildLevelSet, &mut |b| b.build_level_set(band));
+                    timed(Stage::ClassifyCells, &mut |b| b.classify_cells());
+                }
             }
             match cfg.method {
                 Method::Sl => timed(Stage::AdvectVelocity, &mut |b| b.advect_velocity(dtf)),
@@ -830,7 +874,7 @@ impl Simulation {
         self.backend.upload(&st);
         // an upload drops the backends' particle bins: rebuild them (and phi, unchanged)
         // before the next substep
-        self.level_set_fresh = false;
+        self.level_set = LevelSetState::Stale;
     }
 
     /// Sets the scene's constant gravity (m/s²), e.g. the view's right-drag tilt; the

@@ -411,6 +411,59 @@ fn deferred_reseed_counts_match_immediate_ones() {
     );
 }
 
+/// The max speed that plans each substep comes back with the level set's readback (the
+/// substeps after the first and the frame's end) and with the measures' (the next frame's
+/// first substep): the same metrics and final state as giving it a readback of its own,
+/// and exactly `substeps + 1` readbacks per frame fewer — on a `sideways` run whose speed
+/// changes the substep count from frame to frame.
+#[test]
+fn folded_max_speed_matches_its_own_readback() {
+    let sc = scene("sideways", 32);
+    let mut cfg = SimConfig::from_scene(&sc);
+    cfg.method = Method::Apic;
+    let frames = 12;
+    let mut runs = vec![];
+    for fold in [true, false] {
+        let Some(ctx) = context() else { return };
+        let st = wavetank::sim::initial_state(&sc, cfg.method, cfg.seed);
+        let mut gpu = GpuBackend::with_context(ctx, &st).unwrap();
+        gpu.set_speed_folding(fold);
+        let counters = gpu.counters();
+        let mut sim = Simulation::from_state_on(&sc, cfg.clone(), st, Some(Box::new(gpu))).unwrap();
+        // the first frame's first plan has no measures before it (construction measures
+        // the state, but the frame reads it after): count from the second frame on
+        sim.step_frame();
+        let c0 = counters.snapshot().3;
+        let f: Vec<_> = (0..frames).map(|_| sim.step_frame()).collect();
+        assert!(sim.fault().is_none(), "{:?}", sim.fault());
+        runs.push((f, counters.snapshot().3 - c0, sim.state()));
+    }
+    let (a, b) = (&runs[0].0, &runs[1].0);
+    for (x, y) in a.iter().zip(b) {
+        assert_eq!(x.m, y.m, "frame {}", x.step);
+        assert_eq!(x.substeps, y.substeps, "frame {}", x.step);
+        assert_eq!(x.cfl, y.cfl, "frame {}", x.step);
+    }
+    assert_eq!(runs[0].2, runs[1].2, "final state");
+    let substeps: Vec<u32> = a.iter().map(|f| f.substeps).collect();
+    assert!(
+        substeps.iter().max() > substeps.iter().min(),
+        "the substep count should vary: {substeps:?}"
+    );
+    let saved: u64 = a.iter().map(|f| f.substeps as u64 + 1).sum();
+    eprintln!(
+        "readbacks over {frames} frames ({} substeps): folded {}, own {}",
+        substeps.iter().sum::<u32>(),
+        runs[0].1,
+        runs[1].1
+    );
+    assert_eq!(
+        runs[1].1 - runs[0].1,
+        saved,
+        "substeps + 1 readbacks per frame fewer"
+    );
+}
+
 /// The device's multi-block prefix sum (reseeding's compaction and want offsets) equals a
 /// host sum, from one element to more than 256 blocks of 4096 (the block totals' scan then
 /// runs several totals per thread), as a 1024² grid's wants or 4M particles' flags need.

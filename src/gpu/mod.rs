@@ -18,10 +18,13 @@
 //!   [`crate::sim::Simulation`] are the device's ([`GpuBackend::set_stage_sync`]).
 //! * Readbacks per substep: the control words once after the level set (the redistancing
 //!   runs a fixed number of gated chunks of sweeps, made no-ops on the device once one
-//!   changes nothing, and is checked once), the CG scalars after the first batch of
-//!   iterations (more batches only if it did not converge), `max_speed` (4 bytes); per
-//!   frame: the measures, the coincident count, reseeding's counts and the timestamps (one
-//!   readback). Reseeding runs on the device and leaves its counts there for that readback
+//!   changes nothing, and is checked once) — they also bring the max speed the host plans
+//!   the substep with ([`Backend::max_speed_and_level_set`]) — and the CG scalars after
+//!   the first batch of iterations (more batches only if it did not converge); per frame:
+//!   the maintenance's level set (with the frame's end speed), and one readback of the
+//!   measures, the coincident count, reseeding's counts, the timestamps and the max speed
+//!   the next frame's first substep is planned with. A frame of `n` substeps: about
+//!   `2n + 1` readbacks. Reseeding runs on the device and leaves its counts there for that readback
 //!   (`docs/gpu.md`); until then the particle kernels take the count from the device.
 //!
 //! Faults (validation errors, a lost device, a failed map) are recorded and reported by
@@ -197,6 +200,16 @@ pub struct GpuBackend {
     level_set: LevelSetParams,
     /// Whether FLIP's snapshot exists (as `CpuBackend::old_vel.is_some()`).
     old_saved: bool,
+    /// Counts the recorded stages and host writes: a value read back is current while
+    /// the count has not moved.
+    epoch: Cell<u64>,
+    /// The max speed the measures' readback brought, and the epoch it holds for: the next
+    /// frame's first [`Backend::max_speed`] needs no readback of its own.
+    speed_cache: Cell<Option<(u64, f32)>>,
+    /// Whether the max speed rides along with the level set's and the measures' readbacks
+    /// (default; `false`: a readback of its own each time, see
+    /// [`GpuBackend::set_speed_folding`]).
+    fold_speed: bool,
 }
 
 impl GpuBackend {
@@ -253,6 +266,9 @@ impl GpuBackend {
             time: 0.0,
             level_set: LevelSetParams::default(),
             old_saved: false,
+            epoch: Cell::new(0),
+            speed_cache: Cell::new(None),
+            fold_speed: true,
         };
         be.upload(state);
         be.ctx.wait();
@@ -312,6 +328,15 @@ impl GpuBackend {
     /// Selects the pressure solver (default [`GpuSolver::Mgpcg`]).
     pub fn set_solver(&mut self, s: GpuSolver) {
         self.solver = s;
+    }
+
+    /// Whether the max speed for the substep plan comes back with the level set's
+    /// readback ([`Backend::max_speed_and_level_set`]) and the measures' (the next frame's
+    /// first plan) — default `true`; `false` gives it a readback of its own each time (the
+    /// same results: tested).
+    pub fn set_speed_folding(&mut self, on: bool) {
+        self.fold_speed = on;
+        self.speed_cache.set(None);
     }
 
     /// Whether a simulation's reseeding leaves its counts on the device for the frame's
@@ -513,6 +538,7 @@ impl GpuBackend {
     /// Ends a stage's recording: submits and waits (stage sync), else keeps the commands
     /// pending for the next readback.
     fn submit(&self, enc: wgpu::CommandEncoder) {
+        self.epoch.set(self.epoch.get() + 1);
         if self.stage_sync {
             self.queue_submit(enc);
             self.ctx.wait();
@@ -531,6 +557,7 @@ impl GpuBackend {
     /// Submits the pending commands, if any (before a `queue.write_buffer`, which would
     /// otherwise overtake them).
     fn flush(&self) {
+        self.epoch.set(self.epoch.get() + 1);
         if let Some(enc) = self.pending.borrow_mut().take() {
             self.queue_submit(enc);
         }
@@ -685,6 +712,165 @@ impl GpuBackend {
             Self::region_at(&c, CTL_ACTIVE),
             Self::region_at(&c, CTL_LIQ),
         )
+    }
+
+    /// Bins, the Zhu–Bridson gather, then redistancing without a host round trip per
+    /// chunk: `REDIST_CHUNK` sweeps per chunk, each chunk opened by a one-thread `gate`
+    /// that writes the sweeps' indirect workgroup counts — the grid's, or 0 once the
+    /// previous chunk changed no value (the fixed point), so later chunks are no-ops. As many
+    /// chunks are recorded as the last build executed (the last of them, changing nothing,
+    /// confirms the fixed point when the count holds); one readback of the control
+    /// words at the end checks the fixed point was reached (more chunks, one readback each,
+    /// if not) and brings the active region to the host. With `speed`, the max-speed
+    /// reduction of [`Backend::max_speed`] is recorded first and comes back with those control
+    /// words (the returned value; else 0).
+    fn build_level_set_with_speed(&mut self, band: usize, speed: bool) -> f32 {
+        self.settle();
+        if self.faulted() {
+            return 0.0;
+        }
+        let mut enc = self.encoder();
+        if speed {
+            self.record_max_speed(&mut enc);
+        }
+        self.record_sort(&mut enc, band, true);
+
+        let far = self.far();
+        let ls = self.level_set;
+        let dx = self.grid.dx;
+        let rk = ls.kernel_radius * dx;
+        let mut q = self.params();
+        q.f0 = far;
+        let gg = self.grid_groups();
+        {
+            let b = &self.b;
+            let lsb = [&b.pos, &b.start, &b.phi, &b.kinds, &b.solid];
+            self.run(&mut enc, &self.k.reset_prev, q, &lsb, gg);
+            q.f0 = rk;
+            q.f1 = 1.0 / (rk * rk);
+            q.f2 = ls.particle_radius * dx;
+            q.f3 = self.grid.width();
+            q.f4 = self.grid.height();
+            q.u0 = ls.kernel_radius.ceil() as u32;
+            self.run(&mut enc, &self.k.phi_particles, q, &lsb, gg);
+        }
+        // redistancing: init (arms the first gate), gated chunks of sweeps, write back
+        let mut r = self.params();
+        r.f0 = far;
+        let spare = &self.spare[0];
+        {
+            let b = &self.b;
+            let rb = [&b.phi, &b.d0, &b.d1, &b.flags, spare];
+            self.run(&mut enc, &self.k.rd_init, r, &rb, gg);
+            self.run(&mut enc, &self.k.rd_arm, r, &rb, (1, 1));
+        }
+        std::mem::swap(&mut self.b.d0, &mut self.b.d1);
+        let b = &self.b;
+        r.u0 = REDIST_INNER;
+        r.u1 = gg.0;
+        r.u2 = gg.1;
+        // the gate binds the indirect arguments as storage; the sweeps, which read them as
+        // dispatch arguments, bind a spare buffer in that slot
+        let (Some(fwd), Some(back), Some(gate)) = (
+            self.bind(
+                &self.k.rd_tiled,
+                r,
+                &[&b.phi, &b.d0, &b.d1, &b.flags, spare],
+            ),
+            self.bind(
+                &self.k.rd_tiled,
+                r,
+                &[&b.phi, &b.d1, &b.d0, &b.flags, spare],
+            ),
+            self.bind(
+                &self.k.rd_gate,
+                r,
+                &[&b.phi, &b.d0, &b.d1, &b.flags, &b.rd_args],
+            ),
+        ) else {
+            return 0.0;
+        };
+        let mut chunk: Vec<_> = vec![(&self.k.rd_gate, &gate, Groups::Direct(1, 1))];
+        for s in 0..REDIST_CHUNK {
+            let bg = if s % 2 == 0 { &fwd } else { &back };
+            chunk.push((&self.k.rd_tiled, bg, Groups::Indirect(&b.rd_args, 0)));
+        }
+        let first = self.redist_chunks.get().max(1);
+        let list: Vec<_> = (0..first).flat_map(|_| chunk.iter().copied()).collect();
+        self.record_groups(&mut enc, &list);
+        self.submit(enc);
+        let mut ctl = self.read_ctl();
+        let max_speed = if speed {
+            f32::from_bits(ctl[CTL_MAXBITS])
+        } else {
+            0.0
+        };
+        // the fixed point needs about the region's Manhattan depth in sweeps, at most its
+        // cell count
+        let cap = Self::region_at(&ctl, CTL_ACTIVE).cells().max(2);
+        let mut done = first * REDIST_CHUNK;
+        let mut executed = ctl[buffers::CTL_RD_CHUNKS] as usize;
+        while ctl[buffers::CTL_CHANGED] != 0 && done < cap && !self.faulted() {
+            let mut e = self.encoder();
+            self.record_groups(&mut e, &chunk);
+            self.submit(e);
+            done += REDIST_CHUNK;
+            self.counters
+                .redistance_extra_chunks
+                .fetch_add(1, Ordering::Relaxed);
+            ctl = self.read_ctl();
+            executed = ctl[buffers::CTL_RD_CHUNKS] as usize;
+        }
+        self.redist_chunks.set(executed.max(1));
+        let mut enc = self.encoder();
+        self.run(
+            &mut enc,
+            &self.k.rd_finish,
+            r,
+            &[&self.b.phi, &self.b.d0, &self.b.d1, &self.b.flags, spare],
+            gg,
+        );
+        self.submit(enc);
+        max_speed
+    }
+
+    /// Records the max-speed reduction of [`Backend::max_speed`] into `CTL[CTL_MAXBITS]`:
+    /// |particle velocity components| (the live count, `CTL_NP`, so it may run while a
+    /// reseeding's counts are pending) and |u|, |v| over the active window's faces (m/s).
+    fn record_max_speed(&self, enc: &mut wgpu::CommandEncoder) {
+        let mut p = self.params();
+        let b = &self.b;
+        let gg = self.grid_groups();
+        self.run(
+            enc,
+            &self.k.max_reset,
+            p,
+            &[&b.u_tmp, &b.valid_u_tmp, &b.u, &b.base_u],
+            (1, 1),
+        );
+        let np = self.np_bound();
+        if self.has_vel && np > 0 {
+            p.n = 2 * np as u32;
+            self.run(
+                enc,
+                &self.k.max_abs_values,
+                p,
+                &[&b.u_tmp, &b.valid_u_tmp, &b.vel, &b.base_u],
+                Self::lin_groups(2 * np),
+            );
+        }
+        p.n = np as u32;
+        for c in 0..2 {
+            p.mode = c as u32;
+            let (f, _, base) = self.comp(c);
+            self.run(
+                enc,
+                &self.k.max_abs,
+                p,
+                &[&b.u_tmp, &b.valid_u_tmp, f, base],
+                gg,
+            );
+        }
     }
 
     /// Records the stable counting sort of the particles by cell (bins in `count`/`start`,
@@ -1124,6 +1310,7 @@ impl Backend for GpuBackend {
     }
 
     fn upload(&mut self, state: &State) {
+        self.epoch.set(self.epoch.get() + 1);
         let g = state.grid;
         self.grid = g;
         self.np.set(state.particles.len());
@@ -1196,112 +1383,9 @@ impl Backend for GpuBackend {
         st
     }
 
-    /// Bins, the Zhu–Bridson gather, then redistancing without a host round trip per
-    /// chunk: `REDIST_CHUNK` sweeps per chunk, each chunk opened by a one-thread `gate`
-    /// that writes the sweeps' indirect workgroup counts — the grid's, or 0 once the
-    /// previous chunk changed no value (the fixed point), so later chunks are no-ops. As many
-    /// chunks are recorded as the last build executed (the last of them, changing nothing,
-    /// confirms the fixed point when the count holds); one readback of the control
-    /// words at the end checks the fixed point was reached (more chunks, one readback each,
-    /// if not) and brings the active region to the host.
+    /// See [`GpuBackend::build_level_set_with_speed`].
     fn build_level_set(&mut self, band: usize) {
-        self.settle();
-        if self.faulted() {
-            return;
-        }
-        let mut enc = self.encoder();
-        self.record_sort(&mut enc, band, true);
-        let far = self.far();
-        let ls = self.level_set;
-        let dx = self.grid.dx;
-        let rk = ls.kernel_radius * dx;
-        let mut q = self.params();
-        q.f0 = far;
-        let gg = self.grid_groups();
-        {
-            let b = &self.b;
-            let lsb = [&b.pos, &b.start, &b.phi, &b.kinds, &b.solid];
-            self.run(&mut enc, &self.k.reset_prev, q, &lsb, gg);
-            q.f0 = rk;
-            q.f1 = 1.0 / (rk * rk);
-            q.f2 = ls.particle_radius * dx;
-            q.f3 = self.grid.width();
-            q.f4 = self.grid.height();
-            q.u0 = ls.kernel_radius.ceil() as u32;
-            self.run(&mut enc, &self.k.phi_particles, q, &lsb, gg);
-        }
-        // redistancing: init (arms the first gate), gated chunks of sweeps, write back
-        let mut r = self.params();
-        r.f0 = far;
-        let spare = &self.spare[0];
-        {
-            let b = &self.b;
-            let rb = [&b.phi, &b.d0, &b.d1, &b.flags, spare];
-            self.run(&mut enc, &self.k.rd_init, r, &rb, gg);
-            self.run(&mut enc, &self.k.rd_arm, r, &rb, (1, 1));
-        }
-        std::mem::swap(&mut self.b.d0, &mut self.b.d1);
-        let b = &self.b;
-        r.u0 = REDIST_INNER;
-        r.u1 = gg.0;
-        r.u2 = gg.1;
-        // the gate binds the indirect arguments as storage; the sweeps, which read them as
-        // dispatch arguments, bind a spare buffer in that slot
-        let (Some(fwd), Some(back), Some(gate)) = (
-            self.bind(
-                &self.k.rd_tiled,
-                r,
-                &[&b.phi, &b.d0, &b.d1, &b.flags, spare],
-            ),
-            self.bind(
-                &self.k.rd_tiled,
-                r,
-                &[&b.phi, &b.d1, &b.d0, &b.flags, spare],
-            ),
-            self.bind(
-                &self.k.rd_gate,
-                r,
-                &[&b.phi, &b.d0, &b.d1, &b.flags, &b.rd_args],
-            ),
-        ) else {
-            return;
-        };
-        let mut chunk: Vec<_> = vec![(&self.k.rd_gate, &gate, Groups::Direct(1, 1))];
-        for s in 0..REDIST_CHUNK {
-            let bg = if s % 2 == 0 { &fwd } else { &back };
-            chunk.push((&self.k.rd_tiled, bg, Groups::Indirect(&b.rd_args, 0)));
-        }
-        let first = self.redist_chunks.get().max(1);
-        let list: Vec<_> = (0..first).flat_map(|_| chunk.iter().copied()).collect();
-        self.record_groups(&mut enc, &list);
-        self.submit(enc);
-        let mut ctl = self.read_ctl();
-        // the fixed point needs about the region's Manhattan depth in sweeps, at most its
-        // cell count
-        let cap = Self::region_at(&ctl, CTL_ACTIVE).cells().max(2);
-        let mut done = first * REDIST_CHUNK;
-        let mut executed = ctl[buffers::CTL_RD_CHUNKS] as usize;
-        while ctl[buffers::CTL_CHANGED] != 0 && done < cap && !self.faulted() {
-            let mut e = self.encoder();
-            self.record_groups(&mut e, &chunk);
-            self.submit(e);
-            done += REDIST_CHUNK;
-            self.counters
-                .redistance_extra_chunks
-                .fetch_add(1, Ordering::Relaxed);
-            ctl = self.read_ctl();
-            executed = ctl[buffers::CTL_RD_CHUNKS] as usize;
-        }
-        self.redist_chunks.set(executed.max(1));
-        let mut enc = self.encoder();
-        self.run(
-            &mut enc,
-            &self.k.rd_finish,
-            r,
-            &[&self.b.phi, &self.b.d0, &self.b.d1, &self.b.flags, spare],
-            gg,
-        );
-        self.submit(enc);
+        self.build_level_set_with_speed(band, false);
     }
 
     fn classify_cells(&mut self) {
@@ -1630,41 +1714,24 @@ impl Backend for GpuBackend {
         if self.faulted() {
             return 0.0;
         }
+        if let Some((epoch, v)) = self.speed_cache.get() {
+            if self.fold_speed && epoch == self.epoch.get() {
+                return v;
+            }
+        }
         let mut enc = self.encoder();
-        let mut p = self.params();
-        let b = &self.b;
-        let gg = self.grid_groups();
-        self.run(
-            &mut enc,
-            &self.k.max_reset,
-            p,
-            &[&b.u_tmp, &b.valid_u_tmp, &b.u, &b.base_u],
-            (1, 1),
-        );
-        if self.has_vel && self.np.get() > 0 {
-            p.n = 2 * self.np.get() as u32;
-            self.run(
-                &mut enc,
-                &self.k.max_abs_values,
-                p,
-                &[&b.u_tmp, &b.valid_u_tmp, &b.vel, &b.base_u],
-                Self::lin_groups(2 * self.np.get()),
-            );
-        }
-        p.n = self.np.get() as u32;
-        for c in 0..2 {
-            p.mode = c as u32;
-            let (f, _, base) = self.comp(c);
-            self.run(
-                &mut enc,
-                &self.k.max_abs,
-                p,
-                &[&b.u_tmp, &b.valid_u_tmp, f, base],
-                gg,
-            );
-        }
+        self.record_max_speed(&mut enc);
         self.submit(enc);
         f32::from_bits(self.read_ctl()[CTL_MAXBITS])
+    }
+
+    fn max_speed_and_level_set(&mut self, band: usize) -> f32 {
+        if !self.fold_speed {
+            let v = self.max_speed();
+            self.build_level_set(band);
+            return v;
+        }
+        self.build_level_set_with_speed(band, true)
     }
 
     fn measure(&mut self, mp: &MeasureParams) -> Measures {

@@ -435,6 +435,10 @@ pub fn measure(be: &mut GpuBackend, mp: &MeasureParams) -> Measures {
     be.run(&mut enc, &be.k.mp_particles, q, &pb, pg);
     be.run(&mut enc, &be.k.mp_finish, q, &pb, (1, 1));
     be.record_coincident(&mut enc);
+    // the next frame's first substep plan reads this state's max speed: it comes along
+    if be.fold_speed {
+        be.record_max_speed(&mut enc);
+    }
     be.submit(enc);
     // one readback: the measures, the control words (divergence, coincident count) and the
     // frame's timestamps
@@ -443,6 +447,10 @@ pub fn measure(be: &mut GpuBackend, mp: &MeasureParams) -> Measures {
     let o: Vec<f32> = bytemuck::pod_collect_to_vec(&data[0]);
     let ctl: Vec<u32> = bytemuck::pod_collect_to_vec(&data[1]);
     be.settle_with(ctl[CTL_RS_REMOVED], ctl[CTL_RS_REMOVED + 1]);
+    if be.fold_speed {
+        let v = f32::from_bits(ctl[super::buffers::CTL_MAXBITS]);
+        be.speed_cache.set(Some((be.epoch.get(), v)));
+    }
     let projected_divergence = f32::from_bits(ctl[CTL_MAXBITS + 1]) as f64;
     let cell_area = (g.dx as f64).powi(2);
     let n_liq = o[6] as usize;
