@@ -113,8 +113,6 @@ pub fn separate_particles(
         .enumerate()
         .for_each(|(k, (ox, oy))| {
             let (px, py) = (xs[k], ys[k]);
-            let ci = floor_isize(px * inv_dx);
-            let cj = floor_isize(py * inv_dx);
             let (mut dx, mut dy) = (0.0f32, 0.0f32);
             let mut push = |l: usize| {
                 if l == k {
@@ -139,11 +137,17 @@ pub fn separate_particles(
                 dy += 0.25 * (r - d) * ny;
             };
             let (vpx, vpy, vr2) = (f32x4::splat(px), f32x4::splat(py), f32x4::splat(r2));
-            for jj in cj - 1..=cj + 1 {
+            // only the cells within r of the particle can hold a neighbour closer than r:
+            // one or two per axis at the default r = 0.4 dx instead of three (the window
+            // is 1 % wider than r, far beyond rounding, so no such neighbour is missed and
+            // the pushes are the same, in the same order)
+            let (gx, gy, reach) = (px * inv_dx, py * inv_dx, 1.01 * r * inv_dx);
+            let (ia, ib) = (floor_isize(gx - reach), floor_isize(gx + reach));
+            for jj in floor_isize(gy - reach)..=floor_isize(gy + reach) {
                 // four neighbours at a time are tested for d² < r² (the same IEEE
                 // operations as the scalar test); the few within r are pushed in index
                 // order, so the sums are those of a plain loop
-                let range = bins.row_range(ci - 1, ci + 1, jj);
+                let range = bins.row_range(ia, ib, jj);
                 let mut l = range.start;
                 while l + 4 <= range.end {
                     let ex = vpx - f32x4::from(<[f32; 4]>::try_from(&xs[l..l + 4]).unwrap());
