@@ -38,11 +38,15 @@ fn separate(@builtin(global_invocation_id) gid: vec3<u32>,
     let p = POS[k];
     let r = P.f0;
     let r2 = r * r;
-    let ci = i32(floor(p.x * P.inv_dx));
-    let cj = i32(floor(p.y * P.inv_dx));
+    // only the cells within r (widened by 1 %) can hold a neighbour closer than r: the
+    // same pushes in the same order as a 3 x 3 search (cpu/maintain.rs)
+    let g = p * P.inv_dx;
+    let reach = 1.01 * r * P.inv_dx;
+    let ia = i32(floor(g.x - reach));
+    let ib = i32(floor(g.x + reach));
     var d = vec2<f32>(0.0, 0.0);
-    for (var jj = cj - 1; jj <= cj + 1; jj++) {
-        let rr = row_range(ci - 1, ci + 1, jj);
+    for (var jj = i32(floor(g.y - reach)); jj <= i32(floor(g.y + reach)); jj++) {
+        let rr = row_range(ia, ib, jj);
         for (var l = rr.x; l < rr.y; l++) {
             if (l == k) { continue; }
             let e = p - POS[l];

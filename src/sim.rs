@@ -91,9 +91,12 @@ pub const DEFAULT_DENSITY_CORRECTION: f64 = 0.1;
 /// - `volume_control`: a uniform divergence target from the volume error, a PI controller
 ///   of Kim et al. 2007's form (`k_p = 2.3/(N Δt)`, `k_i = k_p²/16`), so drift does not
 ///   accumulate; works for `sl` too, whose level set otherwise grows. Kim et al. use
-///   `N = 25`; we use 10 frames, because the sloshing of `shake` (period 60 frames) moves
-///   the level-set volume by ±1 % faster than a 25-frame controller follows (measured at
-///   64², 900 frames: apic ends at −1.25 % with 25, −0.08 % with 10).
+///   `N = 25`; we use 3 frames. The controller acts once per frame, so an error decays by
+///   `1 − 2.3/N` per frame: `N = 3` is the fastest whole number that does not overshoot
+///   (`N = 1` oscillates and grows, measured), and it halves the volume excursions of the
+///   sloshing scenes against `N = 10` (`shake`, 128², 900 frames: sl −1.89…+2.40 % →
+///   −0.74…+1.03 %, flip −0.93…+2.30 → −0.63…+0.90, apic −0.89…+2.05 → −0.93…+1.05;
+///   `N = 25` let apic end at −1.25 % at 64²).
 ///
 /// The particle-density correction ([`PressureParams::density_correction`]) and CFL
 /// substepping ([`SimConfig::max_substeps`]) are the other two fixes.
@@ -116,7 +119,7 @@ impl Default for Fixes {
             separation: 0.8,
             reseed: true,
             volume_control: true,
-            volume_frames: 10.0,
+            volume_frames: 3.0,
         }
     }
 }

@@ -114,8 +114,10 @@ fn check_volume_and_energy(cells: Option<usize>, frames: u64, bound_pct: f64) {
             let p0 = f[0].m.particle_energy;
             let pmax = f.iter().map(|x| x.m.particle_energy).fold(0.0, f64::max);
             let end = f.last().unwrap().volume_change_pct;
+            let lo = f.iter().map(|x| x.volume_change_pct).fold(0.0, f64::min);
+            let hi = f.iter().map(|x| x.volume_change_pct).fold(0.0, f64::max);
             report.push(format!(
-                "{name:7} {m:5} volume end {end:+.2} %  E_max/E0 per area {:.4}, particles {:.4}",
+                "{name:7} {m:5} volume end {end:+.2} % (range {lo:+.2} … {hi:+.2} %)  E_max/E0 per area {:.4}, particles {:.4}",
                 emax / e0,
                 pmax / p0
             ));
