@@ -366,6 +366,22 @@ fn timestamped_batched_stages_match_the_synchronous_fallback() {
     assert_eq!(runs[0].1, runs[1].1);
 }
 
+/// A simulation of `sc` on a GPU backend set up by `configure`, and the backend's work
+/// counters (`None` when no adapter: the test skips).
+fn gpu_simulation(
+    sc: &Scene,
+    cfg: &SimConfig,
+    configure: impl FnOnce(&mut GpuBackend),
+) -> Option<(Simulation, std::sync::Arc<wavetank::gpu::GpuCounters>)> {
+    let ctx = context()?;
+    let st = wavetank::sim::initial_state(sc, cfg.method, cfg.seed);
+    let mut gpu = GpuBackend::with_context(ctx, &st).unwrap();
+    configure(&mut gpu);
+    let counters = gpu.counters();
+    let sim = Simulation::from_state_on(sc, cfg.clone(), st, Some(Box::new(gpu))).unwrap();
+    Some((sim, counters))
+}
+
 /// In a simulation the GPU's reseeding counts come back with the frame's measures: the
 /// same metrics (reseed counts and particle counts included) as reading them at once, one
 /// readback per frame fewer, on a `sideways` run that adds and removes particles.
@@ -377,12 +393,11 @@ fn deferred_reseed_counts_match_immediate_ones() {
     let frames = 30;
     let mut runs = vec![];
     for deferred in [true, false] {
-        let Some(ctx) = context() else { return };
-        let st = wavetank::sim::initial_state(&sc, cfg.method, cfg.seed);
-        let mut gpu = GpuBackend::with_context(ctx, &st).unwrap();
-        gpu.set_reseed_deferred(deferred);
-        let counters = gpu.counters();
-        let mut sim = Simulation::from_state_on(&sc, cfg.clone(), st, Some(Box::new(gpu))).unwrap();
+        let Some((mut sim, counters)) =
+            gpu_simulation(&sc, &cfg, |g| g.set_reseed_deferred(deferred))
+        else {
+            return;
+        };
         let c0 = counters.snapshot().3;
         let f: Vec<_> = (0..frames).map(|_| sim.step_frame()).collect();
         assert!(sim.fault().is_none(), "{:?}", sim.fault());
@@ -424,12 +439,10 @@ fn folded_max_speed_matches_its_own_readback() {
     let frames = 12;
     let mut runs = vec![];
     for fold in [true, false] {
-        let Some(ctx) = context() else { return };
-        let st = wavetank::sim::initial_state(&sc, cfg.method, cfg.seed);
-        let mut gpu = GpuBackend::with_context(ctx, &st).unwrap();
-        gpu.set_speed_folding(fold);
-        let counters = gpu.counters();
-        let mut sim = Simulation::from_state_on(&sc, cfg.clone(), st, Some(Box::new(gpu))).unwrap();
+        let Some((mut sim, counters)) = gpu_simulation(&sc, &cfg, |g| g.set_speed_folding(fold))
+        else {
+            return;
+        };
         // the first frame's first plan has no measures before it (construction measures
         // the state, but the frame reads it after): count from the second frame on
         sim.step_frame();
