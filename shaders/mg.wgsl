@@ -98,6 +98,78 @@ fn jacobi_sweep(@builtin(global_invocation_id) id: vec3<u32>) {
     }
 }
 
+// The first sweep's value at `m` (jacobi_first's: ω b / diag from a zero guess).
+fn x_first(m: u32) -> f32 {
+    let d = SYSF[m].x;
+    return select(0.0, P.f0 * BF[m] / d, d > 0.0);
+}
+
+// (A x)_k with x = the first sweep's values, computed where they are needed (ax_f's order).
+fn ax_first(k: u32, nx: u32, n: u32) -> f32 {
+    let i = k % nx;
+    let s = SYSF[k];
+    var out = s.x * x_first(k);
+    if (i + 1u < nx) { out += s.y * x_first(k + 1u); }
+    if (i > 0u) { out += SYSF[k - 1u].y * x_first(k - 1u); }
+    if (k + nx < n) { out += s.z * x_first(k + nx); }
+    if (k >= nx) { out += SYSF[k - nx].z * x_first(k - nx); }
+    return out;
+}
+
+// The first two sweeps from a zero guess in one dispatch (jacobi_first, then jacobi_sweep
+// reading its result): the first sweep's values are recomputed at each cell's stencil
+// instead of stored, the same operations in the same order. XOUT = the second sweep.
+@compute @workgroup_size(8, 8)
+fn jacobi_first_two(@builtin(global_invocation_id) id: vec3<u32>) {
+    if (id.x >= P.nx || id.y >= P.ny) { return; }
+    let k = id.y * P.nx + id.x;
+    let d = SYSF[k].x;
+    if (d > 0.0) {
+        XOUT[k] = x_first(k) + P.f0 * (BF[k] - ax_first(k, P.nx, P.nx * P.ny)) / d;
+    } else {
+        XOUT[k] = 0.0;
+    }
+}
+
+// The fine x after the prolongation `x += P x_coarse` (piecewise constant) at `m`: XIN
+// (fine x) plus the parent's coarse x (width P.u0) on active cells. prolong_sweep needs no
+// kinds, so the coarse x is bound in KF's slot and read as f32 bits: the family already
+// uses the 8 storage bindings per stage of wgpu's default limits.
+fn x_prolonged(m: u32) -> f32 {
+    if (SYSF[m].x > 0.0) {
+        let i = m % P.nx;
+        let j = m / P.nx;
+        return XIN[m] + bitcast<f32>(KF[(j / 2u) * P.u0 + i / 2u]);
+    }
+    return XIN[m];
+}
+
+fn ax_prolonged(k: u32, nx: u32, n: u32) -> f32 {
+    let i = k % nx;
+    let s = SYSF[k];
+    var out = s.x * x_prolonged(k);
+    if (i + 1u < nx) { out += s.y * x_prolonged(k + 1u); }
+    if (i > 0u) { out += SYSF[k - 1u].y * x_prolonged(k - 1u); }
+    if (k + nx < n) { out += s.z * x_prolonged(k + nx); }
+    if (k >= nx) { out += SYSF[k - nx].z * x_prolonged(k - nx); }
+    return out;
+}
+
+// The prolongation, then the first post-smoothing sweep reading its result, in one dispatch:
+// the prolonged values are recomputed at each stencil (the same operations), the fine x
+// itself is left as it was (the next sweep overwrites it). XOUT = the sweep.
+@compute @workgroup_size(8, 8)
+fn prolong_sweep(@builtin(global_invocation_id) id: vec3<u32>) {
+    if (id.x >= P.nx || id.y >= P.ny) { return; }
+    let k = id.y * P.nx + id.x;
+    let d = SYSF[k].x;
+    if (d > 0.0) {
+        XOUT[k] = x_prolonged(k) + P.f0 * (BF[k] - ax_prolonged(k, P.nx, P.nx * P.ny)) / d;
+    } else {
+        XOUT[k] = 0.0;
+    }
+}
+
 // Coarse rhs = Σ over the children of the fine residual b − A x (XOUT = coarse b).
 // P.nx, P.ny = coarse dims; P.u0, P.u1 = fine dims; SYSF, BF, XIN on the fine level.
 @compute @workgroup_size(8, 8)
@@ -118,17 +190,6 @@ fn restrict_residual(@builtin(global_invocation_id) id: vec3<u32>) {
         }
     }
     XOUT[id.y * P.nx + id.x] = s;
-}
-
-// Fine x += P x_coarse (piecewise constant). P.nx, P.ny = fine dims; P.u0 = coarse width.
-// SYSF = fine operator, XIN = coarse x, XOUT = fine x.
-@compute @workgroup_size(8, 8)
-fn prolong_add(@builtin(global_invocation_id) id: vec3<u32>) {
-    if (id.x >= P.nx || id.y >= P.ny) { return; }
-    let k = id.y * P.nx + id.x;
-    if (SYSF[k].x > 0.0) {
-        XOUT[k] = XOUT[k] + XIN[(id.y / 2u) * P.u0 + id.x / 2u];
-    }
 }
 
 // The coarsest level in one dispatch of one workgroup: P.u2 damped Jacobi sweeps from a

@@ -46,8 +46,9 @@ const K_OPERATOR: usize = 1;
 const K_FIRST: usize = 2;
 const K_SWEEP: usize = 3;
 const K_RESTRICT: usize = 4;
-const K_PROLONG: usize = 5;
+const K_FIRST_TWO: usize = 5;
 const K_COARSE: usize = 6;
+const K_PROLONG_SWEEP: usize = 7;
 /// Largest coarsest level solved in one workgroup (`COARSE_MAX` in mg.wgsl).
 const COARSE_MAX: usize = 1024;
 
@@ -59,7 +60,8 @@ fn mg_kernel(be: &GpuBackend, code: usize) -> &Kernel {
         K_SWEEP => &be.k.mg_smooth,
         K_RESTRICT => &be.k.mg_restrict,
         K_COARSE => &be.k.mg_coarse,
-        _ => &be.k.mg_prolong,
+        K_FIRST_TWO => &be.k.mg_first_two,
+        _ => &be.k.mg_prolong_sweep,
     }
 }
 
@@ -110,14 +112,10 @@ fn vcycle(be: &GpuBackend) -> Option<VCycle> {
         let mut q = p;
         dims(&mut q, f);
         let g = groups8(f.nx, f.ny);
+        // the two pre-smoothing sweeps from zero, fused (jacobi_first + jacobi_sweep)
         cycle.push((
-            K_FIRST,
-            bind(K_FIRST, q, [&f.sys, &f.b, &f.b, &f.xt, &f.kind, d1, d2])?,
-            g,
-        ));
-        cycle.push((
-            K_SWEEP,
-            bind(K_SWEEP, q, [&f.sys, &f.b, &f.xt, &f.x, &f.kind, d1, d2])?,
+            K_FIRST_TWO,
+            bind(K_FIRST_TWO, q, [&f.sys, &f.b, &f.b, &f.x, &f.kind, d1, d2])?,
             g,
         ));
         let mut r = p;
@@ -165,7 +163,8 @@ fn vcycle(be: &GpuBackend) -> Option<VCycle> {
             }
         }
     }
-    // up: prolong-add, smooth
+    // up: prolong-add fused with the first post-smoothing sweep (x + P x_c → xt), then
+    // the second sweep (xt → x)
     for l in (0..last).rev() {
         let (f, c) = (&lv[l], &lv[l + 1]);
         let mut q = p;
@@ -173,17 +172,17 @@ fn vcycle(be: &GpuBackend) -> Option<VCycle> {
         q.u0 = c.nx as u32;
         let g = groups8(f.nx, f.ny);
         cycle.push((
-            K_PROLONG,
-            bind(K_PROLONG, q, [&f.sys, &f.b, &c.x, &f.x, &f.kind, d1, d2])?,
+            K_PROLONG_SWEEP,
+            bind(
+                K_PROLONG_SWEEP,
+                q,
+                // the coarse x in the kinds' slot (see mg.wgsl x_prolonged)
+                [&f.sys, &f.b, &f.x, &f.xt, &c.x, d1, d2],
+            )?,
             g,
         ));
         let mut q = p;
         dims(&mut q, f);
-        cycle.push((
-            K_SWEEP,
-            bind(K_SWEEP, q, [&f.sys, &f.b, &f.x, &f.xt, &f.kind, d1, d2])?,
-            g,
-        ));
         cycle.push((
             K_SWEEP,
             bind(K_SWEEP, q, [&f.sys, &f.b, &f.xt, &f.x, &f.kind, d1, d2])?,
