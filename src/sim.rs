@@ -2,6 +2,9 @@
 //! [`Backend`], with CFL substepping and per-stage timings.
 //!
 //! ```text
+//! plan the substep         dt from the max speed (CFL); a substep after the first gets
+//!                          its build_level_set in the same backend call
+//!                          (max_speed_and_level_set: one GPU readback for both)
 //! step(dt):
 //!   build_level_set        particles -> phi (Zhu–Bridson) -> fast sweeping
 //!   classify_cells         phi < 0 -> liquid, else air; solids from the scene
@@ -15,7 +18,7 @@
 //!   advect_particles       RK3 through the grid, pushed out of solids
 //! once per frame:
 //!   separate_particles     push apart particles closer than 0.8 x their spacing
-//!   build_level_set, classify_cells
+//!   build_level_set, classify_cells   (with the frame's end speed, the CFL column)
 //!   reseed_particles       thin crowded cells, top up sparse deep ones
 //!   measure                reductions, then the failure detector
 //! ```
