@@ -222,6 +222,8 @@ pub struct FixesSummary {
     pub reseed: bool,
     /// Volume control.
     pub volume_control: bool,
+    /// The volume controller's time constant (frames).
+    pub volume_frames: f64,
     /// Particle-density correction gain (0 = off).
     pub density_correction: f64,
 }

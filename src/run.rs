@@ -216,6 +216,7 @@ pub fn run(
             separation: cfg.fixes.separation,
             reseed: cfg.fixes.reseed,
             volume_control: cfg.fixes.volume_control,
+            volume_frames: cfg.fixes.volume_frames,
             density_correction: cfg.pressure.density_correction,
         },
         ..Default::default()

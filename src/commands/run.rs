@@ -122,6 +122,11 @@ pub struct RunArgs {
     /// Turn the volume controller off.
     #[arg(long)]
     pub no_volume_control: bool,
+    /// The volume controller's time constant in frames, >= 1 [default: 3]: a volume error
+    /// shrinks by about 1 - 2.3/N per frame (N < 2.3 overshoots; 10 follows the sloshing
+    /// more slowly but reacts less to one-frame spikes of the level set's area).
+    #[arg(long, value_name = "N")]
+    pub volume_frames: Option<f64>,
     /// Write 0 in the timing columns of metrics.csv, so two runs can be compared byte for byte.
     #[arg(long)]
     pub no_timings: bool,
@@ -239,6 +244,14 @@ pub fn resolve(a: &RunArgs) -> Result<(Scene, SimConfig, u64), CmdError> {
     }
     if a.no_volume_control {
         cfg.fixes.volume_control = false;
+    }
+    if let Some(n) = a.volume_frames {
+        if !(n.is_finite() && n >= 1.0) {
+            return Err(CmdError::Input(format!(
+                "--volume-frames must be a number of frames >= 1 (got {n})"
+            )));
+        }
+        cfg.fixes.volume_frames = n;
     }
     let frames = match a.steps {
         Some(n) => n,
