@@ -98,45 +98,21 @@ fn jacobi_sweep(@builtin(global_invocation_id) id: vec3<u32>) {
     }
 }
 
-// The first sweep's value at `m` (jacobi_first's: ω b / diag from a zero guess).
-fn x_first(m: u32) -> f32 {
+// The input x of a fused sweep at `m`, recomputed where a stencil needs it instead of
+// stored by a dispatch of its own:
+// - P.mode 0: the first sweep from a zero guess (jacobi_first's ω b / diag), so the fused
+//   sweep is the second pre-smoothing sweep;
+// - P.mode 1: the fine x after the prolongation `x += P x_coarse` (piecewise constant):
+//   XIN plus the parent's coarse x (width P.u0) on active cells, so the fused sweep is the
+//   first post-smoothing sweep. No kinds are needed then, so the coarse x is bound in KF's
+//   slot and read as f32 bits: the family already uses the 8 storage bindings per stage
+//   of wgpu's default limits.
+fn x_fused(m: u32) -> f32 {
     let d = SYSF[m].x;
-    return select(0.0, P.f0 * BF[m] / d, d > 0.0);
-}
-
-// (A x)_k with x = the first sweep's values, computed where they are needed (ax_f's order).
-fn ax_first(k: u32, nx: u32, n: u32) -> f32 {
-    let i = k % nx;
-    let s = SYSF[k];
-    var out = s.x * x_first(k);
-    if (i + 1u < nx) { out += s.y * x_first(k + 1u); }
-    if (i > 0u) { out += SYSF[k - 1u].y * x_first(k - 1u); }
-    if (k + nx < n) { out += s.z * x_first(k + nx); }
-    if (k >= nx) { out += SYSF[k - nx].z * x_first(k - nx); }
-    return out;
-}
-
-// The first two sweeps from a zero guess in one dispatch (jacobi_first, then jacobi_sweep
-// reading its result): the first sweep's values are recomputed at each cell's stencil
-// instead of stored, the same operations in the same order. XOUT = the second sweep.
-@compute @workgroup_size(8, 8)
-fn jacobi_first_two(@builtin(global_invocation_id) id: vec3<u32>) {
-    if (id.x >= P.nx || id.y >= P.ny) { return; }
-    let k = id.y * P.nx + id.x;
-    let d = SYSF[k].x;
-    if (d > 0.0) {
-        XOUT[k] = x_first(k) + P.f0 * (BF[k] - ax_first(k, P.nx, P.nx * P.ny)) / d;
-    } else {
-        XOUT[k] = 0.0;
+    if (P.mode == 0u) {
+        return select(0.0, P.f0 * BF[m] / d, d > 0.0);
     }
-}
-
-// The fine x after the prolongation `x += P x_coarse` (piecewise constant) at `m`: XIN
-// (fine x) plus the parent's coarse x (width P.u0) on active cells. prolong_sweep needs no
-// kinds, so the coarse x is bound in KF's slot and read as f32 bits: the family already
-// uses the 8 storage bindings per stage of wgpu's default limits.
-fn x_prolonged(m: u32) -> f32 {
-    if (SYSF[m].x > 0.0) {
+    if (d > 0.0) {
         let i = m % P.nx;
         let j = m / P.nx;
         return XIN[m] + bitcast<f32>(KF[(j / 2u) * P.u0 + i / 2u]);
@@ -144,27 +120,29 @@ fn x_prolonged(m: u32) -> f32 {
     return XIN[m];
 }
 
-fn ax_prolonged(k: u32, nx: u32, n: u32) -> f32 {
+// (A x)_k with x = x_fused, in ax_f's order.
+fn ax_fused(k: u32, nx: u32, n: u32) -> f32 {
     let i = k % nx;
     let s = SYSF[k];
-    var out = s.x * x_prolonged(k);
-    if (i + 1u < nx) { out += s.y * x_prolonged(k + 1u); }
-    if (i > 0u) { out += SYSF[k - 1u].y * x_prolonged(k - 1u); }
-    if (k + nx < n) { out += s.z * x_prolonged(k + nx); }
-    if (k >= nx) { out += SYSF[k - nx].z * x_prolonged(k - nx); }
+    var out = s.x * x_fused(k);
+    if (i + 1u < nx) { out += s.y * x_fused(k + 1u); }
+    if (i > 0u) { out += SYSF[k - 1u].y * x_fused(k - 1u); }
+    if (k + nx < n) { out += s.z * x_fused(k + nx); }
+    if (k >= nx) { out += SYSF[k - nx].z * x_fused(k - nx); }
     return out;
 }
 
-// The prolongation, then the first post-smoothing sweep reading its result, in one dispatch:
-// the prolonged values are recomputed at each stencil (the same operations), the fine x
-// itself is left as it was (the next sweep overwrites it). XOUT = the sweep.
+// A damped Jacobi sweep whose input is x_fused: the two pre-smoothing sweeps from zero
+// (P.mode 0) or the prolongation and the first post-smoothing sweep (P.mode 1) in one
+// dispatch, the same operations in the same order as the separate kernels. XOUT = the
+// sweep (in mode 1 the fine x itself is left as it was; the next sweep overwrites it).
 @compute @workgroup_size(8, 8)
-fn prolong_sweep(@builtin(global_invocation_id) id: vec3<u32>) {
+fn jacobi_fused(@builtin(global_invocation_id) id: vec3<u32>) {
     if (id.x >= P.nx || id.y >= P.ny) { return; }
     let k = id.y * P.nx + id.x;
     let d = SYSF[k].x;
     if (d > 0.0) {
-        XOUT[k] = x_prolonged(k) + P.f0 * (BF[k] - ax_prolonged(k, P.nx, P.nx * P.ny)) / d;
+        XOUT[k] = x_fused(k) + P.f0 * (BF[k] - ax_fused(k, P.nx, P.nx * P.ny)) / d;
     } else {
         XOUT[k] = 0.0;
     }

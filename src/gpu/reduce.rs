@@ -60,8 +60,7 @@ fn mg_kernel(be: &GpuBackend, code: usize) -> &Kernel {
         K_SWEEP => &be.k.mg_smooth,
         K_RESTRICT => &be.k.mg_restrict,
         K_COARSE => &be.k.mg_coarse,
-        K_FIRST_TWO => &be.k.mg_first_two,
-        _ => &be.k.mg_prolong_sweep,
+        _ => &be.k.mg_fused,
     }
 }
 
@@ -113,6 +112,7 @@ fn vcycle(be: &GpuBackend) -> Option<VCycle> {
         dims(&mut q, f);
         let g = groups8(f.nx, f.ny);
         // the two pre-smoothing sweeps from zero, fused (jacobi_first + jacobi_sweep)
+        q.mode = 0;
         cycle.push((
             K_FIRST_TWO,
             bind(K_FIRST_TWO, q, [&f.sys, &f.b, &f.b, &f.x, &f.kind, d1, d2])?,
@@ -170,13 +170,14 @@ fn vcycle(be: &GpuBackend) -> Option<VCycle> {
         let mut q = p;
         dims(&mut q, f);
         q.u0 = c.nx as u32;
+        q.mode = 1;
         let g = groups8(f.nx, f.ny);
         cycle.push((
             K_PROLONG_SWEEP,
             bind(
                 K_PROLONG_SWEEP,
                 q,
-                // the coarse x in the kinds' slot (see mg.wgsl x_prolonged)
+                // the coarse x in the kinds' slot (see mg.wgsl x_fused)
                 [&f.sys, &f.b, &f.x, &f.xt, &c.x, d1, d2],
             )?,
             g,
