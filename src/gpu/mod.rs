@@ -24,8 +24,9 @@
 //!   the maintenance's level set (with the frame's end speed), and one readback of the
 //!   measures, the coincident count, reseeding's counts, the timestamps and the max speed
 //!   the next frame's first substep is planned with. A frame of `n` substeps: about
-//!   `2n + 1` readbacks. Reseeding runs on the device and leaves its counts there for that readback
-//!   (`docs/gpu.md`); until then the particle kernels take the count from the device.
+//!   `2n + 1` readbacks. Reseeding runs on the device and leaves its counts there for that
+//!   readback (`docs/gpu.md`); until then the particle kernels take the count from the
+//!   device.
 //!
 //! Faults (validation errors, a lost device, a failed map) are recorded and reported by
 //! [`Backend::fault`]; after one, stages do nothing and the run ends with the message.
@@ -734,7 +735,6 @@ impl GpuBackend {
             self.record_max_speed(&mut enc);
         }
         self.record_sort(&mut enc, band, true);
-
         let far = self.far();
         let ls = self.level_set;
         let dx = self.grid.dx;

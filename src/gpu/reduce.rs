@@ -46,9 +46,10 @@ const K_OPERATOR: usize = 1;
 const K_FIRST: usize = 2;
 const K_SWEEP: usize = 3;
 const K_RESTRICT: usize = 4;
-const K_FIRST_TWO: usize = 5;
+/// `jacobi_fused`: the two pre-smoothing sweeps from zero (`mode` 0), or the prolongation
+/// with the first post-smoothing sweep (`mode` 1).
+const K_FUSED: usize = 5;
 const K_COARSE: usize = 6;
-const K_PROLONG_SWEEP: usize = 7;
 /// Largest coarsest level solved in one workgroup (`COARSE_MAX` in mg.wgsl).
 const COARSE_MAX: usize = 1024;
 
@@ -59,8 +60,8 @@ fn mg_kernel(be: &GpuBackend, code: usize) -> &Kernel {
         K_FIRST => &be.k.mg_smooth_zero,
         K_SWEEP => &be.k.mg_smooth,
         K_RESTRICT => &be.k.mg_restrict,
-        K_COARSE => &be.k.mg_coarse,
-        _ => &be.k.mg_fused,
+        K_FUSED => &be.k.mg_fused,
+        _ => &be.k.mg_coarse,
     }
 }
 
@@ -114,8 +115,8 @@ fn vcycle(be: &GpuBackend) -> Option<VCycle> {
         // the two pre-smoothing sweeps from zero, fused (jacobi_first + jacobi_sweep)
         q.mode = 0;
         cycle.push((
-            K_FIRST_TWO,
-            bind(K_FIRST_TWO, q, [&f.sys, &f.b, &f.b, &f.x, &f.kind, d1, d2])?,
+            K_FUSED,
+            bind(K_FUSED, q, [&f.sys, &f.b, &f.b, &f.x, &f.kind, d1, d2])?,
             g,
         ));
         let mut r = p;
@@ -173,9 +174,9 @@ fn vcycle(be: &GpuBackend) -> Option<VCycle> {
         q.mode = 1;
         let g = groups8(f.nx, f.ny);
         cycle.push((
-            K_PROLONG_SWEEP,
+            K_FUSED,
             bind(
-                K_PROLONG_SWEEP,
+                K_FUSED,
                 q,
                 // the coarse x in the kinds' slot (see mg.wgsl x_fused)
                 [&f.sys, &f.b, &f.x, &f.xt, &c.x, d1, d2],
