@@ -119,6 +119,15 @@ pub trait Backend: Send {
         self.build_level_set(band);
         v
     }
+    /// Keeps a copy of everything a frame's substeps change (particles, face velocities,
+    /// pressure, phi, cell kinds and the caches that describe them), for
+    /// [`Self::restore_frame_start`]: the frame redo of [`crate::sim::Fixes`]. Called at
+    /// the start of every frame that may be redone, so a device backend copies on the
+    /// device.
+    fn save_frame_start(&mut self);
+    /// Puts back the state [`Self::save_frame_start`] kept (which stays kept, for another
+    /// redo); the particles need binning again (the next level-set build does it).
+    fn restore_frame_start(&mut self);
     /// The frame's reductions.
     fn measure(&mut self, params: &MeasureParams) -> Measures;
     /// A failure that ended the backend's work (e.g. a lost GPU device), if any: stages

@@ -7,12 +7,13 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 /// Fixed columns of `metrics.csv`, before the `ms_<stage>` columns.
-pub const COLUMNS: [&str; 31] = [
+pub const COLUMNS: [&str; 32] = [
     "step",
     "time",
     "dt",
     "substeps",
     "cfl",
+    "redos",
     "volume",
     "volume_change_pct",
     "kinetic_energy",
@@ -52,12 +53,13 @@ pub fn header() -> String {
 pub fn row(f: &FrameMetrics, wall_ms_total: f64) -> String {
     let m = &f.m;
     let mut s = format!(
-        "{},{:.6},{},{},{:.4},{:.9e},{:.6},{:.9e},{:.9e},{:.9e},{:.9e},{:.6e},{:.6e},{:.6e},{:.6e},{},{:.3e},{},{},{},{},{},{},{:.6e},{},{},{:.6},{:.6},{:.6},{:.4},{:.3}",
+        "{},{:.6},{},{},{:.4},{},{:.9e},{:.6},{:.9e},{:.9e},{:.9e},{:.9e},{:.6e},{:.6e},{:.6e},{:.6e},{},{:.3e},{},{},{},{},{},{},{:.6e},{},{},{:.6},{:.6},{:.6},{:.4},{:.3}",
         f.step,
         f.time,
         f.dt,
         f.substeps,
         f.cfl,
+        f.redos,
         m.volume,
         f.volume_change_pct,
         m.kinetic_energy,
@@ -195,6 +197,12 @@ pub struct Summary {
     pub energy_max_ratio: f64,
     /// Frames whose pressure solve hit the iteration cap.
     pub unconverged_frames: u64,
+    /// Frames run again because their substeps exceeded the CFL bound
+    /// ([`crate::sim::Fixes::redo_fast_frames`]), and the redos in all.
+    pub redone_frames: u64,
+    /// Redos over the run (a frame may be redone up to [`crate::sim::MAX_FRAME_REDOS`]
+    /// times).
+    pub redos: u64,
     /// Whether the run was stopped by Ctrl-C.
     pub interrupted: bool,
     /// Why the run stopped early on its own (`non_finite`), if it did.
@@ -226,6 +234,8 @@ pub struct FixesSummary {
     pub volume_frames: f64,
     /// Particle-density correction gain (0 = off).
     pub density_correction: f64,
+    /// Frames that exceed the CFL bound are redone.
+    pub redo_fast_frames: bool,
 }
 
 impl Summary {
@@ -253,6 +263,8 @@ impl Summary {
         if !f.pressure_converged {
             self.unconverged_frames += 1;
         }
+        self.redone_frames += (f.redos > 0) as u64;
+        self.redos += f.redos as u64;
         self.reseed_added += f.reseeded.added as u64;
         self.reseed_removed += f.reseeded.removed as u64;
         self.max_particles_per_cell = self.max_particles_per_cell.max(f.m.max_particles_per_cell);

@@ -218,6 +218,7 @@ pub fn run(
             volume_control: cfg.fixes.volume_control,
             volume_frames: cfg.fixes.volume_frames,
             density_correction: cfg.pressure.density_correction,
+            redo_fast_frames: cfg.fixes.redo_fast_frames,
         },
         ..Default::default()
     };

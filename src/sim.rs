@@ -101,6 +101,16 @@ pub const DEFAULT_DENSITY_CORRECTION: f64 = 0.1;
 ///   −0.74…+1.03 %, flip −0.93…+2.30 → −0.63…+0.90, apic −0.89…+2.05 → −0.93…+1.05;
 ///   `N = 25` let apic end at −1.25 % at 64²).
 ///
+/// - `redo_fast_frames`: step rejection for the CFL substepping. A frame whose substeps ran
+///   faster than the failure detector's CFL bound (`cfl_factor ×` the setting, 2 by default:
+///   the flow sped up within a substep, e.g. a splash closing an air pocket, faster than the
+///   plan's gravity-plus-shaking allowance) is discarded and run again from its start with
+///   every substep planned from at least the speed it reached, like an adaptive ODE
+///   integrator rejecting a step whose error estimate is too large (Hairer, Nørsett & Wanner,
+///   *Solving ODEs I*, §II.4). At most [`MAX_FRAME_REDOS`] times; not when the substep cap
+///   bound the frame (more substeps are not allowed then). A frame that never exceeds the
+///   bound runs exactly as without it.
+///
 /// The particle-density correction ([`PressureParams::density_correction`]) and CFL
 /// substepping ([`SimConfig::max_substeps`]) are the other two fixes.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -114,7 +124,12 @@ pub struct Fixes {
     /// The volume controller's time constant in frames `N` (`k_p = 2.3/(N Δt)`: a volume
     /// error decays tenfold in `N` frames).
     pub volume_frames: f64,
+    /// Redo a frame whose substeps exceeded the detector's CFL bound.
+    pub redo_fast_frames: bool,
 }
+
+/// How many times one frame may be redone by [`Fixes::redo_fast_frames`].
+pub const MAX_FRAME_REDOS: u32 = 2;
 
 impl Default for Fixes {
     fn default() -> Self {
@@ -123,6 +138,7 @@ impl Default for Fixes {
             reseed: true,
             volume_control: true,
             volume_frames: 3.0,
+            redo_fast_frames: true,
         }
     }
 }
@@ -134,6 +150,7 @@ impl Fixes {
             separation: 0.0,
             reseed: false,
             volume_control: false,
+            redo_fast_frames: false,
             ..Fixes::default()
         }
     }
@@ -204,6 +221,9 @@ pub struct FrameMetrics {
     pub substeps: u32,
     /// Largest CFL number of a substep (cells per substep).
     pub cfl: f64,
+    /// Times this frame was run again from its start because its substeps exceeded the
+    /// CFL bound ([`Fixes::redo_fast_frames`]); the row describes the last run.
+    pub redos: u32,
     /// The reductions of this frame.
     pub m: Measures,
     /// Change of volume since frame 0 (%).
@@ -227,6 +247,20 @@ pub struct FrameMetrics {
     pub reseeded: ReseedStats,
     /// Failures the detector saw in this frame (names of [`crate::failure::names`]).
     pub failures: Vec<&'static str>,
+}
+
+/// What one run of a frame's substeps did ([`Simulation::run_substeps`]).
+struct SubstepRun {
+    /// Substeps taken.
+    n: u32,
+    /// Largest planned CFL number.
+    cfl: f64,
+    /// The last substep's length (s).
+    sub_dt: f64,
+    /// The worst pressure solve.
+    worst: SolveStats,
+    /// The band the last substep's plan kept (cells).
+    band: usize,
 }
 
 /// How phi and the cell kinds relate to the particles.
@@ -494,6 +528,7 @@ impl Simulation {
             dt: self.cfg.frame_dt,
             substeps: 0,
             cfl: 0.0,
+            redos: 0,
             m,
             volume_change_pct: self.volume_change_pct(m.volume),
             pressure_iterations: 0,
@@ -623,27 +658,31 @@ impl Simulation {
         v
     }
 
-    /// Advances one frame (`frame_dt`), substepping by CFL, maintains the particles, and
-    /// measures it.
-    pub fn step_frame(&mut self) -> FrameMetrics {
-        let t_frame = Instant::now();
-        let volume_divergence = self.volume_divergence();
-        let mut times = StageTimes::default();
+    /// The frame's substeps up to `frame_end` (s), each planned from at least `floor`
+    /// (m/s; 0 normally, the speed a rejected run reached when the frame is redone).
+    fn run_substeps(
+        &mut self,
+        frame_end: f64,
+        volume_divergence: f64,
+        floor: f32,
+        times: &mut StageTimes,
+    ) -> SubstepRun {
         let mut worst = SolveStats {
             converged: true,
             ..Default::default()
         };
-        let frame_end = self.time + self.cfg.frame_dt;
         let (mut n, mut cfl) = (0u32, 0.0f64);
         let mut sub_dt;
         let mut band = self.band_for(self.cfg.cfl);
         loop {
             let remaining = frame_end - self.time;
-            let speed = self.planning_speed(band, &mut times);
+            let measured = self.planning_speed(band, times);
+            // (a NaN speed stays NaN: the plan gives a blown-up state one substep)
+            let speed = if floor > measured { floor } else { measured };
             let (h, c) = self.plan_substep(remaining, n, speed);
             let layers = Self::layers_for(c.max(self.cfg.cfl));
             band = layers + 2;
-            let st = self.substep(h, layers, band, volume_divergence, &mut times);
+            let st = self.substep(h, layers, band, volume_divergence, times);
             worst.iterations = worst.iterations.max(st.iterations);
             worst.residual = worst.residual.max(st.residual);
             worst.converged &= st.converged;
@@ -654,38 +693,85 @@ impl Simulation {
                 break;
             }
         }
+        SubstepRun {
+            n,
+            cfl,
+            sub_dt,
+            worst,
+            band,
+        }
+    }
+
+    /// Advances one frame (`frame_dt`), substepping by CFL, maintains the particles, and
+    /// measures it. With [`Fixes::redo_fast_frames`] the backend's state is saved first,
+    /// and a run of substeps whose CFL number ended above the detector's bound is thrown
+    /// away and the frame run again with substeps planned for the speed it reached.
+    pub fn step_frame(&mut self) -> FrameMetrics {
+        let t_frame = Instant::now();
+        let volume_divergence = self.volume_divergence();
+        let mut times = StageTimes::default();
+        let frame_start = self.time;
+        let frame_end = self.time + self.cfg.frame_dt;
+        let cap = self.cfg.max_substeps.max(1);
+        let may_redo = self.cfg.fixes.redo_fast_frames && cap > 1;
+        if may_redo {
+            self.pool.install(|| self.backend.save_frame_start());
+        }
+        let cfl_bound = self.cfg.detector.cfl_factor * self.cfg.cfl;
+        let mp = self.maintain;
+        let (mut floor, mut redos) = (0.0f32, 0u32);
+        let (run, cfl) = loop {
+            let run = self.run_substeps(frame_end, volume_divergence, floor, &mut times);
+            // particle maintenance, then phi and the kinds brought up to the particles'
+            // new positions, so the frame's volume and energies describe one instant (the
+            // next substep reuses them); reseeding only touches deep or crowded liquid
+            // cells, so the level set it leaves behind still describes the liquid
+            let t0 = Instant::now();
+            self.backend
+                .set_stage(Some(Stage::SeparateParticles as usize));
+            self.pool.install(|| {
+                if mp.separation > 0.0 && self.cfg.method != Method::Sl {
+                    self.backend.separate_particles(&mp);
+                }
+            });
+            times.0[Stage::SeparateParticles as usize] += t0.elapsed().as_secs_f64() * 1e3;
+            // the CFL number the substeps actually had: the planned one, or the speed the
+            // frame ended with if the flow sped up beyond the plan (measured after the
+            // separation, which moves particles but keeps every velocity, and before the
+            // level set replaces the active region: the speed of the substeps' end)
+            let t0 = Instant::now();
+            self.backend.set_stage(Some(Stage::BuildLevelSet as usize));
+            let band = run.band;
+            let end_speed = self.pool.install(|| {
+                let v = self.backend.max_speed_and_level_set(band);
+                self.backend.classify_cells();
+                v
+            });
+            let cfl = run
+                .cfl
+                .max(end_speed as f64 * run.sub_dt / self.grid.dx as f64);
+            self.level_set = LevelSetState::Fresh;
+            times.0[Stage::BuildLevelSet as usize] += t0.elapsed().as_secs_f64() * 1e3;
+            if may_redo
+                && cfl > cfl_bound
+                && end_speed.is_finite()
+                && run.n < cap
+                && redos < MAX_FRAME_REDOS
+            {
+                self.pool.install(|| self.backend.restore_frame_start());
+                self.time = frame_start;
+                self.level_set = LevelSetState::Stale;
+                floor = floor.max(end_speed);
+                redos += 1;
+                continue;
+            }
+            break (run, cfl);
+        };
+        let (n, worst) = (run.n, run.worst);
         self.time = frame_end;
         self.frame += 1;
-        // particle maintenance, then phi and the kinds brought up to the particles' new
-        // positions, so the frame's volume and energies describe one instant (the next
-        // substep reuses them); reseeding only touches deep or crowded liquid cells, so
-        // the level set it leaves behind still describes the liquid
-        let mp = self.maintain;
         let frame = self.frame;
         let mut reseeded = ReseedStats::default();
-        let t0 = Instant::now();
-        self.backend
-            .set_stage(Some(Stage::SeparateParticles as usize));
-        self.pool.install(|| {
-            if mp.separation > 0.0 && self.cfg.method != Method::Sl {
-                self.backend.separate_particles(&mp);
-            }
-        });
-        times.0[Stage::SeparateParticles as usize] += t0.elapsed().as_secs_f64() * 1e3;
-        // the CFL number the substeps actually had: the planned one, or the speed the
-        // frame ended with if the flow sped up beyond the plan (measured after the
-        // separation, which moves particles but keeps every velocity, and before the
-        // level set replaces the active region: the speed of the substeps' end)
-        let t0 = Instant::now();
-        self.backend.set_stage(Some(Stage::BuildLevelSet as usize));
-        let end_speed = self.pool.install(|| {
-            let v = self.backend.max_speed_and_level_set(band);
-            self.backend.classify_cells();
-            v
-        });
-        let cfl = cfl.max(end_speed as f64 * sub_dt / self.grid.dx as f64);
-        self.level_set = LevelSetState::Fresh;
-        times.0[Stage::BuildLevelSet as usize] += t0.elapsed().as_secs_f64() * 1e3;
         let t0 = Instant::now();
         self.backend
             .set_stage(Some(Stage::ReseedParticles as usize));
@@ -739,6 +825,7 @@ impl Simulation {
             dt: self.cfg.frame_dt,
             substeps: n,
             cfl,
+            redos,
             m,
             volume_change_pct: self.volume_change_pct(m.volume),
             pressure_iterations: worst.iterations,

@@ -477,6 +477,67 @@ fn folded_max_speed_matches_its_own_readback() {
     );
 }
 
+/// The frame redo on the GPU (`Fixes::redo_fast_frames`; its CPU test is in
+/// `tests/stability.rs`): on `block` at 48² with CFL 2 the GPU redoes the frame the CPU
+/// redoes, no frame exceeds the CFL bound, the volume and energy follow the CPU's within
+/// 1e-4 (relative), and saving each frame's start on the device costs no readback (the
+/// frames before the redo take the same readbacks with the redo on and off).
+#[test]
+fn a_redone_frame_matches_the_cpu_and_costs_no_readback() {
+    let sc = scene("block", 48);
+    let mut cfg = SimConfig::from_scene(&sc);
+    cfg.method = Method::Flip;
+    cfg.cfl = 2.0;
+    let bound = cfg.detector.cfl_factor * cfg.cfl;
+    let frames = 10;
+    let mut cpu = Simulation::new(&sc, cfg.clone()).unwrap();
+    let c: Vec<_> = (0..frames).map(|_| cpu.step_frame()).collect();
+    let k = c
+        .iter()
+        .position(|f| f.redos > 0)
+        .expect("the CPU redoes a frame");
+    let mut readbacks = vec![];
+    for redo in [true, false] {
+        let mut cfg = cfg.clone();
+        cfg.fixes.redo_fast_frames = redo;
+        let Some((mut sim, counters)) = gpu_simulation(&sc, &cfg, |_| {}) else {
+            return;
+        };
+        let c0 = counters.snapshot().3;
+        let g: Vec<_> = (0..k).map(|_| sim.step_frame()).collect();
+        readbacks.push(counters.snapshot().3 - c0);
+        if !redo {
+            continue;
+        }
+        let g: Vec<_> = g
+            .into_iter()
+            .chain((k..frames).map(|_| sim.step_frame()))
+            .collect();
+        assert!(sim.fault().is_none(), "{:?}", sim.fault());
+        for (x, y) in g.iter().zip(&c) {
+            assert_eq!(
+                (x.redos, x.substeps),
+                (y.redos, y.substeps),
+                "frame {}",
+                x.step
+            );
+            assert!(x.cfl <= bound, "frame {}: CFL {} > {bound}", x.step, x.cfl);
+            let e = |f: &wavetank::FrameMetrics| f.m.kinetic_energy + f.m.potential_energy;
+            let dv = (x.m.volume - y.m.volume).abs() / y.m.volume;
+            let de = (e(x) - e(y)).abs() / e(y);
+            assert!(
+                dv <= 1e-4 && de <= 1e-4,
+                "frame {}: volume {dv:.2e}, energy {de:.2e}",
+                x.step
+            );
+        }
+    }
+    assert_eq!(
+        readbacks[0], readbacks[1],
+        "readbacks before the redo, on vs off"
+    );
+}
+
 /// The device's multi-block prefix sum (reseeding's compaction and want offsets) equals a
 /// host sum, from one element to more than 256 blocks of 4096 (the block totals' scan then
 /// runs several totals per thread), as a 1024² grid's wants or 4M particles' flags need.

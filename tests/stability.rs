@@ -144,3 +144,66 @@ fn a_nan_velocity_ends_the_frame_and_is_reported() {
         sim.failures()
     );
 }
+
+/// A frame whose flow outruns its substep plan is redone (`Fixes::redo_fast_frames`):
+/// `block` at 48² with CFL 2 — the impact's jets reach CFL 4.17 in frame 8 against the
+/// detector's bound of 4 (2 × the setting) when the redo is off, which the detector
+/// reports. With the redo on, that frame is run again with more substeps, no frame
+/// exceeds the bound, every frame before it is the same as without the redo, and the run
+/// is the same with 1 and 2 threads.
+#[test]
+fn a_frame_that_outruns_its_substeps_is_redone() {
+    let sc = scene("block", Some(48));
+    for m in [
+        wavetank::Method::Pic,
+        wavetank::Method::Flip,
+        wavetank::Method::Apic,
+    ] {
+        let mut cfg = config(&sc, m, 32);
+        cfg.cfl = 2.0;
+        let bound = cfg.detector.cfl_factor * cfg.cfl;
+        let mut off = cfg.clone();
+        off.fixes.redo_fast_frames = false;
+        let (s_off, f_off) = run(&sc, off, 12);
+        let fast = s_off
+            .failures()
+            .iter()
+            .find(|x| x.name == names::CFL)
+            .unwrap_or_else(|| panic!("{m}: no cfl_exceeded without the redo"));
+        let k = fast.first_frame as usize;
+        let (s_on, f_on) = run(&sc, cfg.clone(), 12);
+        eprintln!(
+            "{m}: frame {k} without the redo: {} substeps, CFL {:.3}; with it: {} redo(s), {} substeps, CFL {:.3}",
+            f_off[k].substeps, f_off[k].cfl, f_on[k].redos, f_on[k].substeps, f_on[k].cfl
+        );
+        assert!(f_on[k].redos >= 1, "{m}: frame {k} was not redone");
+        assert!(
+            f_on[k].substeps > f_off[k].substeps,
+            "{m}: no more substeps"
+        );
+        for f in &f_on {
+            assert!(
+                f.cfl <= bound,
+                "{m}: frame {} CFL {} > {bound}",
+                f.step,
+                f.cfl
+            );
+        }
+        assert!(
+            s_on.failures().iter().all(|x| x.name != names::CFL),
+            "{m}: {:?}",
+            s_on.failures()
+        );
+        for (a, b) in f_off[..k].iter().zip(&f_on[..k]) {
+            assert_eq!(a.m, b.m, "{m}: frame {} differs before the redo", a.step);
+            assert_eq!((a.substeps, a.cfl, b.redos), (b.substeps, b.cfl, 0));
+        }
+        let mut one = cfg.clone();
+        one.threads = 1;
+        let (_, f_one) = run(&sc, one, 12);
+        for (a, b) in f_on.iter().zip(&f_one) {
+            assert_eq!(a.m, b.m, "{m}: frame {} differs with 1 thread", a.step);
+            assert_eq!((a.substeps, a.redos), (b.substeps, b.redos));
+        }
+    }
+}

@@ -103,8 +103,8 @@ pub struct RunArgs {
     /// Relative residual the pressure solve must reach.
     #[arg(long, value_name = "TOL", default_value_t = 1e-6)]
     pub tolerance: f64,
-    /// Stability fixes: `on` (default) or `off` (no separation, reseeding, volume control
-    /// or density correction; add --max-substeps 1 for the seed paper's configuration).
+    /// Stability fixes: `on` (default) or `off` (no separation, reseeding, volume control,
+    /// density correction or frame redo; add --max-substeps 1 for the seed paper's configuration).
     /// The flags below override single fixes.
     #[arg(long, value_enum, default_value_t = Toggle::On)]
     pub fixes: Toggle,
@@ -127,6 +127,11 @@ pub struct RunArgs {
     /// more slowly but reacts less to one-frame spikes of the level set's area).
     #[arg(long, value_name = "N")]
     pub volume_frames: Option<f64>,
+    /// Do not redo a frame whose substeps exceeded the failure detector's CFL bound (by
+    /// default such a frame is run again from its start, at most twice, with substeps
+    /// planned for the speed it reached; the `redos` column counts it).
+    #[arg(long)]
+    pub no_frame_redo: bool,
     /// Write 0 in the timing columns of metrics.csv, so two runs can be compared byte for byte.
     #[arg(long)]
     pub no_timings: bool,
@@ -244,6 +249,9 @@ pub fn resolve(a: &RunArgs) -> Result<(Scene, SimConfig, u64), CmdError> {
     }
     if a.no_volume_control {
         cfg.fixes.volume_control = false;
+    }
+    if a.no_frame_redo {
+        cfg.fixes.redo_fast_frames = false;
     }
     if let Some(n) = a.volume_frames {
         if !(n.is_finite() && n >= 1.0) {

@@ -76,6 +76,19 @@ pub struct CpuBackend {
     /// max |∇·u − target| over the liquid right after the last projection (1/s).
     projected_divergence: f64,
     threads: usize,
+    /// The frame start kept by [`Backend::save_frame_start`].
+    saved: Option<Box<FrameStart>>,
+}
+
+/// What [`Backend::save_frame_start`] keeps: the state and the caches that describe it.
+struct FrameStart {
+    st: State,
+    active: Region,
+    prev_active: Region,
+    liquid_region: Region,
+    pressure_region: Region,
+    valid_u: Vec<u8>,
+    valid_v: Vec<u8>,
 }
 
 impl CpuBackend {
@@ -103,6 +116,7 @@ impl CpuBackend {
             div_target: Field2::new(0, 0, 0.0),
             projected_divergence: 0.0,
             threads,
+            saved: None,
         };
         b.upload(state);
         b
@@ -612,6 +626,32 @@ impl Backend for CpuBackend {
         };
         m.max(fmax(&self.st.vel.u, u_window(&g, self.active)))
             .max(fmax(&self.st.vel.v, v_window(&g, self.active)))
+    }
+
+    fn save_frame_start(&mut self) {
+        self.saved = Some(Box::new(FrameStart {
+            st: self.st.clone(),
+            active: self.active,
+            prev_active: self.prev_active,
+            liquid_region: self.liquid_region,
+            pressure_region: self.pressure_region,
+            valid_u: self.valid_u.clone(),
+            valid_v: self.valid_v.clone(),
+        }));
+    }
+
+    fn restore_frame_start(&mut self) {
+        let Some(s) = self.saved.as_ref() else {
+            return;
+        };
+        self.st.clone_from(&s.st);
+        self.active = s.active;
+        self.prev_active = s.prev_active;
+        self.liquid_region = s.liquid_region;
+        self.pressure_region = s.pressure_region;
+        self.valid_u.clone_from(&s.valid_u);
+        self.valid_v.clone_from(&s.valid_v);
+        self.binned = false;
     }
 
     fn measure(&mut self, mp: &MeasureParams) -> Measures {

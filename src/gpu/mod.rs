@@ -211,6 +211,18 @@ pub struct GpuBackend {
     /// (default; `false`: a readback of its own each time, see
     /// [`GpuBackend::set_speed_folding`]).
     fold_speed: bool,
+    /// The frame start kept by [`Backend::save_frame_start`].
+    saved: Option<FrameStart>,
+}
+
+/// What [`Backend::save_frame_start`] keeps: device copies of the state buffers (in the
+/// order of [`GpuBackend::frame_state`]) and the host's view of them.
+struct FrameStart {
+    copies: Vec<wgpu::Buffer>,
+    np: usize,
+    old_saved: bool,
+    last_iterations: usize,
+    redist_chunks: usize,
 }
 
 impl GpuBackend {
@@ -270,6 +282,7 @@ impl GpuBackend {
             epoch: Cell::new(0),
             speed_cache: Cell::new(None),
             fold_speed: true,
+            saved: None,
         };
         be.upload(state);
         be.ctx.wait();
@@ -1224,6 +1237,33 @@ impl GpuBackend {
         }
     }
 
+    /// The buffers a frame's substeps change, with the bytes of each that hold state (the
+    /// live particles' part of the particle arrays): the control words (active and liquid
+    /// regions, particle count), phi, kinds, pressure (the warm start), the face velocities
+    /// and their validity masks, the particles.
+    fn frame_state(&self) -> Vec<(&wgpu::Buffer, u64)> {
+        let b = &self.b;
+        let n = self.np.get() as u64;
+        let mut v = vec![
+            (&b.ctl, b.ctl.size()),
+            (&b.phi, b.phi.size()),
+            (&b.kinds, b.kinds.size()),
+            (&b.pressure, b.pressure.size()),
+            (&b.u, b.u.size()),
+            (&b.v, b.v.size()),
+            (&b.valid_u, b.valid_u.size()),
+            (&b.valid_v, b.valid_v.size()),
+            (&b.pos, n * 8),
+        ];
+        if self.has_vel {
+            v.push((&b.vel, n * 8));
+        }
+        if self.has_aff {
+            v.push((&b.aff, n * 16));
+        }
+        v
+    }
+
     /// Ends a pending reseeding with its counts (removed, added) read from the device.
     pub(crate) fn settle_with(&self, removed: u32, added: u32) {
         if let Some((len, _)) = self.reseed_pending.take() {
@@ -1732,6 +1772,68 @@ impl Backend for GpuBackend {
             return v;
         }
         self.build_level_set_with_speed(band, true)
+    }
+
+    fn save_frame_start(&mut self) {
+        self.settle();
+        if self.faulted() {
+            return;
+        }
+        let mut copies = self.saved.take().map(|s| s.copies).unwrap_or_default();
+        let state = self.frame_state();
+        copies.truncate(state.len());
+        for (k, &(buf, _)) in state.iter().enumerate() {
+            if k == copies.len() {
+                copies.push(buffers::zeroed(
+                    &self.ctx.device,
+                    "frame_start",
+                    buf.size() as usize,
+                ));
+            } else if copies[k].size() < buf.size() {
+                copies[k] = buffers::zeroed(&self.ctx.device, "frame_start", buf.size() as usize);
+            }
+        }
+        let mut enc = self.encoder();
+        for (&(buf, bytes), copy) in state.iter().zip(&copies) {
+            if bytes > 0 {
+                enc.copy_buffer_to_buffer(buf, 0, copy, 0, bytes);
+            }
+        }
+        // the copy changes no state buffer: the values read back so far (the folded max
+        // speed) stay current
+        let epoch = self.epoch.get();
+        self.submit(enc);
+        self.epoch.set(epoch);
+        self.saved = Some(FrameStart {
+            copies,
+            np: self.np.get(),
+            old_saved: self.old_saved,
+            last_iterations: self.last_iterations.get(),
+            redist_chunks: self.redist_chunks.get(),
+        });
+    }
+
+    fn restore_frame_start(&mut self) {
+        self.settle();
+        if self.faulted() {
+            return;
+        }
+        let Some(saved) = self.saved.take() else {
+            return;
+        };
+        self.np.set(saved.np);
+        self.old_saved = saved.old_saved;
+        self.last_iterations.set(saved.last_iterations);
+        self.redist_chunks.set(saved.redist_chunks);
+        self.speed_cache.set(None);
+        let mut enc = self.encoder();
+        for (&(buf, bytes), copy) in self.frame_state().iter().zip(&saved.copies) {
+            if bytes > 0 {
+                enc.copy_buffer_to_buffer(copy, 0, buf, 0, bytes);
+            }
+        }
+        self.submit(enc);
+        self.saved = Some(saved);
     }
 
     fn measure(&mut self, mp: &MeasureParams) -> Measures {
