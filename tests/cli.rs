@@ -319,3 +319,72 @@ fn unwritable_output_directory_is_reported() {
     let err = String::from_utf8(a.get_output().stderr.clone()).unwrap();
     assert!(err.contains("cannot write"), "{err}");
 }
+
+/// The frame redo from the command line: `block` at 48² with `--cfl 2` redoes frame 8
+/// (its jets outrun the substep plan), counted in the `redos` column and in
+/// `summary.json`; `--no-frame-redo` turns it off, and then the detector reports the
+/// frame as `cfl_exceeded`.
+#[test]
+fn the_frame_redo_is_counted_and_can_be_turned_off() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut runs = vec![];
+    for redo in [true, false] {
+        let out = dir.path().join(if redo { "on" } else { "off" });
+        let mut cmd = wavetank();
+        cmd.args([
+            "run",
+            "block",
+            "--grid",
+            "48",
+            "--cfl",
+            "2",
+            "--steps",
+            "10",
+            "--no-frames",
+            "--no-timings",
+            "-q",
+            "--out",
+        ])
+        .arg(&out);
+        if !redo {
+            cmd.arg("--no-frame-redo");
+        }
+        cmd.assert().success();
+        let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
+        let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+        let col = header
+            .iter()
+            .position(|&c| c == "redos")
+            .expect("redos column");
+        let redos: Vec<u32> = csv
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').nth(col).unwrap().parse().unwrap())
+            .collect();
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
+                .unwrap();
+        assert_eq!(summary["fixes"]["redo_fast_frames"], redo);
+        runs.push((redos, summary));
+    }
+    let (on, off) = (&runs[0], &runs[1]);
+    assert_eq!(on.0[8], 1, "frame 8 redone once: {:?}", on.0);
+    assert_eq!(on.0.iter().sum::<u32>(), 1, "{:?}", on.0);
+    assert_eq!(on.1["redone_frames"], 1);
+    assert_eq!(on.1["redos"], 1);
+    assert_eq!(
+        on.1["failures"].as_array().unwrap().len(),
+        0,
+        "{}",
+        on.1["failures"]
+    );
+    assert!(off.0.iter().all(|&r| r == 0));
+    assert_eq!(off.1["redos"], 0);
+    let failures = off.1["failures"].as_array().unwrap();
+    assert!(
+        failures
+            .iter()
+            .any(|f| f["name"] == "cfl_exceeded" && f["first_frame"] == 8),
+        "{failures:?}"
+    );
+}

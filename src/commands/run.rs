@@ -104,8 +104,8 @@ pub struct RunArgs {
     #[arg(long, value_name = "TOL", default_value_t = 1e-6)]
     pub tolerance: f64,
     /// Stability fixes: `on` (default) or `off` (no separation, reseeding, volume control,
-    /// density correction or frame redo; add --max-substeps 1 for the seed paper's configuration).
-    /// The flags below override single fixes.
+    /// density correction or frame redo; add --max-substeps 1 for the seed paper's
+    /// configuration). The flags below override single fixes.
     #[arg(long, value_enum, default_value_t = Toggle::On)]
     pub fixes: Toggle,
     /// Particle-density correction gain (0 disables) [default: 0.1, 0 with --fixes off]:
