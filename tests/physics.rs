@@ -101,7 +101,9 @@ fn check_volume_and_energy(cells: Option<usize>, frames: u64, bound_pct: f64) {
         let sc = scene(name, cells);
         let works = sc.physics.shake.is_some();
         for m in METHODS {
-            let (_, f) = run(&sc, config(&sc, m, 32), frames);
+            let (sim, f) = run(&sc, config(&sc, m, 32), frames);
+            let redone: Vec<u64> = f.iter().filter(|x| x.redos > 0).map(|x| x.step).collect();
+            let seen: Vec<&str> = sim.failures().iter().map(|x| x.name).collect();
             // the grid energy is measured over the level-set liquid, whose area swells
             // with spray during a splash (+0.9 % on tilted/flip at 128²), so it is compared
             // per unit liquid area; the particles carry an exact mass and their energy is
@@ -117,7 +119,7 @@ fn check_volume_and_energy(cells: Option<usize>, frames: u64, bound_pct: f64) {
             let lo = f.iter().map(|x| x.volume_change_pct).fold(0.0, f64::min);
             let hi = f.iter().map(|x| x.volume_change_pct).fold(0.0, f64::max);
             report.push(format!(
-                "{name:7} {m:5} volume end {end:+.2} % (range {lo:+.2} … {hi:+.2} %)  E_max/E0 per area {:.4}, particles {:.4}",
+                "{name:7} {m:5} volume end {end:+.2} % (range {lo:+.2} … {hi:+.2} %)  E_max/E0 per area {:.4}, particles {:.4}; redone frames {redone:?}, failures {seen:?}",
                 emax / e0,
                 pmax / p0
             ));
