@@ -50,17 +50,8 @@ pub struct CpuBackend {
     /// Whether `bins` (and the particle order) matches the current particle positions.
     binned: bool,
     level_set: LevelSetParams,
-    /// Cells every stage works on this step.
-    active: Region,
-    /// Last step's active region (reset before the new one is filled).
-    prev_active: Region,
-    /// Bounding region of the liquid cells.
-    liquid_region: Region,
-    /// The region the last pressure solve wrote.
-    pressure_region: Region,
-    /// Validity of each face: `VALID`, `UNKNOWN`, or `FIXED` (solid).
-    valid_u: Vec<u8>,
-    valid_v: Vec<u8>,
+    /// The regions the stages work on and the face validity masks.
+    cov: Coverage,
     /// Which faces are solid (`FIXED`) and which are not (`UNKNOWN`): the mask to reset to.
     base_u: Vec<u8>,
     base_v: Vec<u8>,
@@ -80,15 +71,28 @@ pub struct CpuBackend {
     saved: Option<Box<FrameStart>>,
 }
 
+/// Where the state lives: the regions every stage is restricted to and the face validity
+/// masks, caches derived from the state (and kept with it by
+/// [`Backend::save_frame_start`]).
+#[derive(Clone, Debug)]
+struct Coverage {
+    /// Cells every stage works on this step.
+    active: Region,
+    /// Last step's active region (reset before the new one is filled).
+    prev_active: Region,
+    /// Bounding region of the liquid cells.
+    liquid_region: Region,
+    /// The region the last pressure solve wrote.
+    pressure_region: Region,
+    /// Validity of each face: `VALID`, `UNKNOWN`, or `FIXED` (solid).
+    valid_u: Vec<u8>,
+    valid_v: Vec<u8>,
+}
+
 /// What [`Backend::save_frame_start`] keeps: the state and the caches that describe it.
 struct FrameStart {
     st: State,
-    active: Region,
-    prev_active: Region,
-    liquid_region: Region,
-    pressure_region: Region,
-    valid_u: Vec<u8>,
-    valid_v: Vec<u8>,
+    cov: Coverage,
 }
 
 impl CpuBackend {
@@ -101,12 +105,14 @@ impl CpuBackend {
             bins: Bins::default(),
             binned: false,
             level_set: LevelSetParams::default(),
-            active: Region::full(&g),
-            prev_active: Region::full(&g),
-            liquid_region: Region::default(),
-            pressure_region: Region::default(),
-            valid_u: vec![],
-            valid_v: vec![],
+            cov: Coverage {
+                active: Region::full(&g),
+                prev_active: Region::full(&g),
+                liquid_region: Region::default(),
+                pressure_region: Region::default(),
+                valid_u: vec![],
+                valid_v: vec![],
+            },
             base_u: vec![],
             base_v: vec![],
             vel_scratch: MacVel::zeros(&g),
@@ -145,7 +151,7 @@ impl CpuBackend {
 
     /// The cells the last step worked on.
     pub fn active_region(&self) -> Region {
-        self.active
+        self.cov.active
     }
 
     /// Read access to the live state (no copy).
@@ -191,8 +197,8 @@ impl CpuBackend {
         } else {
             None
         };
-        self.valid_u = bu.clone();
-        self.valid_v = bv.clone();
+        self.cov.valid_u = bu.clone();
+        self.cov.valid_v = bv.clone();
         self.base_u = bu;
         self.base_v = bv;
     }
@@ -209,16 +215,16 @@ impl CpuBackend {
             }
         };
         reset(
-            &mut self.valid_u,
+            &mut self.cov.valid_u,
             &self.base_u,
             g.nx + 1,
-            u_window(&g, self.active),
+            u_window(&g, self.cov.active),
         );
         reset(
-            &mut self.valid_v,
+            &mut self.cov.valid_v,
             &self.base_v,
             g.nx,
-            v_window(&g, self.active),
+            v_window(&g, self.cov.active),
         );
     }
 
@@ -269,8 +275,8 @@ impl Backend for CpuBackend {
         self.vel_scratch = MacVel::zeros(&state.grid);
         self.div_target = Field2::new(state.grid.nx, state.grid.ny, 0.0);
         self.prepare_static();
-        self.active = Region::full(&state.grid);
-        self.prev_active = self.active;
+        self.cov.active = Region::full(&state.grid);
+        self.cov.prev_active = self.cov.active;
         self.old_vel = None;
         self.bins = Bins::default();
         self.binned = false;
@@ -290,15 +296,15 @@ impl Backend for CpuBackend {
         };
         // forget what the previous region held
         let far = self.far();
-        for j in self.prev_active.j0..self.prev_active.j1 {
-            for i in self.prev_active.i0..self.prev_active.i1 {
+        for j in self.cov.prev_active.j0..self.cov.prev_active.j1 {
+            for i in self.cov.prev_active.i0..self.cov.prev_active.i1 {
                 self.st.phi.set(i, j, far);
                 let kind = self.empty_kind(i, j);
                 self.st.kinds.set(i, j, kind);
             }
         }
-        self.active = new_active;
-        self.prev_active = new_active;
+        self.cov.active = new_active;
+        self.cov.prev_active = new_active;
         level_set::phi_from_particles(
             &g,
             &self.st.particles,
@@ -311,7 +317,7 @@ impl Backend for CpuBackend {
     }
 
     fn classify_cells(&mut self) {
-        let a = self.active;
+        let a = self.cov.active;
         let mut lr = Region {
             i0: usize::MAX,
             i1: 0,
@@ -336,12 +342,12 @@ impl Backend for CpuBackend {
                 self.st.kinds.set(i, j, kind);
             }
         }
-        self.liquid_region = if lr.i1 == 0 { Region::default() } else { lr };
+        self.cov.liquid_region = if lr.i1 == 0 { Region::default() } else { lr };
     }
 
     fn advect_velocity(&mut self, dt: f32) {
         let g = self.st.grid;
-        let (wu, wv) = (u_window(&g, self.active), v_window(&g, self.active));
+        let (wu, wv) = (u_window(&g, self.cov.active), v_window(&g, self.cov.active));
         // faces outside the window keep their values in the destination too
         self.vel_scratch.u.data.copy_from_slice(&self.st.vel.u.data);
         self.vel_scratch.v.data.copy_from_slice(&self.st.vel.v.data);
@@ -366,10 +372,10 @@ impl Backend for CpuBackend {
             &self.st.particles,
             &self.bins,
             affine,
-            self.active,
+            self.cov.active,
             &mut self.st.vel,
-            &mut self.valid_u,
-            &mut self.valid_v,
+            &mut self.cov.valid_u,
+            &mut self.cov.valid_v,
         );
     }
 
@@ -401,20 +407,20 @@ impl Backend for CpuBackend {
         add(
             &mut self.st.vel.u,
             &self.base_u,
-            u_window(&g, self.active),
+            u_window(&g, self.cov.active),
             accel[0] * dt,
         );
         add(
             &mut self.st.vel.v,
             &self.base_v,
-            v_window(&g, self.active),
+            v_window(&g, self.cov.active),
             accel[1] * dt,
         );
     }
 
     fn solve_pressure(&mut self, dt: f32, rho: f32, params: &PressureParams) -> SolveStats {
         let g = self.st.grid;
-        let lr = self.liquid_region;
+        let lr = self.cov.liquid_region;
         self.poisson =
             Poisson::assemble(&g, &self.st.kinds, &self.st.phi, &self.st.vel, dt, rho, lr);
         for j in lr.j0..lr.j1 {
@@ -454,7 +460,7 @@ impl Backend for CpuBackend {
             PressureSolver::Jacobi(n) => pressure::solve_jacobi(sys, &mut p, n, params),
         };
         // cells that held liquid last solve but not now carry no stale pressure
-        let old = self.pressure_region;
+        let old = self.cov.pressure_region;
         for j in old.j0..old.j1 {
             for i in old.i0..old.i1 {
                 if !lr.contains(i, j) {
@@ -462,7 +468,7 @@ impl Backend for CpuBackend {
                 }
             }
         }
-        self.pressure_region = lr;
+        self.cov.pressure_region = lr;
         for j in lr.j0..lr.j1 {
             for i in lr.i0..lr.i1 {
                 let v = if self.st.kinds.at(i, j) == CellKind::Liquid {
@@ -484,7 +490,7 @@ impl Backend for CpuBackend {
         // field is what upload/download carry, so a backend restarted from a State projects
         // identically. (Switching to the f64 vector changes results at rounding level, and
         // the runs are sensitive to that: see the note on issue 2.)
-        let lr = self.liquid_region;
+        let lr = self.cov.liquid_region;
         let mut p = vec![0.0f64; sys.diag.len()];
         for j in lr.j0..lr.j1 {
             for i in lr.i0..lr.i1 {
@@ -500,8 +506,8 @@ impl Backend for CpuBackend {
             dt,
             rho,
             &mut self.st.vel,
-            &mut self.valid_u,
-            &mut self.valid_v,
+            &mut self.cov.valid_u,
+            &mut self.cov.valid_v,
         );
         let st = &self.st;
         self.projected_divergence = measure::liquid_stats(
@@ -510,7 +516,7 @@ impl Backend for CpuBackend {
             &st.vel,
             &st.pressure,
             &self.div_target,
-            self.liquid_region,
+            self.cov.liquid_region,
         )
         .2;
     }
@@ -519,14 +525,14 @@ impl Backend for CpuBackend {
         let g = self.st.grid;
         extrapolate::extrapolate(
             &mut self.st.vel.u,
-            &mut self.valid_u,
-            u_window(&g, self.active),
+            &mut self.cov.valid_u,
+            u_window(&g, self.cov.active),
             layers,
         );
         extrapolate::extrapolate(
             &mut self.st.vel.v,
-            &mut self.valid_v,
-            v_window(&g, self.active),
+            &mut self.cov.valid_v,
+            v_window(&g, self.cov.active),
             layers,
         );
         // faces the layers did not reach carry no stale velocity
@@ -540,8 +546,16 @@ impl Backend for CpuBackend {
                     }
                 }
             };
-        zero_unknown(&mut self.st.vel.u, &self.valid_u, u_window(&g, self.active));
-        zero_unknown(&mut self.st.vel.v, &self.valid_v, v_window(&g, self.active));
+        zero_unknown(
+            &mut self.st.vel.u,
+            &self.cov.valid_u,
+            u_window(&g, self.cov.active),
+        );
+        zero_unknown(
+            &mut self.st.vel.v,
+            &self.cov.valid_v,
+            v_window(&g, self.cov.active),
+        );
     }
 
     fn grid_to_particles(&mut self, mode: G2p) {
@@ -624,19 +638,14 @@ impl Backend for CpuBackend {
             }
             m
         };
-        m.max(fmax(&self.st.vel.u, u_window(&g, self.active)))
-            .max(fmax(&self.st.vel.v, v_window(&g, self.active)))
+        m.max(fmax(&self.st.vel.u, u_window(&g, self.cov.active)))
+            .max(fmax(&self.st.vel.v, v_window(&g, self.cov.active)))
     }
 
     fn save_frame_start(&mut self) {
         self.saved = Some(Box::new(FrameStart {
             st: self.st.clone(),
-            active: self.active,
-            prev_active: self.prev_active,
-            liquid_region: self.liquid_region,
-            pressure_region: self.pressure_region,
-            valid_u: self.valid_u.clone(),
-            valid_v: self.valid_v.clone(),
+            cov: self.cov.clone(),
         }));
     }
 
@@ -645,20 +654,15 @@ impl Backend for CpuBackend {
             return;
         };
         self.st.clone_from(&s.st);
-        self.active = s.active;
-        self.prev_active = s.prev_active;
-        self.liquid_region = s.liquid_region;
-        self.pressure_region = s.pressure_region;
-        self.valid_u.clone_from(&s.valid_u);
-        self.valid_v.clone_from(&s.valid_v);
+        self.cov.clone_from(&s.cov);
         self.binned = false;
     }
 
     fn measure(&mut self, mp: &MeasureParams) -> Measures {
         measure::frame_measures(
             &self.st,
-            self.active,
-            self.liquid_region,
+            self.cov.active,
+            self.cov.liquid_region,
             &self.div_target,
             self.projected_divergence,
             self.bins.max_count(),
