@@ -6,8 +6,10 @@
 //! `cargo bench --bench gpu` (sizes: `WAVETANK_BENCH_SIZES=128,256,512`, frames:
 //! `WAVETANK_BENCH_FRAMES=5`, adapter: `WAVETANK_ADAPTER`, default hardware then lavapipe;
 //! `WAVETANK_BENCH_FOLD_SPEED=0`: the substep plan's max speed read back on its own, as
-//! before it rode along with the level set's and the measures' readbacks). Never asserted
-//! on time.
+//! before it rode along with the level set's and the measures' readbacks;
+//! `WAVETANK_BENCH_PLAN=substep|frame`: the substep plan, default the GPU's, `frame`).
+//! `redos`: frames run again per frame (the frame redo, or a deferred check that failed).
+//! Never asserted on time.
 
 use std::sync::atomic::Ordering;
 use std::time::Instant;
@@ -34,6 +36,9 @@ fn main() {
         .and_then(|s| s.parse().ok())
         .unwrap_or(3);
     let fold = std::env::var("WAVETANK_BENCH_FOLD_SPEED").map_or(true, |v| v != "0");
+    let plan: Option<wavetank::sim::SubstepPlan> = std::env::var("WAVETANK_BENCH_PLAN")
+        .ok()
+        .and_then(|s| s.parse().ok());
     let Some(probe) = context() else {
         println!("gpu bench skipped: no wgpu adapter");
         return;
@@ -44,7 +49,7 @@ fn main() {
     );
     drop(probe);
     println!(
-        "{:>6} {:>6} {:>8} {:>11} {:>10} {:>9} {:>10} {:>11} {:>7} {:>8}",
+        "{:>6} {:>6} {:>8} {:>11} {:>10} {:>9} {:>10} {:>11} {:>7} {:>8} {:>6}",
         "grid",
         "method",
         "substeps",
@@ -54,7 +59,8 @@ fn main() {
         "readbacks",
         "MB bound",
         "GB/s",
-        "rd extra"
+        "rd extra",
+        "redos"
     );
     for &n in &sizes {
         for method in [Method::Flip, Method::Apic] {
@@ -65,6 +71,7 @@ fn main() {
                 .unwrap();
             let mut cfg = SimConfig::from_scene(&scene);
             cfg.method = method;
+            cfg.plan = plan;
             let st = wavetank::sim::initial_state(&scene, method, cfg.seed);
             let mut gpu = match GpuBackend::with_context(ctx, &st) {
                 Ok(g) => g,
@@ -81,9 +88,11 @@ fn main() {
             let c0 = counters.snapshot();
             let x0 = counters.redistance_extra_chunks.load(Ordering::Relaxed);
             let t0 = Instant::now();
-            let mut subs = 0u32;
+            let (mut subs, mut redos) = (0u32, 0u32);
             for _ in 0..frames {
-                subs += sim.step_frame().substeps;
+                let f = sim.step_frame();
+                subs += f.substeps;
+                redos += f.redos;
             }
             let secs = t0.elapsed().as_secs_f64();
             let c1 = counters.snapshot();
@@ -91,7 +100,7 @@ fn main() {
             let f = frames as f64;
             let bytes = (c1.1 - c0.1) as f64 / f;
             println!(
-                "{:>6} {:>6} {:>8.1} {:>11.2} {:>10.0} {:>9.0} {:>10.0} {:>11.1} {:>7.2} {:>8.1}",
+                "{:>6} {:>6} {:>8.1} {:>11.2} {:>10.0} {:>9.0} {:>10.0} {:>11.1} {:>7.2} {:>8.1} {:>6.1}",
                 format!("{n}²"),
                 method.to_string(),
                 subs as f64 / f,
@@ -101,7 +110,8 @@ fn main() {
                 (c1.3 - c0.3) as f64 / f,
                 bytes / 1e6,
                 bytes / (secs / f) / 1e9,
-                (x1 - x0) as f64 / f
+                (x1 - x0) as f64 / f,
+                redos as f64 / f
             );
             if let Some(e) = sim.fault() {
                 println!("fault: {e}");

@@ -234,6 +234,29 @@ fn write_p(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroup
     }
 }
 
+// Single thread, after a solve recorded without a host check (the frame plan): its
+// iterations, relative residual and state into the frame's deferred-check words. P.u3 > 0:
+// P.u3 plain Jacobi sweeps, converged when the residual reaches P.f0; else CG, whose state
+// word says it (0 = still running when its recorded budget ended).
+@compute @workgroup_size(1)
+fn log_solve() {
+    let zero = SCAL[9] != 0.0 || SCAL[4] == 0.0;
+    let res = select(SCAL[5] / SCAL[4], 0.0, zero);
+    var iters = u32(SCAL[7]);
+    var flags = 0u;
+    if (P.u3 > 0u) {
+        iters = P.u3;
+        if (!(zero || res <= P.f0)) { flags = 1u; }
+    } else if (SCAL[6] == 0.0) {
+        flags = 3u;
+    } else if (SCAL[6] != 1.0) {
+        flags = 1u;
+    }
+    atomicMax(&CTL[CTL_CG_ITER], iters);
+    atomicMax(&CTL[CTL_CG_RES], bitcast<u32>(max(res, 0.0)));
+    atomicOr(&CTL[CTL_CG_FLAGS], flags);
+}
+
 // Single thread: the region the solve wrote.
 @compute @workgroup_size(1)
 fn pres_region() {

@@ -52,7 +52,18 @@ const CTL_RS_ADDED: u32 = 30u;
 // 31: the particle count (the host's, or the one a reseeding left on the device before the
 // host has read it: kernels that may run then take min(P.n, it), P.n an upper bound)
 const CTL_NP: u32 = 31u;
-const CTL_WORDS: u32 = 32u;
+// 32–37: a frame's deferred checks (the frame plan, `Backend::set_deferred_checks`): the
+// largest max speed its substeps started with (f32 bits), 'a level set stopped short of
+// its fixed point', the most CG iterations, the largest relative residual (f32 bits), the
+// CG flags (1: a solve did not converge, 2: one ran out of its recorded budget), the most
+// redistancing chunks one build opened
+const CTL_FRAME_SPEED: u32 = 32u;
+const CTL_LS_OPEN: u32 = 33u;
+const CTL_CG_ITER: u32 = 34u;
+const CTL_CG_RES: u32 = 35u;
+const CTL_CG_FLAGS: u32 = 36u;
+const CTL_RD_MAX: u32 = 37u;
+const CTL_WORDS: u32 = 40u;
 
 const BIG: u32 = 0xffffffffu;
 

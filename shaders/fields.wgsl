@@ -83,6 +83,32 @@ fn max_abs_values(@builtin(global_invocation_id) gid: vec3<u32>,
     max_bits(CTL_MAXBITS, G[k]);
 }
 
+// Single thread: clears a frame's deferred-check words (CTL_FRAME_SPEED .. CTL_RD_MAX).
+@compute @workgroup_size(1)
+fn checks_reset() {
+    for (var w = CTL_FRAME_SPEED; w <= CTL_RD_MAX; w++) {
+        atomicStore(&CTL[w], 0u);
+    }
+}
+
+// Single thread: folds the max reduction just done (a substep's starting speed) into the
+// frame's largest (both f32 bits of values >= 0, so the u32 order is the f32 order).
+@compute @workgroup_size(1)
+fn speed_fold() {
+    atomicMax(&CTL[CTL_FRAME_SPEED], atomicLoad(&CTL[CTL_MAXBITS]));
+}
+
+// Single thread, after a level set's recorded redistancing chunks: the last one changed a
+// value (no confirmed fixed point) -> flag it; the chunks this build opened -> the frame's
+// most.
+@compute @workgroup_size(1)
+fn ls_note() {
+    if (atomicLoad(&CTL[CTL_CHANGED]) != 0u) {
+        atomicStore(&CTL[CTL_LS_OPEN], 1u);
+    }
+    atomicMax(&CTL[CTL_RD_MAX], atomicLoad(&CTL[CTL_RD_CHUNKS]));
+}
+
 // Single thread: CTL[CTL_MAXBITS] = 0 before a max reduction.
 @compute @workgroup_size(1)
 fn max_reset() {

@@ -53,6 +53,22 @@ pub struct MeasureParams {
     pub particle_mass: f64,
 }
 
+/// The checks a frame's substeps kept on the device ([`Backend::set_deferred_checks`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct DeferredChecks {
+    /// Largest max speed any substep started with, or the frame ended with (m/s).
+    pub max_speed: f32,
+    /// Whether every level-set build reached its redistancing fixed point within the sweeps
+    /// recorded for it.
+    pub level_set_converged: bool,
+    /// The worst pressure solve: most iterations, largest residual, and whether every one
+    /// converged.
+    pub solve: SolveStats,
+    /// Whether some solve stopped at the iteration budget recorded for it (fewer than the
+    /// solver's cap) without converging: the frame must run again with host checks.
+    pub budget_exhausted: bool,
+}
+
 /// One method per stage of the step, plus state transfer.
 pub trait Backend: Send {
     /// Human-readable backend name (e.g. `cpu (2 threads)`).
@@ -128,6 +144,27 @@ pub trait Backend: Send {
     /// Puts back the state [`Self::save_frame_start`] kept (which stays kept, for another
     /// redo); the particles need binning again (the next level-set build does it).
     fn restore_frame_start(&mut self);
+    /// Whether this backend would rather plan a frame's substeps once, at the frame's
+    /// start, and keep its per-substep checks on the device ([`Self::set_deferred_checks`])
+    /// — the GPU, whose every host check is a round trip (default `false`: the CPU plans
+    /// before each substep, [`crate::sim::SubstepPlan`]).
+    fn prefers_frame_plan(&self) -> bool {
+        false
+    }
+    /// With `on`, the level-set builds and pressure solves recorded from now on keep their
+    /// checks where they run (a device backend: the redistancing's fixed point, the CG's
+    /// convergence within an iteration budget, and the max speed the substeps started
+    /// with, accumulated into words that the frame's measures bring back, so a frame has
+    /// one readback) and may return placeholders: [`Self::max_speed_and_level_set`] 0 and
+    /// [`Self::solve_pressure`] a converged zero; [`Self::deferred_checks`] gives the
+    /// frame's real figures after its [`Self::measure`]. Turning it on starts a new
+    /// frame's accumulation. Default: ignored (the host checks at once).
+    fn set_deferred_checks(&mut self, _on: bool) {}
+    /// What the deferred checks saw since they were turned on (after the frame's
+    /// [`Self::measure`]), or `None` when this backend checks at once.
+    fn deferred_checks(&mut self) -> Option<DeferredChecks> {
+        None
+    }
     /// The frame's reductions.
     fn measure(&mut self, params: &MeasureParams) -> Measures;
     /// A failure that ended the backend's work (e.g. a lost GPU device), if any: stages

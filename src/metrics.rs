@@ -161,6 +161,8 @@ pub struct Summary {
     pub cfl: f64,
     /// Substep cap.
     pub max_substeps: u32,
+    /// How substeps were planned (`substep`: before each; `frame`: once per frame).
+    pub substep_plan: String,
     /// Pressure tolerance.
     pub pressure_tolerance: f64,
     /// Pressure solver (`miccg`, `mgpcg`, `jpcg`, `jacobi:N`).

@@ -209,6 +209,7 @@ pub fn run(
         dt: cfg.frame_dt,
         cfl: cfg.cfl,
         max_substeps: cfg.max_substeps,
+        substep_plan: sim.substep_plan().to_string(),
         pressure_tolerance: cfg.pressure.tolerance,
         pressure_solver: cfg.pressure.solver.to_string(),
         seed: cfg.seed,

@@ -4,7 +4,10 @@
 //! ```text
 //! plan the substep         dt from the max speed (CFL); a substep after the first gets
 //!                          its build_level_set in the same backend call
-//!                          (max_speed_and_level_set: one GPU readback for both)
+//!                          (max_speed_and_level_set: one GPU readback for both);
+//!                          or, the frame plan (SubstepPlan::Frame, the GPU's default),
+//!                          every substep planned at the frame's start and the speeds
+//!                          checked at its end (no host round trip inside a frame)
 //! step(dt):
 //!   build_level_set        particles -> phi (Zhu–Bridson) -> fast sweeping
 //!   classify_cells         phi < 0 -> liquid, else air; solids from the scene
@@ -21,6 +24,8 @@
 //!   build_level_set, classify_cells   (with the frame's end speed, the CFL column)
 //!   reseed_particles       thin crowded cells, top up sparse deep ones
 //!   measure                reductions, then the failure detector
+//! redo the frame           from its start when its CFL number went past the detector's
+//!                          bound, or when a check deferred to the device failed
 //! ```
 
 use crate::backend::{Backend, MeasureParams, Measures};
@@ -179,6 +184,47 @@ pub struct SimConfig {
     pub fixes: Fixes,
     /// Failure detector bounds.
     pub detector: DetectorParams,
+    /// How substeps are planned; `None`: the backend's preference
+    /// ([`Backend::prefers_frame_plan`]: the frame plan on the GPU, per substep on the CPU).
+    pub plan: Option<SubstepPlan>,
+}
+
+/// How a frame is split into substeps. Both use the rule of
+/// [`Simulation::plan_substep`]: the fastest particle/face plus what the scene's
+/// acceleration adds over the time left, at most `cfl` cells per substep.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SubstepPlan {
+    /// Re-planned before every substep from the speed then (the CPU's default).
+    Substep,
+    /// Planned once, at the frame's start, for the whole frame (equal substeps), with
+    /// extrapolation layers for the detector's CFL bound when the frame may be redone (at
+    /// the substep cap the plan is the substep plan's); the speed every substep started
+    /// with is checked afterwards, and a frame that went past the bound is redone
+    /// ([`Fixes::redo_fast_frames`]). Nothing inside the frame waits for the host, so a GPU
+    /// frame is one batch of work and one readback (the GPU's default).
+    Frame,
+}
+
+impl std::str::FromStr for SubstepPlan {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "substep" => Ok(SubstepPlan::Substep),
+            "frame" => Ok(SubstepPlan::Frame),
+            _ => Err(format!(
+                "unknown substep plan `{s}` (allowed: substep, frame)"
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for SubstepPlan {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            SubstepPlan::Substep => "substep",
+            SubstepPlan::Frame => "frame",
+        })
+    }
 }
 
 impl SimConfig {
@@ -204,6 +250,7 @@ impl SimConfig {
                 volume_drift_frames: (1.0 / scene.time.dt).ceil() as u64,
                 ..DetectorParams::default()
             },
+            plan: None,
         }
     }
 }
@@ -261,6 +308,8 @@ struct SubstepRun {
     worst: SolveStats,
     /// The band the last substep's plan kept (cells).
     band: usize,
+    /// Largest speed a substep was seen to start with on the host (m/s; the frame plan).
+    speed_max: f32,
 }
 
 /// How phi and the cell kinds relate to the particles.
@@ -659,12 +708,15 @@ impl Simulation {
     }
 
     /// The frame's substeps up to `frame_end` (s), each planned from at least `floor`
-    /// (m/s; 0 normally, the speed a rejected run reached when the frame is redone).
+    /// (m/s; 0 normally, the speed a rejected run reached when the frame is redone):
+    /// re-planned before each substep ([`SubstepPlan::Substep`]) or once for the whole
+    /// frame ([`SubstepPlan::Frame`]).
     fn run_substeps(
         &mut self,
         frame_end: f64,
         volume_divergence: f64,
         floor: f32,
+        plan: SubstepPlan,
         times: &mut StageTimes,
     ) -> SubstepRun {
         let mut worst = SolveStats {
@@ -674,14 +726,61 @@ impl Simulation {
         let (mut n, mut cfl) = (0u32, 0.0f64);
         let mut sub_dt;
         let mut band = self.band_for(self.cfg.cfl);
+        let mut speed_max = 0.0f32;
+        // the frame plan: every substep as long, with extrapolation layers for the fastest
+        // flow the frame may reach without being redone (the detector's CFL bound)
+        let frame_plan = if plan == SubstepPlan::Frame {
+            // the speed of the frame's start (the GPU brings it with the last measures)
+            let measured = self.backend.max_speed();
+            let speed = if floor > measured { floor } else { measured };
+            let remaining = frame_end - self.time;
+            let (h, c) = self.plan_substep(remaining, 0, speed);
+            // a frame that may be redone runs on up to the detector's bound: layers for it
+            // (a frame at the substep cap cannot be redone: layers for the plan, as the
+            // substep plan gives it)
+            let n = (remaining / h).round() as u32;
+            let redoable = self.cfg.fixes.redo_fast_frames && n < self.cfg.max_substeps.max(1);
+            let reach = if redoable {
+                self.cfg.detector.cfl_factor
+            } else {
+                1.0
+            };
+            let layers = Self::layers_for(c.max(self.cfg.cfl) * reach);
+            speed_max = speed;
+            band = layers + 2;
+            Some((h, c, layers))
+        } else {
+            None
+        };
         loop {
             let remaining = frame_end - self.time;
-            let measured = self.planning_speed(band, times);
-            // (a NaN speed stays NaN: the plan gives a blown-up state one substep)
-            let speed = if floor > measured { floor } else { measured };
-            let (h, c) = self.plan_substep(remaining, n, speed);
-            let layers = Self::layers_for(c.max(self.cfg.cfl));
-            band = layers + 2;
+            let (h, c, layers) = match frame_plan {
+                Some((h, c, layers)) => {
+                    if self.level_set == LevelSetState::Stale {
+                        let v = self.planning_speed(band, times);
+                        speed_max = if v > speed_max { v } else { speed_max };
+                    }
+                    // the last substep ends the frame exactly
+                    (
+                        if h >= 0.999_999 * remaining {
+                            remaining
+                        } else {
+                            h
+                        },
+                        c,
+                        layers,
+                    )
+                }
+                None => {
+                    let measured = self.planning_speed(band, times);
+                    // (a NaN speed stays NaN: the plan gives a blown-up state one substep)
+                    let speed = if floor > measured { floor } else { measured };
+                    let (h, c) = self.plan_substep(remaining, n, speed);
+                    let layers = Self::layers_for(c.max(self.cfg.cfl));
+                    band = layers + 2;
+                    (h, c, layers)
+                }
+            };
             let st = self.substep(h, layers, band, volume_divergence, times);
             worst.iterations = worst.iterations.max(st.iterations);
             worst.residual = worst.residual.max(st.residual);
@@ -699,13 +798,28 @@ impl Simulation {
             sub_dt,
             worst,
             band,
+            speed_max,
         }
+    }
+
+    /// The substep plan the frames use: the configured one, else the backend's preference.
+    pub fn substep_plan(&self) -> SubstepPlan {
+        self.cfg
+            .plan
+            .unwrap_or(if self.backend.prefers_frame_plan() {
+                SubstepPlan::Frame
+            } else {
+                SubstepPlan::Substep
+            })
     }
 
     /// Advances one frame (`frame_dt`), substepping by CFL, maintains the particles, and
     /// measures it. With [`Fixes::redo_fast_frames`] the backend's state is saved first,
     /// and a run of substeps whose CFL number ended above the detector's bound is thrown
-    /// away and the frame run again with substeps planned for the speed it reached.
+    /// away and the frame run again with substeps planned for the speed it reached. With
+    /// the frame plan on a backend that keeps its checks on the device, a frame whose
+    /// deferred checks failed (a level set short of its fixed point, a solve out of its
+    /// iteration budget) is run again with the host checking every substep.
     pub fn step_frame(&mut self) -> FrameMetrics {
         let t_frame = Instant::now();
         let volume_divergence = self.volume_divergence();
@@ -713,15 +827,20 @@ impl Simulation {
         let frame_start = self.time;
         let frame_end = self.time + self.cfg.frame_dt;
         let cap = self.cfg.max_substeps.max(1);
+        let plan = self.substep_plan();
         let may_redo = self.cfg.fixes.redo_fast_frames && cap > 1;
-        if may_redo {
+        // a deferred check that fails needs the frame's start back, whatever the fixes
+        let snapshot = may_redo || plan == SubstepPlan::Frame;
+        if snapshot {
             self.pool.install(|| self.backend.save_frame_start());
         }
         let cfl_bound = self.cfg.detector.cfl_factor * self.cfg.cfl;
         let mp = self.maintain;
-        let (mut floor, mut redos) = (0.0f32, 0u32);
-        let (run, cfl) = loop {
-            let run = self.run_substeps(frame_end, volume_divergence, floor, &mut times);
+        let (mut floor, mut redos, mut checked_rerun) = (0.0f32, 0u32, false);
+        let (run, cfl, m, reseeded) = loop {
+            let defer = plan == SubstepPlan::Frame && !checked_rerun;
+            self.backend.set_deferred_checks(defer);
+            let mut run = self.run_substeps(frame_end, volume_divergence, floor, plan, &mut times);
             // particle maintenance, then phi and the kinds brought up to the particles'
             // new positions, so the frame's volume and energies describe one instant (the
             // next substep reuses them); reseeding only touches deep or crowded liquid
@@ -747,55 +866,73 @@ impl Simulation {
                 self.backend.classify_cells();
                 v
             });
+            self.level_set = LevelSetState::Fresh;
+            times.0[Stage::BuildLevelSet as usize] += t0.elapsed().as_secs_f64() * 1e3;
+            self.frame += 1;
+            let frame = self.frame;
+            let mut reseeded = ReseedStats::default();
+            let t0 = Instant::now();
+            self.backend
+                .set_stage(Some(Stage::ReseedParticles as usize));
+            // the counts may come with the measures (the GPU's are read back with them)
+            let mut deferred = false;
+            self.pool.install(|| {
+                if mp.reseed {
+                    match self.backend.reseed_particles_deferred(&mp, frame) {
+                        Some(s) => reseeded = s,
+                        None => deferred = true,
+                    }
+                }
+            });
+            times.0[Stage::ReseedParticles as usize] += t0.elapsed().as_secs_f64() * 1e3;
+            let mparams = self.measure_params;
+            let t0 = Instant::now();
+            self.backend.set_stage(Some(Stage::Measure as usize));
+            let m = self.pool.install(|| self.backend.measure(&mparams));
+            self.backend.set_stage(None);
+            if deferred {
+                reseeded = self.backend.take_reseed_stats().unwrap_or_default();
+            }
+            times.0[Stage::Measure as usize] += t0.elapsed().as_secs_f64() * 1e3;
+            let mut end_speed = end_speed.max(run.speed_max);
+            let mut checks_failed = false;
+            if let Some(d) = self.backend.deferred_checks() {
+                end_speed = end_speed.max(d.max_speed);
+                run.worst = d.solve;
+                checks_failed = !d.level_set_converged || d.budget_exhausted;
+            }
+            self.backend.set_deferred_checks(false);
             let cfl = run
                 .cfl
                 .max(end_speed as f64 * run.sub_dt / self.grid.dx as f64);
-            self.level_set = LevelSetState::Fresh;
-            times.0[Stage::BuildLevelSet as usize] += t0.elapsed().as_secs_f64() * 1e3;
-            if may_redo
+            let rerun = if checks_failed && snapshot && !checked_rerun {
+                // the same plan, every check on the host
+                checked_rerun = true;
+                true
+            } else if may_redo
                 && cfl > cfl_bound
                 && end_speed.is_finite()
                 && run.n < cap
                 && redos < MAX_FRAME_REDOS
             {
+                floor = floor.max(end_speed);
+                true
+            } else {
+                false
+            };
+            if rerun {
                 self.pool.install(|| self.backend.restore_frame_start());
                 self.time = frame_start;
+                self.frame -= 1;
                 self.level_set = LevelSetState::Stale;
-                floor = floor.max(end_speed);
                 redos += 1;
                 continue;
             }
-            break (run, cfl);
+            break (run, cfl, m, reseeded);
         };
         let (n, worst) = (run.n, run.worst);
         self.time = frame_end;
-        self.frame += 1;
-        let frame = self.frame;
-        let mut reseeded = ReseedStats::default();
-        let t0 = Instant::now();
-        self.backend
-            .set_stage(Some(Stage::ReseedParticles as usize));
-        // the counts may come with the measures (the GPU's are read back with them)
-        let mut deferred = false;
-        self.pool.install(|| {
-            if mp.reseed {
-                match self.backend.reseed_particles_deferred(&mp, frame) {
-                    Some(s) => reseeded = s,
-                    None => deferred = true,
-                }
-            }
-        });
-        times.0[Stage::ReseedParticles as usize] += t0.elapsed().as_secs_f64() * 1e3;
-        let mparams = self.measure_params;
-        let t0 = Instant::now();
-        self.backend.set_stage(Some(Stage::Measure as usize));
-        let m = self.pool.install(|| self.backend.measure(&mparams));
-        self.backend.set_stage(None);
-        if deferred {
-            reseeded = self.backend.take_reseed_stats().unwrap_or_default();
-        }
         self.last_volume = m.volume;
-        times.0[Stage::Measure as usize] += t0.elapsed().as_secs_f64() * 1e3;
         // a backend that times its stages on the device (GPU timestamp queries) reports
         // those; the wall-clock times above are the fallback
         if let Some(device) = self.backend.device_stage_times() {

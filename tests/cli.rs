@@ -334,6 +334,8 @@ fn the_frame_redo_is_counted_and_can_be_turned_off() {
         cmd.args([
             "run",
             "block",
+            "--backend",
+            "cpu",
             "--grid",
             "48",
             "--cfl",

@@ -9,6 +9,7 @@ use wavetank::cpu::pressure::PressureParams;
 use wavetank::cpu::CpuBackend;
 use wavetank::gpu::check::{check_runs, check_stages, run_frames, warm_state};
 use wavetank::gpu::{AdapterChoice, GpuBackend, GpuContext, GpuSolver};
+use wavetank::sim::SubstepPlan;
 use wavetank::{Method, Scene, SimConfig, Simulation};
 
 fn context() -> Option<GpuContext> {
@@ -390,6 +391,8 @@ fn deferred_reseed_counts_match_immediate_ones() {
     let sc = scene("sideways", 32);
     let mut cfg = SimConfig::from_scene(&sc);
     cfg.method = Method::Flip;
+    // the readbacks are counted: no frame plan reruns (whose host checks add readbacks)
+    cfg.plan = Some(SubstepPlan::Substep);
     let frames = 30;
     let mut runs = vec![];
     for deferred in [true, false] {
@@ -436,6 +439,8 @@ fn folded_max_speed_matches_its_own_readback() {
     let sc = scene("sideways", 32);
     let mut cfg = SimConfig::from_scene(&sc);
     cfg.method = Method::Apic;
+    // the substep plan: its per-substep level-set check is what the speed rides along with
+    cfg.plan = Some(SubstepPlan::Substep);
     let frames = 12;
     let mut runs = vec![];
     for fold in [true, false] {
@@ -488,6 +493,8 @@ fn a_redone_frame_matches_the_cpu_and_costs_no_readback() {
     let mut cfg = SimConfig::from_scene(&sc);
     cfg.method = Method::Flip;
     cfg.cfl = 2.0;
+    // both backends plan before each substep, as the CPU does by default
+    cfg.plan = Some(SubstepPlan::Substep);
     let bound = cfg.detector.cfl_factor * cfg.cfl;
     let frames = 10;
     let mut cpu = Simulation::new(&sc, cfg.clone()).unwrap();
@@ -536,6 +543,70 @@ fn a_redone_frame_matches_the_cpu_and_costs_no_readback() {
         readbacks[0], readbacks[1],
         "readbacks before the redo, on vs off"
     );
+}
+
+/// The frame plan (the GPU's default, `SubstepPlan::Frame`): after the first frame, a
+/// frame is one submit and one readback (the measures', which bring the deferred checks:
+/// the substeps' speeds, the level sets' fixed points, the solves' iterations and
+/// residuals); its substeps, volume and energy follow the CPU running the same plan within
+/// 1e-4; and a frame whose deferred check fails (here: every solve given a budget of one
+/// iteration) is run again with host checks, to the same result.
+#[test]
+fn a_frame_plan_frame_is_one_submit_and_one_readback() {
+    let sc = scene("dam-break", 48);
+    let mut cfg = SimConfig::from_scene(&sc);
+    cfg.method = Method::Flip;
+    cfg.plan = Some(SubstepPlan::Frame);
+    let frames = 10;
+    let mut cpu = Simulation::new(&sc, cfg.clone()).unwrap();
+    let c: Vec<_> = (0..frames).map(|_| cpu.step_frame()).collect();
+    let compare = |g: &[wavetank::FrameMetrics], what: &str| {
+        for (x, y) in g.iter().zip(&c) {
+            assert_eq!(x.substeps, y.substeps, "{what}: frame {}", x.step);
+            assert!(x.pressure_converged, "{what}: frame {}", x.step);
+            let e = |f: &wavetank::FrameMetrics| f.m.kinetic_energy + f.m.potential_energy;
+            let dv = (x.m.volume - y.m.volume).abs() / y.m.volume;
+            let de = (e(x) - e(y)).abs() / e(y);
+            assert!(
+                dv <= 1e-4 && de <= 1e-4,
+                "{what}: frame {}: volume {dv:.2e}, energy {de:.2e}",
+                x.step
+            );
+        }
+    };
+    let Some((mut sim, counters)) = gpu_simulation(&sc, &cfg, |_| {}) else {
+        return;
+    };
+    let mut g = vec![sim.step_frame()];
+    let mut per_frame = vec![];
+    for _ in 1..frames {
+        let c0 = counters.snapshot();
+        let f = sim.step_frame();
+        let c1 = counters.snapshot();
+        per_frame.push((f.step, f.redos, c1.2 - c0.2, c1.3 - c0.3));
+        g.push(f);
+    }
+    assert!(sim.fault().is_none(), "{:?}", sim.fault());
+    eprintln!("frame, redos, submits, readbacks: {per_frame:?}");
+    for &(step, redos, submits, readbacks) in &per_frame {
+        if redos == 0 {
+            assert_eq!((submits, readbacks), (1, 1), "frame {step}");
+        }
+    }
+    assert!(
+        per_frame.iter().filter(|x| x.1 == 0).count() >= frames - 3,
+        "frames redone: {per_frame:?}"
+    );
+    compare(&g, "deferred checks");
+    let Some((mut sim, _)) = gpu_simulation(&sc, &cfg, |gpu| gpu.set_solve_budget(Some(1))) else {
+        return;
+    };
+    let g: Vec<_> = (0..frames).map(|_| sim.step_frame()).collect();
+    assert!(sim.fault().is_none(), "{:?}", sim.fault());
+    for f in &g {
+        assert_eq!(f.redos, 1, "frame {}: rerun with host checks", f.step);
+    }
+    compare(&g, "budget of one iteration");
 }
 
 /// The device's multi-block prefix sum (reseeding's compaction and want offsets) equals a

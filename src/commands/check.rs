@@ -31,6 +31,11 @@ pub struct CheckArgs {
     /// GPU pressure solver: mgpcg | jpcg | jacobi:N.
     #[arg(long, value_name = "SOLVER", default_value = "mgpcg")]
     pub pressure: String,
+    /// Substep plan both backends run in the whole-run comparison: `frame` (the GPU's
+    /// default, one readback per frame) or `substep` (re-planned before each substep, the
+    /// CPU's default).
+    #[arg(long, value_name = "PLAN", value_parser = ["substep", "frame"], default_value = "frame")]
+    pub substep_plan: String,
 }
 
 fn context(a: &CheckArgs) -> Result<GpuContext, CmdError> {
@@ -101,13 +106,15 @@ pub fn execute(a: CheckArgs) -> Result<ExitCode, CmdError> {
         );
     }
     if a.steps > 0 {
-        let cfg = SimConfig::from_scene(&scene);
+        let mut cfg = SimConfig::from_scene(&scene);
+        cfg.plan = Some(a.substep_plan.parse().map_err(CmdError::Input)?);
         let rc = check_runs(&scene, &cfg, a.steps, context(&a)?, solver)
             .map_err(|e| CmdError::Failed(e.to_string()))?;
         let pass = rc.volume_pct <= RUN_TOLERANCE_PCT && rc.energy_pct <= RUN_TOLERANCE_PCT;
         println!(
-            "{} frames: max |volume gpu − cpu| {:.3} %, max |energy gpu − cpu| {:.3} % of the initial (tolerance {RUN_TOLERANCE_PCT} %); volume change cpu {:+.2} %, gpu {:+.2} %  {}",
+            "{} frames ({} plan): max |volume gpu − cpu| {:.3} %, max |energy gpu − cpu| {:.3} % of the initial (tolerance {RUN_TOLERANCE_PCT} %); volume change cpu {:+.2} %, gpu {:+.2} %  {}",
             rc.frames,
+            a.substep_plan,
             rc.volume_pct,
             rc.energy_pct,
             rc.final_volume_change.0,

@@ -132,6 +132,13 @@ pub struct RunArgs {
     /// planned for the speed it reached; the `redos` column counts it).
     #[arg(long)]
     pub no_frame_redo: bool,
+    /// How substeps are planned: `substep` (re-planned before every substep from the
+    /// speed then; the CPU's default) or `frame` (planned once per frame, the speeds the
+    /// substeps start with checked afterwards and the frame redone past the CFL bound; no
+    /// host check inside a frame, so a GPU frame is one batch and one readback: the GPU's
+    /// default).
+    #[arg(long, value_name = "PLAN", value_parser = ["substep", "frame"])]
+    pub substep_plan: Option<String>,
     /// Write 0 in the timing columns of metrics.csv, so two runs can be compared byte for byte.
     #[arg(long)]
     pub no_timings: bool,
@@ -252,6 +259,9 @@ pub fn resolve(a: &RunArgs) -> Result<(Scene, SimConfig, u64), CmdError> {
     }
     if a.no_frame_redo {
         cfg.fixes.redo_fast_frames = false;
+    }
+    if let Some(p) = &a.substep_plan {
+        cfg.plan = Some(p.parse().map_err(CmdError::Input)?);
     }
     if let Some(n) = a.volume_frames {
         if !(n.is_finite() && n >= 1.0) {

@@ -11,7 +11,7 @@ use crate::state::State;
 use wgpu::util::DeviceExt;
 
 /// Words of the control buffer (`CTL_WORDS` in common.wgsl).
-pub const CTL_WORDS: usize = 32;
+pub const CTL_WORDS: usize = 40;
 /// Index of the active region in the control words.
 pub const CTL_ACTIVE: usize = 4;
 /// Index of the previous active region.
@@ -28,6 +28,10 @@ pub const CTL_RD_CHUNKS: usize = 28;
 pub const CTL_RS_REMOVED: usize = 29;
 /// Index of the particle count as the device holds it (`live_n` in common.wgsl).
 pub const CTL_NP: usize = 31;
+/// First of the frame's deferred-check words (common.wgsl, `CTL_FRAME_SPEED` ..
+/// `CTL_RD_MAX`): frame max speed bits, level set open, CG iterations, CG residual bits,
+/// CG flags, most redistancing chunks.
+pub const CTL_FRAME_SPEED: usize = 32;
 
 /// All device state of a run.
 #[allow(missing_docs)]

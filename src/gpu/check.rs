@@ -14,7 +14,7 @@ use crate::cpu::pressure::{PressureParams, SolveStats};
 use crate::cpu::transfer::G2p;
 use crate::cpu::CpuBackend;
 use crate::scene::{MethodName as Method, Scene};
-use crate::sim::{FrameMetrics, SimConfig, Simulation};
+use crate::sim::{FrameMetrics, SimConfig, Simulation, SubstepPlan};
 use crate::state::State;
 
 /// Tolerance of the stages before the pressure solve (f32 rounding of the same arithmetic).
@@ -428,7 +428,9 @@ pub fn run_frames(
     Ok(out)
 }
 
-/// Whole runs of `frames` frames on both backends.
+/// Whole runs of `frames` frames on both backends, with the same substep plan: `cfg`'s,
+/// else the GPU's default ([`SubstepPlan::Frame`]), which the CPU then runs too, so the
+/// oracle takes the GPU's substeps.
 pub fn check_runs(
     scene: &Scene,
     cfg: &SimConfig,
@@ -436,6 +438,8 @@ pub fn check_runs(
     ctx: GpuContext,
     solver: GpuSolver,
 ) -> Result<RunCheck, GpuError> {
+    let mut cfg = cfg.clone();
+    cfg.plan = Some(cfg.plan.unwrap_or(SubstepPlan::Frame));
     let c = run_frames(scene, cfg.clone(), frames, None)?;
     let g = run_frames(scene, cfg.clone(), frames, Some((ctx, solver)))?;
     let e = |f: &FrameMetrics| f.m.kinetic_energy + f.m.potential_energy;

@@ -145,6 +145,11 @@ pub const FAMILIES: &[(&str, &str, Spec)] = &[
         include_str!("../../shaders/cg.wgsl"),
         &[true, false, false, false, false, false, false],
     ),
+    (
+        "cg_gate",
+        include_str!("../../shaders/cg_gate.wgsl"),
+        &[true, false, true],
+    ),
 ];
 
 /// The full WGSL source of a family (common + file), with every `P.` (the params, as the
@@ -356,6 +361,9 @@ kernels! {
     max_abs: "fields"::"max_abs",
     max_abs_values: "fields"::"max_abs_values",
     max_reset: "fields"::"max_reset",
+    checks_reset: "fields"::"checks_reset",
+    speed_fold: "fields"::"speed_fold",
+    ls_note: "fields"::"ls_note",
     advect: "advect"::"advect",
     liq_reset: "classify"::"liq_reset",
     classify: "classify"::"classify",
@@ -405,6 +413,8 @@ kernels! {
     cg_update_dir: "cg"::"update_dir",
     cg_write_p: "cg"::"write_p",
     cg_pres_region: "cg"::"pres_region",
+    cg_log: "cg"::"log_solve",
+    cg_gate: "cg_gate"::"gate",
     cg_dot_rz: "cg"::"dot_rz",
     cg_jacobi: "cg"::"jacobi",
     cg_copy_sx: "cg"::"copy_sx",

@@ -16,7 +16,13 @@
 //!   submits, so a substep is as many submits as it has readbacks. Without timestamps each
 //!   stage is one submit and a wait, so the wall-clock stage timings of
 //!   [`crate::sim::Simulation`] are the device's ([`GpuBackend::set_stage_sync`]).
-//! * Readbacks per substep: the control words once after the level set (the redistancing
+//! * Readbacks: under the frame plan (the GPU's default, [`crate::sim::SubstepPlan::Frame`];
+//!   [`Backend::set_deferred_checks`]) a frame is one submit and one readback, the
+//!   measures', which also bring the checks kept on the device (control words 32–37: the
+//!   substeps' largest speed, the level sets' fixed points, the solves' iterations,
+//!   residuals and budgets); a frame whose check failed is run again with the host
+//!   checking each substep, as below.
+//! * Host-checked readbacks per substep (the substep plan, or such a rerun): the control words once after the level set (the redistancing
 //!   runs a fixed number of gated chunks of sweeps, made no-ops on the device once one
 //!   changes nothing, and is checked once) — they also bring the max speed the host plans
 //!   the substep with ([`Backend::max_speed_and_level_set`]) — and the CG scalars after
@@ -213,6 +219,18 @@ pub struct GpuBackend {
     fold_speed: bool,
     /// The frame start kept by [`Backend::save_frame_start`].
     saved: Option<FrameStart>,
+    /// A fixed iteration budget for solves under deferred checks (tests: `Some(1)` makes
+    /// every such solve run out of it), else the previous solve's count and a margin.
+    solve_budget: Option<usize>,
+    /// The indirect arguments that gate the CG iterations (kept while the workgroup counts
+    /// hold).
+    cg_gate: RefCell<Option<reduce::CgGate>>,
+    /// Deferred checks on ([`Backend::set_deferred_checks`]): level-set builds and solves
+    /// record without a readback and leave their checks in control words 32–37.
+    defer: bool,
+    /// The control words the last measures' readback brought (the frame's deferred checks
+    /// come with them).
+    measured_ctl: RefCell<Option<Vec<u32>>>,
 }
 
 /// What [`Backend::save_frame_start`] keeps: device copies of the state buffers (in the
@@ -283,6 +301,10 @@ impl GpuBackend {
             speed_cache: Cell::new(None),
             fold_speed: true,
             saved: None,
+            solve_budget: None,
+            cg_gate: RefCell::new(None),
+            defer: false,
+            measured_ctl: RefCell::new(None),
         };
         be.upload(state);
         be.ctx.wait();
@@ -358,6 +380,13 @@ impl GpuBackend {
     /// per frame, the same results: tested).
     pub fn set_reseed_deferred(&mut self, on: bool) {
         self.defer_reseed = on;
+    }
+
+    /// Fixes the iteration budget of the solves recorded under deferred checks (the frame
+    /// plan), instead of the previous solve's count plus a margin: a test hook (`Some(1)`:
+    /// every solve runs out of its budget, so every frame is run again with host checks).
+    pub fn set_solve_budget(&mut self, budget: Option<usize>) {
+        self.solve_budget = budget;
     }
 
     /// The pressure solver in use.
@@ -746,6 +775,9 @@ impl GpuBackend {
         let mut enc = self.encoder();
         if speed {
             self.record_max_speed(&mut enc);
+            if self.defer {
+                self.record_speed_fold(&mut enc);
+            }
         }
         self.record_sort(&mut enc, band, true);
         let far = self.far();
@@ -808,6 +840,26 @@ impl GpuBackend {
             let bg = if s % 2 == 0 { &fwd } else { &back };
             chunk.push((&self.k.rd_tiled, bg, Groups::Indirect(&b.rd_args, 0)));
         }
+        if self.defer {
+            // one chunk more than the last build opened (gated: closed if not needed), the
+            // check left on the device for the frame's measures to bring back
+            let n = self.redist_chunks.get().max(1) + 1;
+            let list: Vec<_> = (0..n).flat_map(|_| chunk.iter().copied()).collect();
+            self.record_groups(&mut enc, &list);
+            let sb = [&b.u_tmp, &b.valid_u_tmp, &b.u, &b.base_u];
+            if let Some(note) = self.bind(&self.k.ls_note, r, &sb) {
+                self.record(&mut enc, &[(&self.k.ls_note, &note, (1, 1))]);
+            }
+            self.run(
+                &mut enc,
+                &self.k.rd_finish,
+                r,
+                &[&b.phi, &b.d0, &b.d1, &b.flags, spare],
+                gg,
+            );
+            self.submit(enc);
+            return 0.0;
+        }
         let first = self.redist_chunks.get().max(1);
         let list: Vec<_> = (0..first).flat_map(|_| chunk.iter().copied()).collect();
         self.record_groups(&mut enc, &list);
@@ -845,6 +897,14 @@ impl GpuBackend {
         );
         self.submit(enc);
         max_speed
+    }
+
+    /// Records the fold of `CTL[CTL_MAXBITS]` (a max speed just reduced) into the frame's
+    /// largest, `CTL[CTL_FRAME_SPEED]` (deferred checks).
+    fn record_speed_fold(&self, enc: &mut wgpu::CommandEncoder) {
+        let b = &self.b;
+        let sb = [&b.u_tmp, &b.valid_u_tmp, &b.u, &b.base_u];
+        self.run(enc, &self.k.speed_fold, self.params(), &sb, (1, 1));
     }
 
     /// Records the max-speed reduction of [`Backend::max_speed`] into `CTL[CTL_MAXBITS]`:
@@ -1766,7 +1826,7 @@ impl Backend for GpuBackend {
     }
 
     fn max_speed_and_level_set(&mut self, band: usize) -> f32 {
-        if !self.fold_speed {
+        if !self.fold_speed && !self.defer {
             let v = self.max_speed();
             self.build_level_set(band);
             return v;
@@ -1838,6 +1898,55 @@ impl Backend for GpuBackend {
 
     fn measure(&mut self, mp: &MeasureParams) -> Measures {
         reduce::measure(self, mp)
+    }
+
+    fn prefers_frame_plan(&self) -> bool {
+        true
+    }
+
+    fn set_deferred_checks(&mut self, on: bool) {
+        self.defer = on;
+        self.measured_ctl.replace(None);
+        if !on || self.faulted() {
+            return;
+        }
+        let mut enc = self.encoder();
+        let b = &self.b;
+        let sb = [&b.u_tmp, &b.valid_u_tmp, &b.u, &b.base_u];
+        self.run(&mut enc, &self.k.checks_reset, self.params(), &sb, (1, 1));
+        // clears only the check words: a max speed read back so far stays current
+        let epoch = self.epoch.get();
+        self.submit(enc);
+        self.epoch.set(epoch);
+    }
+
+    fn deferred_checks(&mut self) -> Option<crate::backend::DeferredChecks> {
+        if !self.defer {
+            return None;
+        }
+        let ctl = match self.measured_ctl.take() {
+            Some(c) => c,
+            None => self.read_ctl(),
+        };
+        let w = &ctl[buffers::CTL_FRAME_SPEED..buffers::CTL_FRAME_SPEED + 6];
+        let solve = SolveStats {
+            iterations: w[2] as usize,
+            residual: f32::from_bits(w[3]) as f64,
+            converged: w[4] & 1 == 0,
+            unknowns: 0,
+        };
+        if w[2] > 0 {
+            self.last_iterations.set(w[2] as usize);
+        }
+        if w[5] > 0 {
+            self.redist_chunks.set(w[5] as usize);
+        }
+        Some(crate::backend::DeferredChecks {
+            max_speed: f32::from_bits(w[0]),
+            level_set_converged: w[1] == 0,
+            solve,
+            budget_exhausted: w[4] & 2 != 0,
+        })
     }
 
     fn fault(&self) -> Option<String> {

@@ -13,6 +13,7 @@ use super::{Bound, GpuBackend, GpuSolver, MgLevel};
 use crate::backend::{Backend, MeasureParams, Measures};
 use crate::cpu::measure;
 use crate::cpu::pressure::{PressureParams, SolveStats};
+use wgpu::util::DeviceExt;
 
 /// Scalars the host reads from the CG (indices into the `SCAL` buffer of cg.wgsl).
 const S_STATE: usize = 6;
@@ -334,7 +335,9 @@ pub fn solve_pressure(
             );
         }
     }
+    let defer = be.defer;
     let scal = match solver {
+        _ if defer => vec![],
         GpuSolver::Jacobi(_) => be.read_f32(&be.b.scal, 16),
         _ => scal,
     };
@@ -351,6 +354,17 @@ pub fn solve_pressure(
     let mut enc = be.encoder();
     be.run(&mut enc, &be.k.cg_write_p, q, &warm, cg);
     be.run(&mut enc, &be.k.cg_pres_region, q, &warm, (1, 1));
+    if defer {
+        // the solve's figures stay on the device for the frame's measures to bring back
+        let mut l = q;
+        l.u3 = sweeps_done as u32;
+        be.run(&mut enc, &be.k.cg_log, l, &warm, (1, 1));
+        be.submit(enc);
+        return SolveStats {
+            converged: true,
+            ..SolveStats::default()
+        };
+    }
     be.submit(enc);
     let zero = scal[S_ZERO] != 0.0;
     let residual = if zero || scal[S_BNORM] == 0.0 {
@@ -380,6 +394,67 @@ pub fn solve_pressure(
 /// `first_range`), then `then` at a time. The first batch goes with the pending work of the
 /// substep, without a readback before it; iterations past convergence are no-ops on the
 /// device, so a solve is usually one readback. Returns the last scalars read.
+/// The indirect arguments that gate a CG iteration's dispatches
+/// (`shaders/cg_gate.wgsl`): one slot of 3 words per distinct workgroup count.
+pub(crate) struct CgGate {
+    sizes: Vec<(u32, u32)>,
+    args: wgpu::Buffer,
+    nominal: wgpu::Buffer,
+}
+
+/// One iteration's dispatches (`one`) opened by the gate: the gate first, then each
+/// dispatch indirect from its slot, so an iteration recorded after the solve stopped
+/// dispatches no workgroups.
+fn gated<'a>(
+    be: &'a GpuBackend,
+    one: &[Item<'a>],
+    gate: &'a CgGate,
+    bg: &'a Bound,
+) -> Vec<(&'a Kernel, &'a Bound, super::Groups<'a>)> {
+    let mut list = vec![(&be.k.cg_gate, bg, super::Groups::Direct(1, 1))];
+    for &(k, b, g) in one {
+        let slot = gate.sizes.iter().position(|&s| s == g).expect("slot");
+        list.push((k, b, super::Groups::Indirect(&gate.args, 12 * slot as u64)));
+    }
+    list
+}
+
+/// The gate for `one`'s workgroup counts: the kept one if its counts are the same, else new
+/// buffers (the nominal counts written at creation).
+fn ensure_gate(be: &GpuBackend, one: &[Item]) {
+    let mut sizes: Vec<(u32, u32)> = vec![];
+    for &(_, _, g) in one {
+        if !sizes.contains(&g) {
+            sizes.push(g);
+        }
+    }
+    if be
+        .cg_gate
+        .borrow()
+        .as_ref()
+        .is_some_and(|c| c.sizes == sizes)
+    {
+        return;
+    }
+    let words: Vec<u32> = sizes.iter().flat_map(|&(x, y)| [x, y, 1]).collect();
+    let dev = &be.ctx.device;
+    let nominal = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some("cg_gate_nominal"),
+        contents: bytemuck::cast_slice(&words),
+        usage: wgpu::BufferUsages::STORAGE,
+    });
+    let args = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some("cg_gate_args"),
+        contents: bytemuck::cast_slice(&words),
+        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::INDIRECT,
+    });
+    be.cg_gate.replace(Some(CgGate {
+        sizes,
+        args,
+        nominal,
+    }));
+}
+
 fn iterate(
     be: &GpuBackend,
     one: &[Item],
@@ -387,12 +462,37 @@ fn iterate(
     then: usize,
     max_iterations: usize,
 ) -> Vec<f32> {
+    ensure_gate(be, one);
+    let gate_ref = be.cg_gate.borrow();
+    let Some(gate) = gate_ref.as_ref() else {
+        return vec![];
+    };
+    let mut p = be.params();
+    p.u0 = gate.sizes.len() as u32;
+    let Some(bg) = be.bind(&be.k.cg_gate, p, &[&be.b.scal, &gate.args, &gate.nominal]) else {
+        return vec![];
+    };
+    let one = gated(be, one, gate, &bg);
     let mut done = 0usize;
     let mut n = be.last_iterations.get().clamp(first_range.0, first_range.1);
-    let scal = loop {
-        let batch: Vec<Item> = (0..n).flat_map(|_| one.iter().copied()).collect();
+    if be.defer {
+        // no readback: the previous solve's count and a margin of `then` (or a quarter,
+        // whichever is more), gated on the device once converged; a solve still running
+        // at the end is flagged and the frame is run again with host checks
+        let budget = be
+            .solve_budget
+            .unwrap_or(n + then.max(n / 4))
+            .min(max_iterations.max(1));
+        let batch: Vec<_> = (0..budget).flat_map(|_| one.iter().copied()).collect();
         let mut enc = be.encoder();
-        be.record(&mut enc, &batch);
+        be.record_groups(&mut enc, &batch);
+        be.submit(enc);
+        return vec![];
+    }
+    let scal = loop {
+        let batch: Vec<_> = (0..n).flat_map(|_| one.iter().copied()).collect();
+        let mut enc = be.encoder();
+        be.record_groups(&mut enc, &batch);
         be.submit(enc);
         done += n;
         n = then;
@@ -448,6 +548,7 @@ pub fn measure(be: &mut GpuBackend, mp: &MeasureParams) -> Measures {
     let o: Vec<f32> = bytemuck::pod_collect_to_vec(&data[0]);
     let ctl: Vec<u32> = bytemuck::pod_collect_to_vec(&data[1]);
     be.settle_with(ctl[CTL_RS_REMOVED], ctl[CTL_RS_REMOVED + 1]);
+    be.measured_ctl.replace(Some(ctl.clone()));
     if be.fold_speed {
         let v = f32::from_bits(ctl[super::buffers::CTL_MAXBITS]);
         be.speed_cache.set(Some((be.epoch.get(), v)));
