@@ -30,7 +30,7 @@ fn scene(name: &str, cells: usize) -> Scene {
 }
 
 /// Every stage within tolerance (1e-4 relative before the solve, 1e-3 after; kinds exact)
-/// on four scenes × all methods, at 32 and 64 cells.
+/// on four scenes × all methods, at 32, 64 and 128 cells.
 #[test]
 fn stages_match_the_cpu_on_small_scenes() {
     for (name, cells, method) in [
@@ -40,6 +40,10 @@ fn stages_match_the_cpu_on_small_scenes() {
         ("tilted", 32, Method::Sl),
         ("dam-break", 64, Method::Apic),
         ("tilted", 64, Method::Flip),
+        ("hat", 64, Method::Pic),
+        ("block", 64, Method::Sl),
+        ("dam-break", 128, Method::Flip),
+        ("block", 128, Method::Apic),
     ] {
         let Some(ctx) = context() else { return };
         let sc = scene(name, cells);
@@ -87,6 +91,63 @@ fn whole_runs_agree_with_the_cpu_in_volume_and_energy() {
             r.volume_pct < 1.0 && r.energy_pct < 1.0,
             "{name} {method}: {r:?}"
         );
+    }
+}
+
+/// 100 frames of `dam-break`, `tilted`, `hat` and `block` (32 cells, the frame plan on both
+/// backends): the splashes make these runs chaotic, so after 30–50 frames two runs that
+/// differ at rounding level drift apart by a few % of the initial energy at a given
+/// instant — the CPU against itself with MGPCG instead of MICCG (both to 1e-6) as much as
+/// the GPU against the CPU (measured at 32–64 cells: up to 5–9 % of E0 at some frame, both
+/// ways). So the GPU is held to the CPU's own spread: at every frame its volume and energy
+/// differ from the CPU's by at most twice what the solver swap moves them (or 1 % of the
+/// initial value, if more), and at frame 100 the volumes agree within 1 %. A GPU stage
+/// that were wrong would leave that envelope within a few frames (hat, which does not
+/// splash, agrees to 0.01 %).
+#[test]
+fn hundred_frame_runs_stay_within_the_cpus_own_spread() {
+    for (name, method) in [
+        ("dam-break", Method::Flip),
+        ("tilted", Method::Apic),
+        ("hat", Method::Pic),
+        ("block", Method::Sl),
+    ] {
+        let sc = scene(name, 32);
+        let mut cfg = SimConfig::from_scene(&sc);
+        cfg.method = method;
+        cfg.plan = Some(SubstepPlan::Frame);
+        let cpu = run_frames(&sc, cfg.clone(), 100, None).expect("cpu");
+        let mut swap = cfg.clone();
+        swap.pressure.solver = wavetank::cpu::pressure::PressureSolver::Mgpcg;
+        let cpu_mg = run_frames(&sc, swap, 100, None).expect("cpu mgpcg");
+        let Some(ctx) = context() else { return };
+        let gpu = run_frames(&sc, cfg, 100, Some((ctx, GpuSolver::Mgpcg))).expect("gpu");
+        let e = |f: &wavetank::FrameMetrics| f.m.kinetic_energy + f.m.potential_energy;
+        let (v0, e0) = (cpu[0].m.volume, e(&cpu[0]));
+        let spread = |a: &[wavetank::FrameMetrics], b: &[wavetank::FrameMetrics]| {
+            a.iter().zip(b).fold((0.0f64, 0.0f64), |(v, en), (x, y)| {
+                (
+                    v.max((x.m.volume - y.m.volume).abs() / v0),
+                    en.max((e(x) - e(y)).abs() / e0),
+                )
+            })
+        };
+        let (sv, se) = spread(&cpu, &cpu_mg);
+        let (gv, ge) = spread(&cpu, &gpu);
+        let end = (cpu[100].m.volume - gpu[100].m.volume).abs() / v0;
+        eprintln!(
+            "{name} {method}: gpu vs cpu max volume {:.2} % energy {:.2} %; cpu miccg vs mgpcg {:.2} % / {:.2} %; volume at frame 100 {:.3} % apart",
+            100.0 * gv,
+            100.0 * ge,
+            100.0 * sv,
+            100.0 * se,
+            100.0 * end
+        );
+        assert!(
+            gv <= (2.0 * sv).max(0.01) && ge <= (2.0 * se).max(0.01),
+            "{name} {method}: gpu vs cpu {gv:.4} / {ge:.4} outside twice the cpu's spread {sv:.4} / {se:.4}"
+        );
+        assert!(end <= 0.01, "{name} {method}: volume {end:.4} apart at frame 100");
     }
 }
 
