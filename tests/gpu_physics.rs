@@ -1,6 +1,10 @@
 //! The physics tests of `tests/physics.rs` on the GPU backend (lavapipe in CI), at
-//! smaller grids: still water stays still with the hydrostatic pressure, and the
-//! projection leaves no divergence on any frame of a violent scene, for every method.
+//! smaller grids: still water stays still with the hydrostatic pressure, the projection
+//! leaves no divergence on any frame of a violent scene, for every method, 900 frames of
+//! the paper's scenes hold volume and energy, and symmetric scenes stay symmetric as long
+//! as they do on the CPU.
+
+mod common;
 
 use wavetank::gpu::{AdapterChoice, GpuBackend, GpuContext};
 use wavetank::{FrameMetrics, Method, Scene, SimConfig, Simulation};
@@ -143,4 +147,59 @@ fn gpu_memory_stays_flat_over_a_long_run() {
         "resident memory grew by {} MB over 60 frames",
         grown / 1024
     );
+}
+
+/// 900 frames of the paper's `hat` (pic) and `block` (flip) at 32² on the GPU (its default
+/// frame plan), as `tests/physics.rs` at 64²/128²: the volume ends within ±0.5 % and the
+/// energy per unit liquid area (and the particles') never rises above 1.01× the start.
+/// Measured (lavapipe, session 7): hat/pic +0.00 % (−0.28 … +0.37 % on the way), block/flip
+/// −0.09 % (−2.30 … +3.22 %); outside CI also tilted/apic −0.02 % and shake/sl −0.01 %.
+#[test]
+fn paper_scenes_hold_volume_and_energy_on_the_gpu() {
+    for (name, method) in [("hat", Method::Pic), ("block", Method::Flip)] {
+        let sc = Scene::builtin(name).unwrap().with_cells_x(32).unwrap();
+        let Some((sim, f)) = gpu_run(&sc, method, 900) else {
+            return;
+        };
+        assert!(sim.failures().is_empty(), "{name}: {:?}", sim.failures());
+        let end = f.last().unwrap().volume_change_pct;
+        let per_area = |x: &FrameMetrics| (x.m.kinetic_energy + x.m.potential_energy) / x.m.volume;
+        let e0 = per_area(&f[0]);
+        let emax = f.iter().map(per_area).fold(0.0, f64::max);
+        let p0 = f[0].m.particle_energy;
+        let pmax = f.iter().map(|x| x.m.particle_energy).fold(0.0, f64::max);
+        eprintln!(
+            "{name} {method}: volume end {end:+.2} %, E_max/E0 per area {:.4}, particles {:.4}",
+            emax / e0,
+            pmax / p0
+        );
+        assert!(end.abs() <= 0.5, "{name} {method}: volume {end:+.2} %");
+        assert!(
+            emax <= 1.01 * e0 && pmax <= 1.01 * p0,
+            "{name} {method}: energy {:.4} / {:.4} of its start",
+            emax / e0,
+            pmax / p0
+        );
+    }
+}
+
+/// `block` and `still` at 64² stay mirror-symmetric through the fall on the GPU (10
+/// frames: every liquid cell mirrored, phi within 2e-3 dx of its mirror; measured at most
+/// 6.4e-4 dx, block/flip, whose impact on the floor starts a frame earlier here than on
+/// the CPU), as on the CPU (`tests/physics.rs`,
+/// `symmetric_scenes_stay_symmetric_through_the_fall`, 1e-3 dx there).
+#[test]
+fn symmetric_scenes_stay_symmetric_on_the_gpu() {
+    for name in ["block", "still"] {
+        let sc = Scene::builtin(name).unwrap().with_cells_x(64).unwrap();
+        for method in [Method::Sl, Method::Flip] {
+            let Some((sim, _)) = gpu_run(&sc, method, 10) else {
+                return;
+            };
+            let st = sim.state();
+            let (_, _, worst) = common::mirror_asymmetry(&st);
+            eprintln!("{name} {method}: frame 10, phi asymmetry {worst:.2e} dx");
+            common::assert_mirror_symmetric(&st, 0.0, 2e-3, &format!("{name} {method} (gpu)"));
+        }
+    }
 }

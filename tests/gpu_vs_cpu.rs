@@ -147,7 +147,10 @@ fn hundred_frame_runs_stay_within_the_cpus_own_spread() {
             gv <= (2.0 * sv).max(0.01) && ge <= (2.0 * se).max(0.01),
             "{name} {method}: gpu vs cpu {gv:.4} / {ge:.4} outside twice the cpu's spread {sv:.4} / {se:.4}"
         );
-        assert!(end <= 0.01, "{name} {method}: volume {end:.4} apart at frame 100");
+        assert!(
+            end <= 0.01,
+            "{name} {method}: volume {end:.4} apart at frame 100"
+        );
     }
 }
 

@@ -3,7 +3,6 @@
 
 mod common;
 use common::*;
-use wavetank::grid::CellKind;
 use wavetank::Method;
 
 /// `still` stays still: after 10 s the fastest liquid cell moves ≤ 5e-3 m/s and the bottom
@@ -156,40 +155,32 @@ fn check_volume_and_energy(cells: Option<usize>, frames: u64, bound_pct: f64) {
 #[test]
 #[ignore = "known defect: block loses mirror symmetry within 50 frames (pic: 116 of 1084 cells at frame 50; 1e-5 dx at frame 10)"]
 fn symmetric_scenes_stay_symmetric() {
-    symmetric(&METHODS);
+    symmetric(&METHODS, 50, 0.005, 0.1);
 }
 
-fn symmetric(methods: &[Method]) {
+fn symmetric(methods: &[Method], frames: u64, cells: f64, phi_dx: f32) {
     for name in ["block", "still"] {
         let sc = scene(name, Some(64));
         for &m in methods {
-            let (sim, _) = run(&sc, config(&sc, m, 16), 50);
+            let (sim, _) = run(&sc, config(&sc, m, 16), frames);
             let st = sim.state();
-            let g = st.grid;
-            let (mut liquid, mut mismatched) = (0usize, 0usize);
-            let mut worst = 0.0f32;
-            for j in 0..g.ny {
-                for i in 0..g.nx {
-                    let a = st.kinds.at(i, j) == CellKind::Liquid;
-                    let b = st.kinds.at(g.nx - 1 - i, j) == CellKind::Liquid;
-                    liquid += a as usize;
-                    mismatched += (a != b) as usize;
-                    if a && b {
-                        worst = worst.max((st.phi.at(i, j) - st.phi.at(g.nx - 1 - i, j)).abs());
-                    }
-                }
-            }
-            assert!(
-                mismatched as f64 <= 0.005 * liquid as f64,
-                "{name} {m}: {mismatched} of {liquid} liquid cells have no mirror image"
-            );
-            assert!(
-                worst <= 0.1 * g.dx,
-                "{name} {m}: phi differs from its mirror by {} dx",
-                worst / g.dx
-            );
+            let (_, _, worst) = mirror_asymmetry(&st);
+            eprintln!("{name} {m}: frame {frames}, phi asymmetry {worst:.2e} dx");
+            assert_mirror_symmetric(&st, cells, phi_dx, &format!("{name} {m} frame {frames}"));
         }
     }
+}
+
+/// What of the symmetry holds: through the fall and the block's first contact with the
+/// floor (10 frames at 64²) `block` and `still` stay mirror-symmetric at rounding level —
+/// every liquid cell mirrored, phi within 1e-3 dx of its mirror (measured ≤ 4e-5 dx on
+/// the CPU, ≤ 2.6e-4 dx on the GPU). A stencil or index that were not mirror-symmetric
+/// would show ~0.1 dx within a few frames. Measured after that: the impact amplifies the
+/// rounding ~100× every two frames (frame 12: 2e-4 … 3e-2 dx, frame 16: up to 5 dx in a
+/// few cells, frame 30: 40–94 cells of ~1050 unmatched, CPU and GPU alike).
+#[test]
+fn symmetric_scenes_stay_symmetric_through_the_fall() {
+    symmetric(&METHODS, 10, 0.0, 1e-3);
 }
 
 /// The lowest standing wave of a 1 m tank, 0.5 m deep, oscillates with the linear-theory

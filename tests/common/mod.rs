@@ -1,6 +1,8 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)]
 
+use wavetank::grid::CellKind;
+use wavetank::state::State;
 use wavetank::{FrameMetrics, Method, Scene, SimConfig, Simulation};
 
 /// A built-in scene at `cells` cells along x.
@@ -33,3 +35,38 @@ pub fn run(scene: &Scene, cfg: SimConfig, frames: u64) -> (Simulation, Vec<Frame
 
 /// All four methods.
 pub const METHODS: [Method; 4] = [Method::Sl, Method::Pic, Method::Flip, Method::Apic];
+
+/// How far `st` is from its mirror image about the box's vertical centre line: liquid
+/// cells, liquid cells whose mirror cell is not liquid, and the largest |phi − mirrored
+/// phi| over cells liquid on both sides (in units of dx).
+pub fn mirror_asymmetry(st: &State) -> (usize, usize, f32) {
+    let g = st.grid;
+    let (mut liquid, mut mismatched) = (0usize, 0usize);
+    let mut worst = 0.0f32;
+    for j in 0..g.ny {
+        for i in 0..g.nx {
+            let a = st.kinds.at(i, j) == CellKind::Liquid;
+            let b = st.kinds.at(g.nx - 1 - i, j) == CellKind::Liquid;
+            liquid += a as usize;
+            mismatched += (a != b) as usize;
+            if a && b {
+                worst = worst.max((st.phi.at(i, j) - st.phi.at(g.nx - 1 - i, j)).abs());
+            }
+        }
+    }
+    (liquid, mismatched, worst / g.dx)
+}
+
+/// Asserts the mirror symmetry of [`mirror_asymmetry`]: at most a fraction `cells` of the
+/// liquid cells without a mirror image, phi within `phi_dx` dx of its mirror.
+pub fn assert_mirror_symmetric(st: &State, cells: f64, phi_dx: f32, what: &str) {
+    let (liquid, mismatched, worst) = mirror_asymmetry(st);
+    assert!(
+        mismatched as f64 <= cells * liquid as f64,
+        "{what}: {mismatched} of {liquid} liquid cells have no mirror image"
+    );
+    assert!(
+        worst <= phi_dx,
+        "{what}: phi differs from its mirror by {worst} dx"
+    );
+}
