@@ -115,42 +115,19 @@ fn hundred_frame_runs_stay_within_the_cpus_own_spread() {
         let sc = scene(name, 32);
         let mut cfg = SimConfig::from_scene(&sc);
         cfg.method = method;
-        cfg.plan = Some(SubstepPlan::Frame);
-        let cpu = run_frames(&sc, cfg.clone(), 100, None).expect("cpu");
-        let mut swap = cfg.clone();
-        swap.pressure.solver = wavetank::cpu::pressure::PressureSolver::Mgpcg;
-        let cpu_mg = run_frames(&sc, swap, 100, None).expect("cpu mgpcg");
         let Some(ctx) = context() else { return };
-        let gpu = run_frames(&sc, cfg, 100, Some((ctx, GpuSolver::Mgpcg))).expect("gpu");
-        let e = |f: &wavetank::FrameMetrics| f.m.kinetic_energy + f.m.potential_energy;
-        let (v0, e0) = (cpu[0].m.volume, e(&cpu[0]));
-        let spread = |a: &[wavetank::FrameMetrics], b: &[wavetank::FrameMetrics]| {
-            a.iter().zip(b).fold((0.0f64, 0.0f64), |(v, en), (x, y)| {
-                (
-                    v.max((x.m.volume - y.m.volume).abs() / v0),
-                    en.max((e(x) - e(y)).abs() / e0),
-                )
-            })
-        };
-        let (sv, se) = spread(&cpu, &cpu_mg);
-        let (gv, ge) = spread(&cpu, &gpu);
-        let end = (cpu[100].m.volume - gpu[100].m.volume).abs() / v0;
+        // the frame plan on both (check_runs' default), the CPU run twice (MICCG, MGPCG)
+        let rc = check_runs(&sc, &cfg, 100, ctx, GpuSolver::Mgpcg).expect("runs");
         eprintln!(
-            "{name} {method}: gpu vs cpu max volume {:.2} % energy {:.2} %; cpu miccg vs mgpcg {:.2} % / {:.2} %; volume at frame 100 {:.3} % apart",
-            100.0 * gv,
-            100.0 * ge,
-            100.0 * sv,
-            100.0 * se,
-            100.0 * end
+            "{name} {method}: gpu vs cpu max volume {:.2} % energy {:.2} %; cpu miccg vs mgpcg {:.2} % / {:.2} %; volume change at frame 100 cpu {:+.3} % gpu {:+.3} %",
+            rc.volume_pct,
+            rc.energy_pct,
+            rc.cpu_spread_pct.0,
+            rc.cpu_spread_pct.1,
+            rc.final_volume_change.0,
+            rc.final_volume_change.1
         );
-        assert!(
-            gv <= (2.0 * sv).max(0.01) && ge <= (2.0 * se).max(0.01),
-            "{name} {method}: gpu vs cpu {gv:.4} / {ge:.4} outside twice the cpu's spread {sv:.4} / {se:.4}"
-        );
-        assert!(
-            end <= 0.01,
-            "{name} {method}: volume {end:.4} apart at frame 100"
-        );
+        assert!(rc.passes(1.0), "{name} {method}: {rc:?}");
     }
 }
 

@@ -7,7 +7,8 @@ use wavetank::gpu::check::{check_runs, check_stages, warm_state};
 use wavetank::gpu::{AdapterChoice, GpuContext, GpuSolver};
 use wavetank::{Method, Scene, SimConfig};
 
-/// Largest volume / energy difference (% of the initial value) a whole run may show.
+/// Largest volume / energy difference (% of the initial value) a whole run may show, or
+/// twice the CPU's own spread if more ([`wavetank::gpu::check::RunCheck::passes`]).
 pub const RUN_TOLERANCE_PCT: f64 = 1.0;
 
 /// Arguments of `wavetank check`.
@@ -22,7 +23,9 @@ pub struct CheckArgs {
     /// Grid cells along x.
     #[arg(long, value_name = "N", default_value_t = 64)]
     pub grid: usize,
-    /// Frames of the whole-run comparison (0 skips it).
+    /// Frames of the whole-run comparison (0 skips it): GPU against CPU, judged against the
+    /// CPU's own spread (a second CPU run with the other CPU solver), since splashing scenes
+    /// are chaotic after a few dozen frames.
     #[arg(long, value_name = "N", default_value_t = 20)]
     pub steps: usize,
     /// GPU adapter: hardware (default) | lavapipe | a name filter [env: WAVETANK_ADAPTER].
@@ -110,13 +113,15 @@ pub fn execute(a: CheckArgs) -> Result<ExitCode, CmdError> {
         cfg.plan = Some(a.substep_plan.parse().map_err(CmdError::Input)?);
         let rc = check_runs(&scene, &cfg, a.steps, context(&a)?, solver)
             .map_err(|e| CmdError::Failed(e.to_string()))?;
-        let pass = rc.volume_pct <= RUN_TOLERANCE_PCT && rc.energy_pct <= RUN_TOLERANCE_PCT;
+        let pass = rc.passes(RUN_TOLERANCE_PCT);
         println!(
-            "{} frames ({} plan): max |volume gpu − cpu| {:.3} %, max |energy gpu − cpu| {:.3} % of the initial (tolerance {RUN_TOLERANCE_PCT} %); volume change cpu {:+.2} %, gpu {:+.2} %  {}",
+            "{} frames ({} plan): max |volume gpu − cpu| {:.3} %, max |energy gpu − cpu| {:.3} % of the initial; the cpu against itself with the other solver {:.3} % / {:.3} % (tolerance: {RUN_TOLERANCE_PCT} % or twice that spread); volume change cpu {:+.2} %, gpu {:+.2} %  {}",
             rc.frames,
             a.substep_plan,
             rc.volume_pct,
             rc.energy_pct,
+            rc.cpu_spread_pct.0,
+            rc.cpu_spread_pct.1,
             rc.final_volume_change.0,
             rc.final_volume_change.1,
             if pass { "pass" } else { "FAIL" }

@@ -398,6 +398,23 @@ pub struct RunCheck {
     pub energy_pct: f64,
     /// Volume change at the last frame, CPU and GPU (%).
     pub final_volume_change: (f64, f64),
+    /// The CPU's own spread: max over frames of |volume|, |energy| of the CPU run minus a
+    /// CPU run with the other CPU solver (MICCG ↔ MGPCG, same tolerance), % of the initial.
+    /// A splashing scene is chaotic: after a few dozen frames two runs that differ at
+    /// rounding level drift apart by a few % at a given instant.
+    pub cpu_spread_pct: (f64, f64),
+}
+
+impl RunCheck {
+    /// Whether the GPU run stays within the tolerance: its volume and energy differ from the
+    /// CPU's by at most `tol_pct` or twice the CPU's own spread, whichever is more, at every
+    /// frame, and its volume change at the last frame is within `tol_pct` of the CPU's.
+    pub fn passes(&self, tol_pct: f64) -> bool {
+        let (sv, se) = self.cpu_spread_pct;
+        self.volume_pct <= tol_pct.max(2.0 * sv)
+            && self.energy_pct <= tol_pct.max(2.0 * se)
+            && (self.final_volume_change.0 - self.final_volume_change.1).abs() <= tol_pct
+    }
 }
 
 /// `frames` frames of `scene` from its initial state.
@@ -438,20 +455,32 @@ pub fn check_runs(
     ctx: GpuContext,
     solver: GpuSolver,
 ) -> Result<RunCheck, GpuError> {
+    use crate::cpu::pressure::PressureSolver;
     let mut cfg = cfg.clone();
     cfg.plan = Some(cfg.plan.unwrap_or(SubstepPlan::Frame));
     let c = run_frames(scene, cfg.clone(), frames, None)?;
+    let mut other = cfg.clone();
+    other.pressure.solver = match cfg.pressure.solver {
+        PressureSolver::Miccg => PressureSolver::Mgpcg,
+        _ => PressureSolver::Miccg,
+    };
+    let c2 = run_frames(scene, other, frames, None)?;
     let g = run_frames(scene, cfg.clone(), frames, Some((ctx, solver)))?;
     let e = |f: &FrameMetrics| f.m.kinetic_energy + f.m.potential_energy;
     let (v0, e0) = (c[0].m.volume.max(1e-12), e(&c[0]).abs().max(1e-12));
-    let mut vmax = 0.0f64;
-    let mut emax = 0.0f64;
-    for (a, b) in c.iter().zip(&g) {
-        vmax = vmax.max((a.m.volume - b.m.volume).abs() / v0);
-        emax = emax.max((e(a) - e(b)).abs() / e0);
-    }
+    let apart = |x: &[FrameMetrics], y: &[FrameMetrics]| {
+        x.iter().zip(y).fold((0.0f64, 0.0f64), |(v, en), (a, b)| {
+            (
+                v.max((a.m.volume - b.m.volume).abs() / v0),
+                en.max((e(a) - e(b)).abs() / e0),
+            )
+        })
+    };
+    let (vmax, emax) = apart(&c, &g);
+    let (sv, se) = apart(&c, &c2);
     Ok(RunCheck {
         frames,
+        cpu_spread_pct: (100.0 * sv, 100.0 * se),
         volume_pct: 100.0 * vmax,
         energy_pct: 100.0 * emax,
         final_volume_change: (
