@@ -199,11 +199,12 @@ pub struct Summary {
     pub energy_max_ratio: f64,
     /// Frames whose pressure solve hit the iteration cap.
     pub unconverged_frames: u64,
-    /// Frames run again because their substeps exceeded the CFL bound
-    /// ([`crate::sim::Fixes::redo_fast_frames`]), and the redos in all.
+    /// Frames run again: because their substeps exceeded the CFL bound
+    /// ([`crate::sim::Fixes::redo_fast_frames`]), or, under the frame plan on the GPU,
+    /// because a check kept on the device failed ([`crate::sim::SubstepPlan::Frame`]).
     pub redone_frames: u64,
     /// Redos over the run (a frame may be redone up to [`crate::sim::MAX_FRAME_REDOS`]
-    /// times).
+    /// times for its CFL number, and once more with host checks).
     pub redos: u64,
     /// Whether the run was stopped by Ctrl-C.
     pub interrupted: bool,

@@ -268,8 +268,10 @@ pub struct FrameMetrics {
     pub substeps: u32,
     /// Largest CFL number of a substep (cells per substep).
     pub cfl: f64,
-    /// Times this frame was run again from its start because its substeps exceeded the
-    /// CFL bound ([`Fixes::redo_fast_frames`]); the row describes the last run.
+    /// Times this frame was run again from its start: because its substeps exceeded the
+    /// CFL bound ([`Fixes::redo_fast_frames`]), or because a check the GPU kept on the
+    /// device under the frame plan failed ([`SubstepPlan::Frame`]); the row describes the
+    /// last run.
     pub redos: u32,
     /// The reductions of this frame.
     pub m: Measures,
