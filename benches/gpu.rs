@@ -7,7 +7,9 @@
 //! `WAVETANK_BENCH_FRAMES=5`, adapter: `WAVETANK_ADAPTER`, default hardware then lavapipe;
 //! `WAVETANK_BENCH_FOLD_SPEED=0`: the substep plan's max speed read back on its own, as
 //! before it rode along with the level set's and the measures' readbacks;
-//! `WAVETANK_BENCH_PLAN=substep|frame`: the substep plan, default the GPU's, `frame`).
+//! `WAVETANK_BENCH_PLAN=substep|frame`: the substep plan, default the GPU's, `frame`;
+//! `WAVETANK_BENCH_TOLERANCE`: the pressure solve's relative residual, default the run
+//! default 1e-6). `.ci/gpu-bench` is the prepared hardware run (512²–2048², 1e-5).
 //! `redos`: frames run again per frame (the frame redo, or a deferred check that failed).
 //! Never asserted on time.
 
@@ -36,6 +38,9 @@ fn main() {
         .and_then(|s| s.parse().ok())
         .unwrap_or(3);
     let fold = std::env::var("WAVETANK_BENCH_FOLD_SPEED").map_or(true, |v| v != "0");
+    let tolerance: Option<f64> = std::env::var("WAVETANK_BENCH_TOLERANCE")
+        .ok()
+        .and_then(|s| s.parse().ok());
     let plan: Option<wavetank::sim::SubstepPlan> = std::env::var("WAVETANK_BENCH_PLAN")
         .ok()
         .and_then(|s| s.parse().ok());
@@ -44,8 +49,10 @@ fn main() {
         return;
     };
     println!(
-        "adapter: {} ({})",
-        probe.adapter.name, probe.adapter.backend
+        "adapter: {} ({}); pressure tolerance {}",
+        probe.adapter.name,
+        probe.adapter.backend,
+        tolerance.map_or("1e-6 (default)".to_string(), |t| format!("{t:e}"))
     );
     drop(probe);
     println!(
@@ -72,6 +79,9 @@ fn main() {
             let mut cfg = SimConfig::from_scene(&scene);
             cfg.method = method;
             cfg.plan = plan;
+            if let Some(t) = tolerance {
+                cfg.pressure.tolerance = t;
+            }
             let st = wavetank::sim::initial_state(&scene, method, cfg.seed);
             let mut gpu = match GpuBackend::with_context(ctx, &st) {
                 Ok(g) => g,
