@@ -166,6 +166,15 @@ fn bad_input_gets_exit_code_2_and_a_clear_message() {
             "possible values",
         ),
         (
+            vec![
+                "run".into(),
+                "tilted".into(),
+                "--substep-plan".into(),
+                "sometimes".into(),
+            ],
+            "[possible values: substep, frame]",
+        ),
+        (
             vec!["run".into(), "tilted".into(), "--dt".into(), "-1".into()],
             "--dt must be a positive",
         ),
@@ -389,4 +398,45 @@ fn the_frame_redo_is_counted_and_can_be_turned_off() {
             .any(|f| f["name"] == "cfl_exceeded" && f["first_frame"] == 8),
         "{failures:?}"
     );
+}
+
+/// `--substep-plan`: the CPU plans before each substep unless told otherwise, and
+/// `summary.json` says which plan ran; the frame plan runs on the CPU too (the GPU's
+/// oracle) and keeps each frame's substeps within the CFL bound.
+#[test]
+fn the_substep_plan_is_chosen_and_reported() {
+    let dir = tempfile::tempdir().unwrap();
+    for plan in [None, Some("frame"), Some("substep")] {
+        let out = dir.path().join(plan.unwrap_or("default"));
+        let mut cmd = wavetank();
+        cmd.args([
+            "run",
+            "tilted",
+            "--backend",
+            "cpu",
+            "--grid",
+            "32",
+            "--steps",
+            "12",
+            "--no-frames",
+            "-q",
+            "--out",
+        ])
+        .arg(&out);
+        if let Some(p) = plan {
+            cmd.args(["--substep-plan", p]);
+        }
+        cmd.assert().success();
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
+                .unwrap();
+        assert_eq!(summary["substep_plan"], plan.unwrap_or("substep"));
+        let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
+        let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+        let col = header.iter().position(|&c| c == "cfl").expect("cfl column");
+        for l in csv.lines().skip(1) {
+            let cfl: f64 = l.split(',').nth(col).unwrap().parse().unwrap();
+            assert!(cfl <= 2.0, "{plan:?}: CFL {cfl} above the bound in {l}");
+        }
+    }
 }
