@@ -388,12 +388,6 @@ pub fn solve_pressure(
     }
 }
 
-/// Records iterations (`one` is one iteration's dispatches) and reads the scalars after
-/// each batch until the device says the solve stopped: first as many as the previous solve
-/// needed (warm-started solves of consecutive substeps need similar counts; within
-/// `first_range`), then `then` at a time. The first batch goes with the pending work of the
-/// substep, without a readback before it; iterations past convergence are no-ops on the
-/// device, so a solve is usually one readback. Returns the last scalars read.
 /// The indirect arguments that gate a CG iteration's dispatches
 /// (`shaders/cg_gate.wgsl`): one slot of 3 words per distinct workgroup count.
 pub(crate) struct CgGate {
@@ -455,6 +449,14 @@ fn ensure_gate(be: &GpuBackend, one: &[Item]) {
     }));
 }
 
+/// Records iterations (`one` is one iteration's dispatches) and reads the scalars after
+/// each batch until the device says the solve stopped: first as many as the previous solve
+/// needed (warm-started solves of consecutive substeps need similar counts; within
+/// `first_range`), then `then` at a time. The first batch goes with the pending work of the
+/// substep, without a readback before it; iterations past convergence dispatch no
+/// workgroups (the gate), so a solve is usually one readback. Returns the last scalars
+/// read. Under deferred checks: one batch of the previous count plus a margin, no readback,
+/// nothing returned (the solve's figures are logged on the device).
 fn iterate(
     be: &GpuBackend,
     one: &[Item],
