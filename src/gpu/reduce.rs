@@ -2,10 +2,12 @@
 //!
 //! The CG dot products and max norms are tree reductions on the device (`shaders/cg.wgsl`);
 //! the maxima of `max_speed` and the post-projection divergence are exact `atomicMax`es on
-//! the bits of non-negative floats (order independent). The frame's *measures* (volume from
-//! the level set with sub-cell fractions, energies, surface probes) are, for now, computed
-//! on the host from a download of the fields, with the CPU's formulas
-//! (`cpu/measure.rs`) — one readback per frame, reported in the backend's name.
+//! the bits of non-negative floats (order independent). The CG iterations are gated
+//! (`shaders/cg_gate.wgsl`): past convergence they dispatch no workgroups. The frame's
+//! *measures* (volume from the level set with sub-cell fractions, energies, surface probes)
+//! are device reductions too (`shaders/measure.wgsl`, `measure_p.wgsl`), read back once per
+//! frame together with the control words (under the frame plan also the checks kept on
+//! the device); [`measure_on_host`] is the CPU-formula reference they are tested against.
 
 use super::buffers::{CTL_MAXBITS, CTL_RS_REMOVED};
 use super::kernels::{Kernel, Params};
