@@ -9,7 +9,7 @@ use crate::cpu::pressure::{PressureParams, SolveStats};
 use crate::cpu::transfer::G2p;
 use crate::state::State;
 
-/// Small per-frame reduction results (see [`crate::metrics::FrameMetrics`] for units).
+/// Small per-frame reduction results (see [`crate::sim::FrameMetrics`] for units).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Measures {
     /// Liquid area from the level set (m²).

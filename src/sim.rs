@@ -190,7 +190,7 @@ pub struct SimConfig {
 }
 
 /// How a frame is split into substeps. Both use the rule of
-/// [`Simulation::plan_substep`]: the fastest particle/face plus what the scene's
+/// `Simulation::plan_substep`: the fastest particle/face plus what the scene's
 /// acceleration adds over the time left, at most `cfl` cells per substep.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum SubstepPlan {

@@ -60,7 +60,7 @@ const BAND_ROWS: usize = 16;
 /// ghosts, wall and corner cells full of particles read as air (p = 0), become pressure
 /// sinks, and particles pile up there (the seed's corner collapse, its §3.2).
 ///
-/// Computed as a *scatter* in bands of [`BAND_ROWS`] cell rows: each band walks the
+/// Computed as a *scatter* in bands of `BAND_ROWS` cell rows: each band walks the
 /// cell-sorted particles that can reach it, in index order, and adds each one (and its
 /// images) to the cells within `R`. Every cell therefore sums the same terms in the same
 /// order as a gather over its `(2⌈R⌉+1)²` neighbouring bins (the GPU's

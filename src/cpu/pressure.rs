@@ -446,7 +446,7 @@ impl MicFactors {
     }
 
     /// `z = M⁻¹ r`: forward then backward substitution. `q` is scratch. Both sweeps run
-    /// [`MIC_ROWS`] rows at a time, row `j + m` one entry behind row `j + m − 1`, so each
+    /// `MIC_ROWS` rows at a time, row `j + m` one entry behind row `j + m − 1`, so each
     /// entry still reads finished neighbours below/left (forward) or above/right
     /// (backward); every entry uses the same expression, so the result does not depend on
     /// the grouping. Only the columns between a row group's first and last unknown are

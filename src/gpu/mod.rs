@@ -1483,7 +1483,7 @@ impl Backend for GpuBackend {
         st
     }
 
-    /// See [`GpuBackend::build_level_set_with_speed`].
+    /// See `GpuBackend::build_level_set_with_speed` (private): the gated redistancing and its check.
     fn build_level_set(&mut self, band: usize) {
         self.build_level_set_with_speed(band, false);
     }
