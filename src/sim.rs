@@ -671,8 +671,9 @@ impl Simulation {
     /// `remaining` time of the frame is split evenly into `ceil(remaining·v/(cfl·dx))`
     /// parts, `v` being the fastest particle/face plus what the acceleration adds over the
     /// remaining time. After `done` substeps, the one that reaches the cap takes all of the
-    /// remaining time.
-    fn plan_substep(&self, remaining: f64, done: u32, speed: f32) -> (f64, f64) {
+    /// remaining time. Returns the length, the CFL number and the substep count the rest
+    /// of the frame was split into.
+    fn plan_substep(&self, remaining: f64, done: u32, speed: f32) -> (f64, f64, u32) {
         let a = self.scene.acceleration_at(self.time);
         let amag = (a[0] * a[0] + a[1] * a[1]).sqrt();
         let v = speed as f64 + amag * remaining;
@@ -685,7 +686,7 @@ impl Simulation {
         } else {
             1.0
         };
-        (remaining / n, cells / n)
+        (remaining / n, cells / n, n as u32)
     }
 
     /// The backend's max speed (m/s) for [`Self::plan_substep`]. When the level set is
@@ -736,11 +737,10 @@ impl Simulation {
             let measured = self.backend.max_speed();
             let speed = if floor > measured { floor } else { measured };
             let remaining = frame_end - self.time;
-            let (h, c) = self.plan_substep(remaining, 0, speed);
+            let (h, c, n) = self.plan_substep(remaining, 0, speed);
             // a frame that may be redone runs on up to the detector's bound: layers for it
             // (a frame at the substep cap cannot be redone: layers for the plan, as the
             // substep plan gives it)
-            let n = (remaining / h).round() as u32;
             let redoable = self.cfg.fixes.redo_fast_frames && n < self.cfg.max_substeps.max(1);
             let reach = if redoable {
                 self.cfg.detector.cfl_factor
@@ -777,7 +777,7 @@ impl Simulation {
                     let measured = self.planning_speed(band, times);
                     // (a NaN speed stays NaN: the plan gives a blown-up state one substep)
                     let speed = if floor > measured { floor } else { measured };
-                    let (h, c) = self.plan_substep(remaining, n, speed);
+                    let (h, c, _) = self.plan_substep(remaining, n, speed);
                     let layers = Self::layers_for(c.max(self.cfg.cfl));
                     band = layers + 2;
                     (h, c, layers)
@@ -907,7 +907,9 @@ impl Simulation {
             let cfl = run
                 .cfl
                 .max(end_speed as f64 * run.sub_dt / self.grid.dx as f64);
-            let rerun = if checks_failed && snapshot && !checked_rerun {
+            // (a check can only fail while deferred: under the frame plan, which keeps the
+            // snapshot, and before the rerun with host checks)
+            let rerun = if checks_failed {
                 // the same plan, every check on the host
                 checked_rerun = true;
                 true

@@ -408,6 +408,18 @@ fn timestamped_batched_stages_match_the_synchronous_fallback() {
     assert_eq!(runs[0].1, runs[1].1);
 }
 
+/// A GPU frame `x` against the CPU's `y`: volume and grid energy within 1e-4 relative.
+fn assert_frame_close(x: &wavetank::FrameMetrics, y: &wavetank::FrameMetrics, what: &str) {
+    let e = |f: &wavetank::FrameMetrics| f.m.kinetic_energy + f.m.potential_energy;
+    let dv = (x.m.volume - y.m.volume).abs() / y.m.volume;
+    let de = (e(x) - e(y)).abs() / e(y);
+    assert!(
+        dv <= 1e-4 && de <= 1e-4,
+        "{what}: frame {}: volume {dv:.2e}, energy {de:.2e}",
+        x.step
+    );
+}
+
 /// A simulation of `sc` on a GPU backend set up by `configure`, and the backend's work
 /// counters (`None` when no adapter: the test skips).
 fn gpu_simulation(
@@ -570,14 +582,7 @@ fn a_redone_frame_matches_the_cpu_and_costs_no_readback() {
                 x.step
             );
             assert!(x.cfl <= bound, "frame {}: CFL {} > {bound}", x.step, x.cfl);
-            let e = |f: &wavetank::FrameMetrics| f.m.kinetic_energy + f.m.potential_energy;
-            let dv = (x.m.volume - y.m.volume).abs() / y.m.volume;
-            let de = (e(x) - e(y)).abs() / e(y);
-            assert!(
-                dv <= 1e-4 && de <= 1e-4,
-                "frame {}: volume {dv:.2e}, energy {de:.2e}",
-                x.step
-            );
+            assert_frame_close(x, y, "redo");
         }
     }
     assert_eq!(
@@ -605,14 +610,7 @@ fn a_frame_plan_frame_is_one_submit_and_one_readback() {
         for (x, y) in g.iter().zip(&c) {
             assert_eq!(x.substeps, y.substeps, "{what}: frame {}", x.step);
             assert!(x.pressure_converged, "{what}: frame {}", x.step);
-            let e = |f: &wavetank::FrameMetrics| f.m.kinetic_energy + f.m.potential_energy;
-            let dv = (x.m.volume - y.m.volume).abs() / y.m.volume;
-            let de = (e(x) - e(y)).abs() / e(y);
-            assert!(
-                dv <= 1e-4 && de <= 1e-4,
-                "{what}: frame {}: volume {dv:.2e}, energy {de:.2e}",
-                x.step
-            );
+            assert_frame_close(x, y, what);
         }
     };
     let Some((mut sim, counters)) = gpu_simulation(&sc, &cfg, |_| {}) else {

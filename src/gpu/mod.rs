@@ -776,7 +776,8 @@ impl GpuBackend {
         if speed {
             self.record_max_speed(&mut enc);
             if self.defer {
-                self.record_speed_fold(&mut enc);
+                // into the frame's largest, CTL[CTL_FRAME_SPEED] (deferred checks)
+                self.run_ctl(&mut enc, &self.k.speed_fold);
             }
         }
         self.record_sort(&mut enc, band, true);
@@ -840,54 +841,41 @@ impl GpuBackend {
             let bg = if s % 2 == 0 { &fwd } else { &back };
             chunk.push((&self.k.rd_tiled, bg, Groups::Indirect(&b.rd_args, 0)));
         }
-        if self.defer {
-            // one chunk more than the last build opened (gated: closed if not needed), the
-            // check left on the device for the frame's measures to bring back
-            let n = self.redist_chunks.get().max(1) + 1;
-            let list: Vec<_> = (0..n).flat_map(|_| chunk.iter().copied()).collect();
-            self.record_groups(&mut enc, &list);
-            let sb = [&b.u_tmp, &b.valid_u_tmp, &b.u, &b.base_u];
-            if let Some(note) = self.bind(&self.k.ls_note, r, &sb) {
-                self.record(&mut enc, &[(&self.k.ls_note, &note, (1, 1))]);
-            }
-            self.run(
-                &mut enc,
-                &self.k.rd_finish,
-                r,
-                &[&b.phi, &b.d0, &b.d1, &b.flags, spare],
-                gg,
-            );
-            self.submit(enc);
-            return 0.0;
-        }
-        let first = self.redist_chunks.get().max(1);
+        // deferred: one chunk more than the last build opened (gated: closed if not
+        // needed), the check left on the device (`ls_note`) for the frame's measures to
+        // bring back, no readback
+        let first = self.redist_chunks.get().max(1) + self.defer as usize;
         let list: Vec<_> = (0..first).flat_map(|_| chunk.iter().copied()).collect();
         self.record_groups(&mut enc, &list);
-        self.submit(enc);
-        let mut ctl = self.read_ctl();
-        let max_speed = if speed {
-            f32::from_bits(ctl[CTL_MAXBITS])
+        let mut max_speed = 0.0;
+        let mut enc = if self.defer {
+            self.run_ctl(&mut enc, &self.k.ls_note);
+            enc
         } else {
-            0.0
+            self.submit(enc);
+            let mut ctl = self.read_ctl();
+            if speed {
+                max_speed = f32::from_bits(ctl[CTL_MAXBITS]);
+            }
+            // the fixed point needs about the region's Manhattan depth in sweeps, at most
+            // its cell count
+            let cap = Self::region_at(&ctl, CTL_ACTIVE).cells().max(2);
+            let mut done = first * REDIST_CHUNK;
+            let mut executed = ctl[buffers::CTL_RD_CHUNKS] as usize;
+            while ctl[buffers::CTL_CHANGED] != 0 && done < cap && !self.faulted() {
+                let mut e = self.encoder();
+                self.record_groups(&mut e, &chunk);
+                self.submit(e);
+                done += REDIST_CHUNK;
+                self.counters
+                    .redistance_extra_chunks
+                    .fetch_add(1, Ordering::Relaxed);
+                ctl = self.read_ctl();
+                executed = ctl[buffers::CTL_RD_CHUNKS] as usize;
+            }
+            self.redist_chunks.set(executed.max(1));
+            self.encoder()
         };
-        // the fixed point needs about the region's Manhattan depth in sweeps, at most its
-        // cell count
-        let cap = Self::region_at(&ctl, CTL_ACTIVE).cells().max(2);
-        let mut done = first * REDIST_CHUNK;
-        let mut executed = ctl[buffers::CTL_RD_CHUNKS] as usize;
-        while ctl[buffers::CTL_CHANGED] != 0 && done < cap && !self.faulted() {
-            let mut e = self.encoder();
-            self.record_groups(&mut e, &chunk);
-            self.submit(e);
-            done += REDIST_CHUNK;
-            self.counters
-                .redistance_extra_chunks
-                .fetch_add(1, Ordering::Relaxed);
-            ctl = self.read_ctl();
-            executed = ctl[buffers::CTL_RD_CHUNKS] as usize;
-        }
-        self.redist_chunks.set(executed.max(1));
-        let mut enc = self.encoder();
         self.run(
             &mut enc,
             &self.k.rd_finish,
@@ -899,12 +887,13 @@ impl GpuBackend {
         max_speed
     }
 
-    /// Records the fold of `CTL[CTL_MAXBITS]` (a max speed just reduced) into the frame's
-    /// largest, `CTL[CTL_FRAME_SPEED]` (deferred checks).
-    fn record_speed_fold(&self, enc: &mut wgpu::CommandEncoder) {
+    /// Records one single-thread kernel of `fields.wgsl` that works on the control words
+    /// only (`max_reset`, `checks_reset`, `speed_fold`, `ls_note`); the family's storage
+    /// slots get buffers it does not touch.
+    fn run_ctl(&self, enc: &mut wgpu::CommandEncoder, k: &Kernel) {
         let b = &self.b;
         let sb = [&b.u_tmp, &b.valid_u_tmp, &b.u, &b.base_u];
-        self.run(enc, &self.k.speed_fold, self.params(), &sb, (1, 1));
+        self.run(enc, k, self.params(), &sb, (1, 1));
     }
 
     /// Records the max-speed reduction of [`Backend::max_speed`] into `CTL[CTL_MAXBITS]`:
@@ -914,13 +903,7 @@ impl GpuBackend {
         let mut p = self.params();
         let b = &self.b;
         let gg = self.grid_groups();
-        self.run(
-            enc,
-            &self.k.max_reset,
-            p,
-            &[&b.u_tmp, &b.valid_u_tmp, &b.u, &b.base_u],
-            (1, 1),
-        );
+        self.run_ctl(enc, &self.k.max_reset);
         let np = self.np_bound();
         if self.has_vel && np > 0 {
             p.n = 2 * np as u32;
@@ -1911,9 +1894,7 @@ impl Backend for GpuBackend {
             return;
         }
         let mut enc = self.encoder();
-        let b = &self.b;
-        let sb = [&b.u_tmp, &b.valid_u_tmp, &b.u, &b.base_u];
-        self.run(&mut enc, &self.k.checks_reset, self.params(), &sb, (1, 1));
+        self.run_ctl(&mut enc, &self.k.checks_reset);
         // clears only the check words: a max speed read back so far stays current
         let epoch = self.epoch.get();
         self.submit(enc);

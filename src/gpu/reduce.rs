@@ -368,6 +368,10 @@ pub fn solve_pressure(
         };
     }
     be.submit(enc);
+    // nothing read back: a fault (bind failure) ended the solve before its first batch
+    if scal.len() <= S_ZERO {
+        return SolveStats::default();
+    }
     let zero = scal[S_ZERO] != 0.0;
     let residual = if zero || scal[S_BNORM] == 0.0 {
         0.0
