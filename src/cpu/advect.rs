@@ -6,10 +6,11 @@
 //! clamped Catmull-Rom cubic. **Out of place**: reads `src`, writes `dst` — the seed's
 //! defect of overwriting the field it samples from cannot happen.
 
-use super::interp::sample_cubic_clamped;
+use super::interp::{sample_bilinear_x8, sample_cubic_clamped};
 use super::transfer::{grid_velocity, FIXED};
 use crate::grid::{Field2, MacVel, U_FACE, V_FACE};
 use rayon::prelude::*;
+use wide::f32x8;
 
 /// Backtraced departure point of `(x, y)` over `dt` (s) through `vel` (RK3, Ralston).
 #[inline]
@@ -27,6 +28,40 @@ pub fn backtrace(vel: &MacVel, inv_dx: f32, dt: f32, x: f32, y: f32) -> (f32, f3
 #[inline]
 pub fn trace_forward(vel: &MacVel, inv_dx: f32, dt: f32, x: f32, y: f32) -> (f32, f32) {
     backtrace(vel, inv_dx, -dt, x, y)
+}
+
+/// [`trace_forward`] for eight positions at once, bit for bit (the same RK3 operations in
+/// SIMD lanes; `None` where the grid is too small for the 8-lane sampler).
+#[inline]
+pub fn trace_forward_x8(
+    vel: &MacVel,
+    inv_dx: f32,
+    dt: f32,
+    x: f32x8,
+    y: f32x8,
+) -> Option<(f32x8, f32x8)> {
+    let dt = -dt;
+    let k = |x: f32x8, y: f32x8| {
+        Some((
+            sample_bilinear_x8(&vel.u, U_FACE, inv_dx, x, y)?,
+            sample_bilinear_x8(&vel.v, V_FACE, inv_dx, x, y)?,
+        ))
+    };
+    let (half, three_q) = (f32x8::splat(0.5 * dt), f32x8::splat(0.75 * dt));
+    let k1 = k(x, y)?;
+    let k2 = k(x - half * k1.0, y - half * k1.1)?;
+    let k3 = k(x - three_q * k2.0, y - three_q * k2.1)?;
+    let (two, three, four, nine) = (
+        f32x8::splat(2.0),
+        f32x8::splat(3.0),
+        f32x8::splat(4.0),
+        f32x8::splat(9.0),
+    );
+    let dt = f32x8::splat(dt);
+    Some((
+        x - dt * (two * k1.0 + three * k2.0 + four * k3.0) / nine,
+        y - dt * (two * k1.1 + three * k2.1 + four * k3.1) / nine,
+    ))
 }
 
 /// Advects one component over the face window `[ia, ib) × [ja, jb)`.
@@ -81,6 +116,41 @@ pub fn advect_velocity(
 mod tests {
     use super::*;
     use crate::grid::GridSize;
+
+    #[test]
+    fn the_eight_lane_rk3_is_the_scalar_one_bit_for_bit() {
+        let g = GridSize {
+            nx: 12,
+            ny: 9,
+            dx: 0.1,
+        };
+        let mut vel = MacVel::zeros(&g);
+        for (k, u) in vel.u.data.iter_mut().enumerate() {
+            *u = ((k * 29 % 53) as f32 - 26.0) * 0.11;
+        }
+        for (k, v) in vel.v.data.iter_mut().enumerate() {
+            *v = ((k * 31 % 47) as f32 - 23.0) * 0.13;
+        }
+        let mut t = 0.4_f32;
+        let mut next = || {
+            t = (t * 5.73 + 0.31) % 1.0;
+            t * 1.6 - 0.3
+        };
+        for _ in 0..40 {
+            let x: [f32; 8] = std::array::from_fn(|_| next() * 1.2);
+            let y: [f32; 8] = std::array::from_fn(|_| next() * 0.9);
+            let (nx, ny) =
+                trace_forward_x8(&vel, 10.0, 0.05, f32x8::from(x), f32x8::from(y)).unwrap();
+            let (nx, ny) = (nx.to_array(), ny.to_array());
+            for l in 0..8 {
+                let (sx, sy) = trace_forward(&vel, 10.0, 0.05, x[l], y[l]);
+                assert_eq!(
+                    (nx[l].to_bits(), ny[l].to_bits()),
+                    (sx.to_bits(), sy.to_bits())
+                );
+            }
+        }
+    }
 
     fn uniform(g: &GridSize, u: f32, v: f32) -> MacVel {
         let mut m = MacVel::zeros(g);

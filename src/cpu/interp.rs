@@ -6,6 +6,7 @@
 //! extrapolation), which is what a solid-walled box needs.
 
 use crate::grid::{Field2, Stagger};
+use wide::{f32x8, i32x8};
 
 /// A bilinear stencil: the four sample indices and their weights (sum = 1).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -67,6 +68,52 @@ pub fn sample_bilinear(f: &Field2<f32>, s: Stagger, inv_dx: f32, x: f32, y: f32)
         + st.w[1] * d[st.idx[1]]
         + st.w[2] * d[st.idx[2]]
         + st.w[3] * d[st.idx[3]]
+}
+
+/// Lower stencil index and fraction along one axis of `n ≥ 2` samples, eight positions at
+/// a time: the lanes of [`axis`] (the same IEEE operations; a NaN coordinate lands on a
+/// finite stencil here where `axis` gives a NaN fraction, and both leave the caller's NaN
+/// position NaN).
+#[inline(always)]
+fn axis_x8(g: f32x8, n: usize) -> (i32x8, f32x8) {
+    let gc = g.max(f32x8::ZERO).min(f32x8::splat((n - 1) as f32));
+    let i0 = gc.trunc_int().min(i32x8::splat(n as i32 - 2));
+    (i0, gc - i0.round_float())
+}
+
+/// [`sample_bilinear`] at eight positions `(x, y)` (m), bit for bit: the stencil and weight
+/// arithmetic runs in SIMD lanes, the four loads per lane are scalar. Needs `f.w, f.h ≥ 2`
+/// (`None` otherwise, for the scalar path).
+#[inline(always)]
+pub fn sample_bilinear_x8(
+    f: &Field2<f32>,
+    s: Stagger,
+    inv_dx: f32,
+    x: f32x8,
+    y: f32x8,
+) -> Option<f32x8> {
+    if f.w < 2 || f.h < 2 {
+        return None;
+    }
+    let (i0, fx) = axis_x8(x * inv_dx - s.ox, f.w);
+    let (j0, fy) = axis_x8(y * inv_dx - s.oy, f.h);
+    let base = (j0 * i32x8::splat(f.w as i32) + i0).to_array();
+    let d = &f.data[..];
+    let (mut a, mut b, mut c, mut e) = ([0.0f32; 8], [0.0f32; 8], [0.0f32; 8], [0.0f32; 8]);
+    for l in 0..8 {
+        let k = base[l] as usize;
+        a[l] = d[k];
+        b[l] = d[k + 1];
+        c[l] = d[k + f.w];
+        e[l] = d[k + f.w + 1];
+    }
+    let one = f32x8::ONE;
+    Some(
+        (one - fx) * (one - fy) * f32x8::from(a)
+            + fx * (one - fy) * f32x8::from(b)
+            + (one - fx) * fy * f32x8::from(c)
+            + fx * fy * f32x8::from(e),
+    )
 }
 
 /// Bilinear sample and its spatial gradient (per metre) at `(x, y)`: the APIC affine
@@ -166,6 +213,70 @@ pub fn sample_cubic_clamped(f: &Field2<f32>, s: Stagger, inv_dx: f32, x: f32, y:
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Positions inside, on and outside a `w × h` field of spacing 0.1 (pseudo-random).
+    fn probe_positions(w: usize, h: usize, n: usize) -> Vec<(f32, f32)> {
+        let mut v = 0.377_f32;
+        let mut next = || {
+            v = (v * 7.31 + 0.77) % 1.0;
+            v
+        };
+        let mut pts: Vec<(f32, f32)> = (0..n)
+            .map(|_| {
+                (
+                    (next() * 1.4 - 0.2) * w as f32 * 0.1,
+                    (next() * 1.4 - 0.2) * h as f32 * 0.1,
+                )
+            })
+            .collect();
+        pts.extend([
+            (0.0, 0.0),
+            (-0.0, 0.05),
+            (w as f32 * 0.1, h as f32 * 0.1),
+            (0.35, 0.45),
+            (f32::INFINITY, 0.2),
+            (0.2, f32::NEG_INFINITY),
+            (-1e9, 1e9),
+            (0.1, 0.3),
+        ]);
+        pts
+    }
+
+    #[test]
+    fn the_eight_lane_sampler_is_the_scalar_one_bit_for_bit() {
+        for (w, h) in [(9, 8), (2, 2), (17, 5)] {
+            let f = Field2 {
+                w,
+                h,
+                data: (0..w * h)
+                    .map(|k| ((k * 37 % 101) as f32 - 50.0) * 0.173)
+                    .collect(),
+            };
+            for s in [
+                crate::grid::CENTRE,
+                crate::grid::U_FACE,
+                crate::grid::V_FACE,
+            ] {
+                for c in probe_positions(w, h, 203).chunks_exact(8) {
+                    let x = f32x8::from(std::array::from_fn::<f32, 8, _>(|l| c[l].0));
+                    let y = f32x8::from(std::array::from_fn::<f32, 8, _>(|l| c[l].1));
+                    let got = sample_bilinear_x8(&f, s, 10.0, x, y).unwrap().to_array();
+                    for l in 0..8 {
+                        let want = sample_bilinear(&f, s, 10.0, c[l].0, c[l].1);
+                        assert_eq!(got[l].to_bits(), want.to_bits(), "{w}x{h} at {:?}", c[l]);
+                    }
+                }
+            }
+        }
+        let one = Field2 {
+            w: 1,
+            h: 4,
+            data: vec![1.0; 4],
+        };
+        assert!(
+            sample_bilinear_x8(&one, crate::grid::CENTRE, 1.0, f32x8::ZERO, f32x8::ZERO).is_none()
+        );
+    }
 
     #[test]
     fn floor_isize_is_floor() {

@@ -6,11 +6,12 @@
 //! them a whole cell inside the walls and stacked them). Particles inside scene solids are
 //! moved along the solid's distance gradient to just outside it (Bridson 2nd ed., §7.3).
 
-use super::advect::trace_forward;
+use super::advect::{trace_forward, trace_forward_x8};
 use super::interp::sample_bilinear_grad;
 use crate::grid::{Field2, GridSize, MacVel, CENTRE};
 use crate::state::Particles;
 use rayon::prelude::*;
+use wide::f32x8;
 
 /// A reproducible number in `[0, 1)` from a particle's position bits.
 #[inline]
@@ -69,7 +70,13 @@ pub fn push_out_of_solid(g: &GridSize, solid_phi: &Field2<f32>, x: f32, y: f32) 
     (x, y)
 }
 
+/// Particles per parallel work item of [`advect_particles`] (a multiple of 8).
+const ADVECT_CHUNK: usize = 512;
+
 /// Advances every particle by RK3 through `vel` over `dt` and pushes it back into the fluid.
+/// Eight particles at a time through [`trace_forward_x8`] (bit for bit the scalar
+/// [`trace_forward`], which takes the remainder), each particle independent of the others,
+/// so the result does not depend on the thread count or the chunking.
 pub fn advect_particles(
     g: &GridSize,
     vel: &MacVel,
@@ -78,16 +85,43 @@ pub fn advect_particles(
     p: &mut Particles,
 ) {
     let inv_dx = 1.0 / g.dx;
-    p.x.par_iter_mut()
-        .zip(p.y.par_iter_mut())
-        .for_each(|(x, y)| {
-            let (nx, ny) = trace_forward(vel, inv_dx, dt, *x, *y);
-            let (mut nx, mut ny) = push_inside_box(g, nx, ny);
-            if let Some(s) = solid_phi {
-                (nx, ny) = push_out_of_solid(g, s, nx, ny);
+    let finish = |nx: f32, ny: f32| {
+        let (mut nx, mut ny) = push_inside_box(g, nx, ny);
+        if let Some(s) = solid_phi {
+            (nx, ny) = push_out_of_solid(g, s, nx, ny);
+        }
+        (nx, ny)
+    };
+    p.x.par_chunks_mut(ADVECT_CHUNK)
+        .zip(p.y.par_chunks_mut(ADVECT_CHUNK))
+        .for_each(|(xs, ys)| {
+            let mut xs8 = xs.chunks_exact_mut(8);
+            let mut ys8 = ys.chunks_exact_mut(8);
+            for (x8, y8) in (&mut xs8).zip(&mut ys8) {
+                let (x, y) = (
+                    f32x8::from(<[f32; 8]>::try_from(&x8[..]).unwrap()),
+                    f32x8::from(<[f32; 8]>::try_from(&y8[..]).unwrap()),
+                );
+                let Some((nx, ny)) = trace_forward_x8(vel, inv_dx, dt, x, y) else {
+                    for (x, y) in x8.iter_mut().zip(y8.iter_mut()) {
+                        let (nx, ny) = trace_forward(vel, inv_dx, dt, *x, *y);
+                        (*x, *y) = finish(nx, ny);
+                    }
+                    continue;
+                };
+                let (nx, ny) = (nx.to_array(), ny.to_array());
+                for l in 0..8 {
+                    (x8[l], y8[l]) = finish(nx[l], ny[l]);
+                }
             }
-            *x = nx;
-            *y = ny;
+            for (x, y) in xs8
+                .into_remainder()
+                .iter_mut()
+                .zip(ys8.into_remainder().iter_mut())
+            {
+                let (nx, ny) = trace_forward(vel, inv_dx, dt, *x, *y);
+                (*x, *y) = finish(nx, ny);
+            }
         });
 }
 
