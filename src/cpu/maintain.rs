@@ -16,7 +16,7 @@ use super::transfer::grid_velocity;
 use crate::grid::{CellKind, Field2, GridSize, MacVel, U_FACE, V_FACE};
 use crate::state::Particles;
 use rayon::prelude::*;
-use wide::{f32x4, CmpLt};
+use wide::{f32x8, CmpLt};
 
 /// Settings of the maintenance stages.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -91,6 +91,12 @@ pub fn pair_hash(a: u32, b: u32) -> f32 {
 /// overlap per call), then back inside the walls and out of solids. Particles on one point
 /// separate along a direction hashed from the pair. `src` must be sorted by cell with
 /// `bins`; the result goes to `dst` (velocities copied).
+///
+/// Cell by cell: the particles of the cells within `⌈r⌉` cells of a cell are its
+/// candidates, copied once into a local buffer, and each of the cell's particles tests them
+/// eight at a time for `d² < r²`. The neighbours within `r` are pushed in index order
+/// (rows upwards, cells left to right, as a per-particle window walk would meet them), so
+/// every particle's sum is that of a plain loop over its neighbours, for any thread count.
 pub fn separate_particles(
     g: &GridSize,
     src: &Particles,
@@ -105,72 +111,96 @@ pub fn separate_particles(
     }
     let r = params.separation * g.dx / (params.per_cell.max(1) as f32).sqrt();
     let r2 = r * r;
-    let inv_dx = 1.0 / g.dx;
+    // cells a particle's neighbours within r can lie in, each way (1 % past r: far beyond
+    // rounding, so no neighbour is missed)
+    let reach = (1.01 * r / g.dx).ceil() as isize;
     let (xs, ys) = (&src.x, &src.y);
-    dst.x
-        .par_iter_mut()
-        .zip(dst.y.par_iter_mut())
-        .enumerate()
-        .for_each(|(k, (ox, oy))| {
-            let (px, py) = (xs[k], ys[k]);
-            let (mut dx, mut dy) = (0.0f32, 0.0f32);
-            let mut push = |l: usize| {
-                if l == k {
-                    return;
+    let br = bins.region;
+    // the sorted particles of each band of cell rows are one contiguous range of `dst`
+    let bands: Vec<(usize, usize)> = (br.j0..br.j1)
+        .step_by(SEPARATION_BAND_ROWS)
+        .map(|ja| (ja, (ja + SEPARATION_BAND_ROWS).min(br.j1)))
+        .collect();
+    let mut outs = Vec::with_capacity(bands.len());
+    let (mut rest_x, mut rest_y) = (&mut dst.x[..], &mut dst.y[..]);
+    let mut at = 0;
+    for &(ja, jb) in &bands {
+        let end = bins
+            .row_range(br.i0 as isize, br.i1 as isize - 1, jb as isize - 1)
+            .end;
+        let (hx, tx) = std::mem::take(&mut rest_x).split_at_mut(end - at);
+        let (hy, ty) = std::mem::take(&mut rest_y).split_at_mut(end - at);
+        outs.push((ja, jb, at, hx, hy));
+        (rest_x, rest_y, at) = (tx, ty, end);
+    }
+    let vr2 = f32x8::splat(r2);
+    outs.into_par_iter().for_each(|(ja, jb, first, ox, oy)| {
+        // candidate positions (padded with +∞, which fails d² < r²) and indices
+        let (mut cx, mut cy, mut ci) = (Vec::new(), Vec::new(), Vec::new());
+        for cj in ja..jb {
+            for cii in br.i0..br.i1 {
+                let own = bins.row_range(cii as isize, cii as isize, cj as isize);
+                if own.is_empty() {
+                    continue;
                 }
-                let (ex, ey) = (px - xs[l], py - ys[l]);
-                let d2 = ex * ex + ey * ey;
-                if d2 >= r2 {
-                    return;
+                cx.clear();
+                cy.clear();
+                ci.clear();
+                for jj in cj as isize - reach..=cj as isize + reach {
+                    let range = bins.row_range(cii as isize - reach, cii as isize + reach, jj);
+                    cx.extend_from_slice(&xs[range.clone()]);
+                    cy.extend_from_slice(&ys[range.clone()]);
+                    ci.extend(range);
                 }
-                let d = d2.sqrt();
-                let (nx, ny) = if d > 1e-6 * g.dx {
-                    (ex / d, ey / d)
-                } else {
-                    // on one point: a direction from the pair, opposite for the two
-                    let (a, b) = if k < l { (k, l) } else { (l, k) };
-                    let ang = std::f32::consts::TAU * pair_hash(a as u32, b as u32);
-                    let s = if k < l { 1.0 } else { -1.0 };
-                    (s * ang.cos(), s * ang.sin())
-                };
-                dx += 0.25 * (r - d) * nx;
-                dy += 0.25 * (r - d) * ny;
-            };
-            let (vpx, vpy, vr2) = (f32x4::splat(px), f32x4::splat(py), f32x4::splat(r2));
-            // only the cells within r of the particle can hold a neighbour closer than r:
-            // one or two per axis at the default r = 0.4 dx instead of three (the window
-            // is 1 % wider than r, far beyond rounding, so no such neighbour is missed and
-            // the pushes are the same, in the same order)
-            let (gx, gy, reach) = (px * inv_dx, py * inv_dx, 1.01 * r * inv_dx);
-            let (ia, ib) = (floor_isize(gx - reach), floor_isize(gx + reach));
-            for jj in floor_isize(gy - reach)..=floor_isize(gy + reach) {
-                // four neighbours at a time are tested for d² < r² (the same IEEE
-                // operations as the scalar test); the few within r are pushed in index
-                // order, so the sums are those of a plain loop
-                let range = bins.row_range(ia, ib, jj);
-                let mut l = range.start;
-                while l + 4 <= range.end {
-                    let ex = vpx - f32x4::from(<[f32; 4]>::try_from(&xs[l..l + 4]).unwrap());
-                    let ey = vpy - f32x4::from(<[f32; 4]>::try_from(&ys[l..l + 4]).unwrap());
-                    let mut near = (ex * ex + ey * ey).cmp_lt(vr2).move_mask();
-                    while near != 0 {
-                        push(l + near.trailing_zeros() as usize);
-                        near &= near - 1;
+                let n = cx.len();
+                let padded = n.div_ceil(8) * 8;
+                cx.resize(padded, f32::INFINITY);
+                cy.resize(padded, f32::INFINITY);
+                for k in own {
+                    let (px, py) = (xs[k], ys[k]);
+                    let (vpx, vpy) = (f32x8::splat(px), f32x8::splat(py));
+                    let (mut dx, mut dy) = (0.0f32, 0.0f32);
+                    for q in (0..padded).step_by(8) {
+                        let ex = vpx - f32x8::from(<[f32; 8]>::try_from(&cx[q..q + 8]).unwrap());
+                        let ey = vpy - f32x8::from(<[f32; 8]>::try_from(&cy[q..q + 8]).unwrap());
+                        let mut near = (ex * ex + ey * ey).cmp_lt(vr2).move_mask();
+                        while near != 0 {
+                            let l = ci[q + near.trailing_zeros() as usize];
+                            near &= near - 1;
+                            if l == k {
+                                continue;
+                            }
+                            let (ex, ey) = (px - xs[l], py - ys[l]);
+                            let d = (ex * ex + ey * ey).sqrt();
+                            let (nx, ny) = if d > 1e-6 * g.dx {
+                                (ex / d, ey / d)
+                            } else {
+                                // on one point: a direction from the pair, opposite for
+                                // the two
+                                let (a, b) = if k < l { (k, l) } else { (l, k) };
+                                let ang = std::f32::consts::TAU * pair_hash(a as u32, b as u32);
+                                let s = if k < l { 1.0 } else { -1.0 };
+                                (s * ang.cos(), s * ang.sin())
+                            };
+                            dx += 0.25 * (r - d) * nx;
+                            dy += 0.25 * (r - d) * ny;
+                        }
                     }
-                    l += 4;
-                }
-                for l in l..range.end {
-                    push(l);
+                    let (mut nx, mut ny) = push_inside_box(g, px + dx, py + dy);
+                    if let Some(s) = solid_phi {
+                        (nx, ny) = push_out_of_solid(g, s, nx, ny);
+                    }
+                    ox[k - first] = nx;
+                    oy[k - first] = ny;
                 }
             }
-            let (mut nx, mut ny) = push_inside_box(g, px + dx, py + dy);
-            if let Some(s) = solid_phi {
-                (nx, ny) = push_out_of_solid(g, s, nx, ny);
-            }
-            *ox = nx;
-            *oy = ny;
-        });
+        }
+    });
 }
+
+/// Cell rows per parallel work item of [`separate_particles`] (fixed, so the split does
+/// not depend on the thread count; the result does not depend on it either way).
+const SEPARATION_BAND_ROWS: usize = 4;
 
 /// The cell's particle indices to drop, thinning it to `keep`: repeatedly the particle of
 /// the closest pair with the higher index (the most redundant one).
