@@ -13,6 +13,7 @@ use super::interp::floor_isize;
 use crate::grid::{Field2, GridSize, Region};
 use crate::state::Particles;
 use rayon::prelude::*;
+use wide::{f32x4, CmpLt};
 
 /// Parameters of the particle level set, in cells.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -45,6 +46,52 @@ fn add_weighted(a: &mut [f32; 3], s2: f32, px: f32, py: f32) {
         a[0] += w;
         a[1] += w * px;
         a[2] += w * py;
+    }
+}
+
+/// Per-cell kernel sums `Σw`, `Σw·x`, `Σw·y` of a band, one array each (so a row of cells
+/// takes one particle's terms in SIMD lanes).
+struct Sums {
+    w: Vec<f32>,
+    x: Vec<f32>,
+    y: Vec<f32>,
+}
+
+impl Sums {
+    fn zeros(n: usize) -> Self {
+        Sums {
+            w: vec![0.0; n],
+            x: vec![0.0; n],
+            y: vec![0.0; n],
+        }
+    }
+
+    /// [`add_weighted`] into cell `k`.
+    #[inline(always)]
+    fn add(&mut self, k: usize, s2: f32, px: f32, py: f32) {
+        let mut a = [self.w[k], self.x[k], self.y[k]];
+        add_weighted(&mut a, s2, px, py);
+        [self.w[k], self.x[k], self.y[k]] = a;
+    }
+
+    /// [`add_weighted`] into cells `k..k + 4` at squared kernel distances
+    /// `(ex2[l] + ey2)·inv_r2`, bit for bit the scalar calls: a lane outside the kernel
+    /// adds exactly `+0` (the sums are sums of non-negative terms, never `−0`).
+    #[inline(always)]
+    fn add_x4(&mut self, k: usize, ex2: &[f32], ey2: f32, inv_r2: f32, px: f32, py: f32) {
+        let load = |v: &[f32]| f32x4::from(<[f32; 4]>::try_from(&v[..4]).unwrap());
+        let s2 = (load(ex2) + f32x4::splat(ey2)) * f32x4::splat(inv_r2);
+        let inside = s2.cmp_lt(f32x4::ONE);
+        let t = f32x4::ONE - s2;
+        let w = t * t * t;
+        let zero = f32x4::ZERO;
+        let add = |dst: &mut [f32], v: f32x4| {
+            let sum = load(&dst[k..]) + inside.blend(v, zero);
+            dst[k..k + 4].copy_from_slice(&sum.to_array());
+        };
+        add(&mut self.w, w);
+        add(&mut self.x, w * f32x4::splat(px));
+        add(&mut self.y, w * f32x4::splat(py));
     }
 }
 
@@ -115,14 +162,18 @@ pub fn phi_from_particles(
             let planes_y: Vec<_> = (ja..jb)
                 .map(|j| mirror_planes((j as f32 + 0.5) * dx, rk, height))
                 .collect();
-            // Σw, Σw·x, Σw·y per cell of the band
-            let mut acc = vec![[0.0f32; 3]; (jb - ja) * rw];
-            let add = |a: &mut [f32; 3], cx: f32, cy: f32, px: f32, py: f32| {
+            // Σw, Σw·x, Σw·y per cell of the band (padded by one SIMD width, which the
+            // row updates below may touch with zero weights)
+            let n_acc = (jb - ja) * rw;
+            let mut acc = Sums::zeros(n_acc + 4);
+            let add = |acc: &mut Sums, k: usize, cx: f32, cy: f32, px: f32, py: f32| {
                 let (ddx, ddy) = (px - cx, py - cy);
-                add_weighted(a, (ddx * ddx + ddy * ddy) * inv_r2, px, py);
+                acc.add(k, (ddx * ddx + ddy * ddy) * inv_r2, px, py);
             };
-            // squared x offsets of one particle's cells (at most 2·reach + 1 of them)
-            let mut ex2 = vec![0.0f32; 2 * reach as usize + 1];
+            // squared x offsets of one particle's cells (at most 2·reach + 1 of them,
+            // padded with +∞ to whole SIMD widths: +∞ fails the kernel's s² < 1 test)
+            let n_ex = (2 * reach as usize + 1).div_ceil(4) * 4;
+            let mut ex2 = vec![f32::INFINITY; n_ex];
             // bin rows whose particles can reach the band, walked cell by cell in
             // index order (so each cell's sum has a gather's order)
             let cj0 = (ja as isize - reach).max(br.j0 as isize);
@@ -157,6 +208,7 @@ pub fn phi_from_particles(
                             // no wall images for any of these cells: squared offsets per
                             // column and row once, then one test per cell (the same IEEE
                             // operations as `add`)
+                            ex2.fill(f32::INFINITY);
                             for (e, i) in ex2.iter_mut().zip(ia..=ib) {
                                 let ddx = px - (i as f32 + 0.5) * dx;
                                 *e = ddx * ddx;
@@ -166,9 +218,9 @@ pub fn phi_from_particles(
                                 let jl = j as usize - ja;
                                 let ddy = py - (j as f32 + 0.5) * dx;
                                 let ey2 = ddy * ddy;
-                                let row = &mut acc[jl * rw + (ia as usize - i0)..][..nxw];
-                                for (a, &e) in row.iter_mut().zip(&ex2[..nxw]) {
-                                    add_weighted(a, (e + ey2) * inv_r2, px, py);
+                                let row = jl * rw + (ia as usize - i0);
+                                for q in (0..nxw).step_by(4) {
+                                    acc.add_x4(row + q, &ex2[q..q + 4], ey2, inv_r2, px, py);
                                 }
                             }
                             continue;
@@ -181,11 +233,11 @@ pub fn phi_from_particles(
                                 let il = i as usize - i0;
                                 let cx = (i as f32 + 0.5) * dx;
                                 let (mx, nx_img) = planes_x[il];
-                                let a = &mut acc[jl * rw + il];
                                 for ox in &mx[..nx_img] {
                                     for oy in &my[..ny_img] {
                                         add(
-                                            a,
+                                            &mut acc,
+                                            jl * rw + il,
                                             cx,
                                             cy,
                                             ox.map_or(px, |w| 2.0 * w - px),
@@ -202,7 +254,8 @@ pub fn phi_from_particles(
                 let cy = ((ja + jl) as f32 + 0.5) * dx;
                 for (il, out) in row[i0..i1].iter_mut().enumerate() {
                     let cx = ((i0 + il) as f32 + 0.5) * dx;
-                    let [sw, sx, sy] = acc[jl * rw + il];
+                    let k = jl * rw + il;
+                    let (sw, sx, sy) = (acc.w[k], acc.x[k], acc.y[k]);
                     *out = if sw > 0.0 {
                         let (mx, my) = (sx / sw - cx, sy / sw - cy);
                         (mx * mx + my * my).sqrt() - r
