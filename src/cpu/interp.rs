@@ -81,6 +81,66 @@ fn axis_x8(g: f32x8, n: usize) -> (i32x8, f32x8) {
     (i0, gc - i0.round_float())
 }
 
+/// [`bilinear_stencil`] at eight positions `(x, y)` (m), bit for bit: each lane's lower
+/// corner index `(i0, j0)` flattened, and the four weights in the scalar stencil's order.
+/// Needs `w, h ≥ 2` (`None` otherwise, for the scalar path).
+#[derive(Clone, Copy, Debug)]
+pub struct Stencil4x8 {
+    /// Flat index of each lane's `(i0, j0)`; the other corners are `+1`, `+w`, `+w+1`.
+    pub base: [i32; 8],
+    /// Row length `w` of the field.
+    pub w: usize,
+    /// Weights of `(i0,j0) (i0+1,j0) (i0,j0+1) (i0+1,j0+1)`.
+    pub wt: [f32x8; 4],
+}
+
+impl Stencil4x8 {
+    /// The weighted sum of `f` over each lane's stencil (the scalar `Σ w·f` order).
+    #[inline(always)]
+    pub fn dot(&self, f: &[f32]) -> f32x8 {
+        let (mut a, mut b, mut c, mut e) = ([0.0f32; 8], [0.0f32; 8], [0.0f32; 8], [0.0f32; 8]);
+        for l in 0..8 {
+            let k = self.base[l] as usize;
+            a[l] = f[k];
+            b[l] = f[k + 1];
+            c[l] = f[k + self.w];
+            e[l] = f[k + self.w + 1];
+        }
+        self.wt[0] * f32x8::from(a)
+            + self.wt[1] * f32x8::from(b)
+            + self.wt[2] * f32x8::from(c)
+            + self.wt[3] * f32x8::from(e)
+    }
+}
+
+/// The 8-lane [`bilinear_stencil`] of a `w × h` field with staggering `s`.
+#[inline(always)]
+pub fn bilinear_stencil_x8(
+    w: usize,
+    h: usize,
+    s: Stagger,
+    inv_dx: f32,
+    x: f32x8,
+    y: f32x8,
+) -> Option<Stencil4x8> {
+    if w < 2 || h < 2 {
+        return None;
+    }
+    let (i0, fx) = axis_x8(x * inv_dx - s.ox, w);
+    let (j0, fy) = axis_x8(y * inv_dx - s.oy, h);
+    let one = f32x8::ONE;
+    Some(Stencil4x8 {
+        base: (j0 * i32x8::splat(w as i32) + i0).to_array(),
+        w,
+        wt: [
+            (one - fx) * (one - fy),
+            fx * (one - fy),
+            (one - fx) * fy,
+            fx * fy,
+        ],
+    })
+}
+
 /// [`sample_bilinear`] at eight positions `(x, y)` (m), bit for bit: the stencil and weight
 /// arithmetic runs in SIMD lanes, the four loads per lane are scalar. Needs `f.w, f.h ≥ 2`
 /// (`None` otherwise, for the scalar path).
@@ -92,28 +152,7 @@ pub fn sample_bilinear_x8(
     x: f32x8,
     y: f32x8,
 ) -> Option<f32x8> {
-    if f.w < 2 || f.h < 2 {
-        return None;
-    }
-    let (i0, fx) = axis_x8(x * inv_dx - s.ox, f.w);
-    let (j0, fy) = axis_x8(y * inv_dx - s.oy, f.h);
-    let base = (j0 * i32x8::splat(f.w as i32) + i0).to_array();
-    let d = &f.data[..];
-    let (mut a, mut b, mut c, mut e) = ([0.0f32; 8], [0.0f32; 8], [0.0f32; 8], [0.0f32; 8]);
-    for l in 0..8 {
-        let k = base[l] as usize;
-        a[l] = d[k];
-        b[l] = d[k + 1];
-        c[l] = d[k + f.w];
-        e[l] = d[k + f.w + 1];
-    }
-    let one = f32x8::ONE;
-    Some(
-        (one - fx) * (one - fy) * f32x8::from(a)
-            + fx * (one - fy) * f32x8::from(b)
-            + (one - fx) * fy * f32x8::from(c)
-            + fx * fy * f32x8::from(e),
-    )
+    Some(bilinear_stencil_x8(f.w, f.h, s, inv_dx, x, y)?.dot(&f.data))
 }
 
 /// Bilinear sample and its spatial gradient (per metre) at `(x, y)`: the APIC affine

@@ -13,10 +13,11 @@
 //! in the same order ([`particles_to_grid`]), which gives the same sums bit for bit.
 
 use super::bins::Bins;
-use super::interp::{bilinear_stencil, sample_bilinear};
+use super::interp::{bilinear_stencil, bilinear_stencil_x8, sample_bilinear};
 use crate::grid::{Field2, GridSize, MacVel, Region, Stagger, U_FACE, V_FACE};
 use crate::state::Particles;
 use rayon::prelude::*;
+use wide::f32x8;
 
 /// A face whose velocity is known this step (source for extrapolation).
 pub const VALID: u8 = 1;
@@ -180,7 +181,11 @@ pub enum G2p {
     Apic,
 }
 
-/// Grid → particle. `old` is the grid right after particle→grid (FLIP's reference).
+/// Particles per parallel work item of [`grid_to_particles`] (a multiple of 8).
+const G2P_CHUNK: usize = 512;
+
+/// Grid → particle. `old` is the grid right after particle→grid (FLIP's reference). PIC
+/// and FLIP take eight particles at a time in SIMD lanes, bit for bit the scalar formulas.
 pub fn grid_to_particles(
     g: &GridSize,
     new: &MacVel,
@@ -194,29 +199,78 @@ pub fn grid_to_particles(
     match mode {
         G2p::Blend(r) => {
             let old = if r > 0.0 { old } else { None };
-            x.par_iter()
-                .zip(y.par_iter())
-                .zip(vx.par_iter_mut().zip(vy.par_iter_mut()))
-                .for_each(|((&px, &py), (pu, pv))| {
-                    let su = bilinear_stencil(new.u.w, new.u.h, U_FACE, inv_dx, px, py);
-                    let sv = bilinear_stencil(new.v.w, new.v.h, V_FACE, inv_dx, px, py);
-                    let dot = |f: &Field2<f32>, s: &super::interp::Stencil4| {
-                        s.w[0] * f.data[s.idx[0]]
-                            + s.w[1] * f.data[s.idx[1]]
-                            + s.w[2] * f.data[s.idx[2]]
-                            + s.w[3] * f.data[s.idx[3]]
-                    };
-                    let (un, vn) = (dot(&new.u, &su), dot(&new.v, &sv));
-                    match old {
-                        Some(o) => {
-                            let (uo, vo) = (dot(&o.u, &su), dot(&o.v, &sv));
-                            *pu = (1.0 - r) * un + r * (*pu + un - uo);
-                            *pv = (1.0 - r) * vn + r * (*pv + vn - vo);
+            // one particle: the scalar reference
+            let one = |px: f32, py: f32, pu: &mut f32, pv: &mut f32| {
+                let su = bilinear_stencil(new.u.w, new.u.h, U_FACE, inv_dx, px, py);
+                let sv = bilinear_stencil(new.v.w, new.v.h, V_FACE, inv_dx, px, py);
+                let dot = |f: &Field2<f32>, s: &super::interp::Stencil4| {
+                    s.w[0] * f.data[s.idx[0]]
+                        + s.w[1] * f.data[s.idx[1]]
+                        + s.w[2] * f.data[s.idx[2]]
+                        + s.w[3] * f.data[s.idx[3]]
+                };
+                let (un, vn) = (dot(&new.u, &su), dot(&new.v, &sv));
+                match old {
+                    Some(o) => {
+                        let (uo, vo) = (dot(&o.u, &su), dot(&o.v, &sv));
+                        *pu = (1.0 - r) * un + r * (*pu + un - uo);
+                        *pv = (1.0 - r) * vn + r * (*pv + vn - vo);
+                    }
+                    None => {
+                        *pu = un;
+                        *pv = vn;
+                    }
+                }
+            };
+            // eight particles in SIMD lanes, bit for bit `one`
+            let eight = |px: &[f32], py: &[f32], pu: &mut [f32], pv: &mut [f32]| -> bool {
+                let lanes = |v: &[f32]| f32x8::from(<[f32; 8]>::try_from(v).unwrap());
+                let (x, y) = (lanes(px), lanes(py));
+                let (Some(su), Some(sv)) = (
+                    bilinear_stencil_x8(new.u.w, new.u.h, U_FACE, inv_dx, x, y),
+                    bilinear_stencil_x8(new.v.w, new.v.h, V_FACE, inv_dx, x, y),
+                ) else {
+                    return false;
+                };
+                let (un, vn) = (su.dot(&new.u.data), sv.dot(&new.v.data));
+                let (nu, nv) = match old {
+                    Some(o) => {
+                        let (uo, vo) = (su.dot(&o.u.data), sv.dot(&o.v.data));
+                        let (keep, rr) = (f32x8::splat(1.0 - r), f32x8::splat(r));
+                        (
+                            keep * un + rr * (lanes(pu) + un - uo),
+                            keep * vn + rr * (lanes(pv) + vn - vo),
+                        )
+                    }
+                    None => (un, vn),
+                };
+                pu.copy_from_slice(&nu.to_array());
+                pv.copy_from_slice(&nv.to_array());
+                true
+            };
+            x.par_chunks(G2P_CHUNK)
+                .zip(y.par_chunks(G2P_CHUNK))
+                .zip(
+                    vx.par_chunks_mut(G2P_CHUNK)
+                        .zip(vy.par_chunks_mut(G2P_CHUNK)),
+                )
+                .for_each(|((xs, ys), (us, vs))| {
+                    let n8 = xs.len() / 8 * 8;
+                    let mut done = 0;
+                    while done < n8 {
+                        let q = done..done + 8;
+                        if !eight(
+                            &xs[q.clone()],
+                            &ys[q.clone()],
+                            &mut us[q.clone()],
+                            &mut vs[q],
+                        ) {
+                            break;
                         }
-                        None => {
-                            *pu = un;
-                            *pv = vn;
-                        }
+                        done += 8;
+                    }
+                    for k in done..xs.len() {
+                        one(xs[k], ys[k], &mut us[k], &mut vs[k]);
                     }
                 });
         }
