@@ -64,7 +64,8 @@ impl Bins {
 }
 
 /// Sorts `src` by cell into `dst` (stable), fills `bins`, then swaps `src` and `dst` so
-/// `src` holds the sorted particles.
+/// `src` holds the sorted particles. Particles already in cell order stay where they are
+/// (`dst` untouched), which is what the stable sort would give.
 pub fn sort_by_cell(g: &GridSize, src: &mut Particles, dst: &mut Particles, bins: &mut Bins) {
     let n = src.len();
     let inv_dx = 1.0 / g.dx;
@@ -101,6 +102,13 @@ pub fn sort_by_cell(g: &GridSize, src: &mut Particles, dst: &mut Particles, bins
     for k in 0..r.cells() {
         start[k + 1] += start[k];
     }
+    bins.region = r;
+    if local.windows(2).all(|w| w[0] <= w[1]) {
+        // already in cell order (nothing crossed a cell since the last sort): the stable
+        // sort is the identity, so only the bins are new
+        bins.start = start;
+        return;
+    }
     let mut cursor = start.clone();
     let order: Vec<usize> = {
         let mut order = vec![0usize; n];
@@ -112,7 +120,6 @@ pub fn sort_by_cell(g: &GridSize, src: &mut Particles, dst: &mut Particles, bins
     };
     permute(src, dst, &order);
     std::mem::swap(src, dst);
-    bins.region = r;
     bins.start = start;
 }
 
