@@ -166,5 +166,9 @@ mod tests {
         assert_eq!(bins.count(2, 1), 0);
         assert_eq!(bins.max_count(), 2);
         assert_eq!(bins.row_range(0, 3, 2).len(), 2);
+        // sorting sorted particles changes nothing (the identity shortcut)
+        let (before, start) = (p.x.clone(), bins.start.clone());
+        sort_by_cell(&g, &mut p, &mut scratch, &mut bins);
+        assert_eq!((p.x, bins.start), (before, start));
     }
 }
