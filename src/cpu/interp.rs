@@ -92,12 +92,14 @@ pub struct Stencil4x8 {
     pub w: usize,
     /// Weights of `(i0,j0) (i0+1,j0) (i0,j0+1) (i0+1,j0+1)`.
     pub wt: [f32x8; 4],
+    /// Fractional offsets `(fx, fy)` inside the stencil cell.
+    pub frac: (f32x8, f32x8),
 }
 
 impl Stencil4x8 {
-    /// The weighted sum of `f` over each lane's stencil (the scalar `Σ w·f` order).
+    /// Each lane's four corner values of `f`.
     #[inline(always)]
-    pub fn dot(&self, f: &[f32]) -> f32x8 {
+    fn corners(&self, f: &[f32]) -> [f32x8; 4] {
         let (mut a, mut b, mut c, mut e) = ([0.0f32; 8], [0.0f32; 8], [0.0f32; 8], [0.0f32; 8]);
         for l in 0..8 {
             let k = self.base[l] as usize;
@@ -106,10 +108,26 @@ impl Stencil4x8 {
             c[l] = f[k + self.w];
             e[l] = f[k + self.w + 1];
         }
-        self.wt[0] * f32x8::from(a)
-            + self.wt[1] * f32x8::from(b)
-            + self.wt[2] * f32x8::from(c)
-            + self.wt[3] * f32x8::from(e)
+        [a.into(), b.into(), c.into(), e.into()]
+    }
+
+    /// The weighted sum of `f` over each lane's stencil (the scalar `Σ w·f` order).
+    #[inline(always)]
+    pub fn dot(&self, f: &[f32]) -> f32x8 {
+        let [a, b, c, e] = self.corners(f);
+        self.wt[0] * a + self.wt[1] * b + self.wt[2] * c + self.wt[3] * e
+    }
+
+    /// [`sample_bilinear_grad`]'s value and gradient (per metre) in each lane, bit for bit.
+    #[inline(always)]
+    pub fn dot_grad(&self, f: &[f32], inv_dx: f32) -> (f32x8, [f32x8; 2]) {
+        let [a, b, c, e] = self.corners(f);
+        let (fx, fy) = self.frac;
+        let (one, inv) = (f32x8::ONE, f32x8::splat(inv_dx));
+        let val = self.wt[0] * a + self.wt[1] * b + self.wt[2] * c + self.wt[3] * e;
+        let gx = ((b - a) * (one - fy) + (e - c) * fy) * inv;
+        let gy = ((c - a) * (one - fx) + (e - b) * fx) * inv;
+        (val, [gx, gy])
     }
 }
 
@@ -138,6 +156,7 @@ pub fn bilinear_stencil_x8(
             (one - fx) * fy,
             fx * fy,
         ],
+        frac: (fx, fy),
     })
 }
 

@@ -184,8 +184,9 @@ pub enum G2p {
 /// Particles per parallel work item of [`grid_to_particles`] (a multiple of 8).
 const G2P_CHUNK: usize = 512;
 
-/// Grid → particle. `old` is the grid right after particle→grid (FLIP's reference). PIC
-/// and FLIP take eight particles at a time in SIMD lanes, bit for bit the scalar formulas.
+/// Grid → particle. `old` is the grid right after particle→grid (FLIP's reference). Eight
+/// particles at a time in SIMD lanes, bit for bit the scalar formulas (which take the
+/// remainder).
 pub fn grid_to_particles(
     g: &GridSize,
     new: &MacVel,
@@ -195,7 +196,6 @@ pub fn grid_to_particles(
 ) {
     let inv_dx = 1.0 / g.dx;
     let Particles { x, y, vx, vy, c } = p;
-    let [c0, c1, c2, c3] = c;
     match mode {
         G2p::Blend(r) => {
             let old = if r > 0.0 { old } else { None };
@@ -275,28 +275,55 @@ pub fn grid_to_particles(
                 });
         }
         G2p::Apic => {
-            let xs: &[f32] = x;
-            let ys: &[f32] = y;
-            (
-                vx.par_iter_mut(),
-                vy.par_iter_mut(),
-                c0.par_iter_mut(),
-                c1.par_iter_mut(),
-            )
-                .into_par_iter()
-                .zip((c2.par_iter_mut(), c3.par_iter_mut()).into_par_iter())
-                .enumerate()
-                .for_each(|(k, ((pu, pv, cux, cuy), (cvx, cvy)))| {
-                    let (u, gu) =
-                        super::interp::sample_bilinear_grad(&new.u, U_FACE, inv_dx, xs[k], ys[k]);
-                    let (v, gv) =
-                        super::interp::sample_bilinear_grad(&new.v, V_FACE, inv_dx, xs[k], ys[k]);
-                    *pu = u;
-                    *pv = v;
-                    *cux = gu[0];
-                    *cuy = gu[1];
-                    *cvx = gv[0];
-                    *cvy = gv[1];
+            let [c0, c1, c2, c3] = c;
+            let cols = (
+                (vx.par_chunks_mut(G2P_CHUNK), vy.par_chunks_mut(G2P_CHUNK)),
+                (c0.par_chunks_mut(G2P_CHUNK), c1.par_chunks_mut(G2P_CHUNK)),
+                (c2.par_chunks_mut(G2P_CHUNK), c3.par_chunks_mut(G2P_CHUNK)),
+            );
+            let ((us, vs), (cuxs, cuys), (cvxs, cvys)) = cols;
+            x.par_chunks(G2P_CHUNK)
+                .zip(y.par_chunks(G2P_CHUNK))
+                .zip(us.zip(vs))
+                .zip(cuxs.zip(cuys).zip(cvxs.zip(cvys)))
+                .for_each(|(((xs, ys), (us, vs)), ((cux, cuy), (cvx, cvy)))| {
+                    let n8 = xs.len() / 8 * 8;
+                    let mut done = 0;
+                    let lanes = |v: &[f32]| f32x8::from(<[f32; 8]>::try_from(v).unwrap());
+                    while done < n8 {
+                        let q = done..done + 8;
+                        let (px, py) = (lanes(&xs[q.clone()]), lanes(&ys[q.clone()]));
+                        let (Some(su), Some(sv)) = (
+                            bilinear_stencil_x8(new.u.w, new.u.h, U_FACE, inv_dx, px, py),
+                            bilinear_stencil_x8(new.v.w, new.v.h, V_FACE, inv_dx, px, py),
+                        ) else {
+                            break;
+                        };
+                        let (u, gu) = su.dot_grad(&new.u.data, inv_dx);
+                        let (v, gv) = sv.dot_grad(&new.v.data, inv_dx);
+                        for (dst, val) in [
+                            (&mut us[q.clone()], u),
+                            (&mut vs[q.clone()], v),
+                            (&mut cux[q.clone()], gu[0]),
+                            (&mut cuy[q.clone()], gu[1]),
+                            (&mut cvx[q.clone()], gv[0]),
+                            (&mut cvy[q.clone()], gv[1]),
+                        ] {
+                            dst.copy_from_slice(&val.to_array());
+                        }
+                        done += 8;
+                    }
+                    // the remainder: the scalar reference
+                    for k in done..xs.len() {
+                        let (u, gu) = super::interp::sample_bilinear_grad(
+                            &new.u, U_FACE, inv_dx, xs[k], ys[k],
+                        );
+                        let (v, gv) = super::interp::sample_bilinear_grad(
+                            &new.v, V_FACE, inv_dx, xs[k], ys[k],
+                        );
+                        (us[k], vs[k]) = (u, v);
+                        (cux[k], cuy[k], cvx[k], cvy[k]) = (gu[0], gu[1], gv[0], gv[1]);
+                    }
                 });
         }
     }
