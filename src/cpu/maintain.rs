@@ -331,13 +331,20 @@ pub fn reseed_particles(
 
 /// Particles sharing a position with another: positions are snapped to a lattice of
 /// spacing `eps` (m) and every particle whose lattice point holds another is counted.
-/// O(n log n), so a total collapse (the seed's failure) is cheap to detect.
+/// The lattice keys are partitioned by a hash of the key into about one bucket per
+/// particle (a counting sort: equal keys share a bucket), and only each bucket's few keys
+/// are sorted — O(n) on average, and a total collapse (the seed's failure: every particle
+/// in one bucket) is one O(n log n) sort, still cheap to detect.
 pub fn coincident_particles(p: &Particles, eps: f32) -> usize {
+    let n = p.len();
+    if n < 2 {
+        return 0;
+    }
     let inv = 1.0 / eps;
     // one u64 per lattice point (32 bits per axis: positions inside the box are far below
-    // 2³¹ lattice steps); only equality matters, so the sort order is free
-    let mut keys: Vec<u64> =
-        p.x.iter()
+    // 2³¹ lattice steps); only equality matters
+    let keys: Vec<u64> =
+        p.x.par_iter()
             .zip(&p.y)
             .map(|(&x, &y)| {
                 let kx = floor_isize(x * inv + 0.5) as i32 as u32 as u64;
@@ -345,20 +352,43 @@ pub fn coincident_particles(p: &Particles, eps: f32) -> usize {
                 (kx << 32) | ky
             })
             .collect();
-    keys.par_sort_unstable();
-    let mut n = 0;
-    let mut k = 0;
-    while k < keys.len() {
-        let mut l = k + 1;
-        while l < keys.len() && keys[l] == keys[k] {
-            l += 1;
-        }
-        if l - k > 1 {
-            n += l - k;
-        }
-        k = l;
+    let bits = n.next_power_of_two().trailing_zeros().max(1);
+    // Fibonacci hashing: the top `bits` bits of key · 2⁶⁴/φ
+    let bucket = |k: u64| (k.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> (64 - bits)) as usize;
+    let mut start = vec![0u32; (1 << bits) + 1];
+    for &k in &keys {
+        start[bucket(k) + 1] += 1;
     }
-    n
+    for b in 0..1 << bits {
+        start[b + 1] += start[b];
+    }
+    let mut cursor = start.clone();
+    let mut grouped = vec![0u64; n];
+    for &k in &keys {
+        let b = bucket(k);
+        grouped[cursor[b] as usize] = k;
+        cursor[b] += 1;
+    }
+    let mut count = 0;
+    for b in 0..1 << bits {
+        let group = &mut grouped[start[b] as usize..start[b + 1] as usize];
+        if group.len() < 2 {
+            continue;
+        }
+        group.sort_unstable();
+        let mut k = 0;
+        while k < group.len() {
+            let mut l = k + 1;
+            while l < group.len() && group[l] == group[k] {
+                l += 1;
+            }
+            if l - k > 1 {
+                count += l - k;
+            }
+            k = l;
+        }
+    }
+    count
 }
 
 #[cfg(test)]
@@ -417,6 +447,67 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(coincident_particles(&p, 1e-4), 3);
+    }
+
+    #[test]
+    fn coincidence_counts_match_a_sort_of_all_keys() {
+        // reference: sort every lattice key (the same snapping, x·(1/eps) rounded),
+        // count the members of runs longer than one
+        let reference = |p: &Particles, eps: f32| {
+            let inv = 1.0 / eps;
+            let mut keys: Vec<(i64, i64)> =
+                p.x.iter()
+                    .zip(&p.y)
+                    .map(|(&x, &y)| {
+                        (
+                            (x * inv + 0.5).floor() as i64,
+                            (y * inv + 0.5).floor() as i64,
+                        )
+                    })
+                    .collect();
+            keys.sort();
+            let mut n = 0;
+            let mut k = 0;
+            while k < keys.len() {
+                let l = (k..keys.len())
+                    .find(|&l| keys[l] != keys[k])
+                    .unwrap_or(keys.len());
+                if l - k > 1 {
+                    n += l - k;
+                }
+                k = l;
+            }
+            n
+        };
+        let mut t = 0.123_f32;
+        let mut next = || {
+            t = (t * 9.17 + 0.41) % 1.0;
+            t
+        };
+        let mut p = Particles::default();
+        for k in 0..5000 {
+            let (x, y) = (next() * 2.56, next() * 2.56);
+            // every 7th particle lands on an earlier one (within a tenth of a lattice step)
+            let (x, y) = if k % 7 == 6 {
+                (p.x[k / 2] + 1e-6, p.y[k / 2])
+            } else {
+                (x, y)
+            };
+            p.x.push(x);
+            p.y.push(y);
+        }
+        let eps = 1e-3 * 0.02;
+        let n = coincident_particles(&p, eps);
+        assert!(n > 1000, "{n}");
+        assert_eq!(n, reference(&p, eps));
+        // the seed's collapse: everything on one point
+        let all = Particles {
+            x: vec![1.0; 3000],
+            y: vec![0.5; 3000],
+            ..Default::default()
+        };
+        assert_eq!(coincident_particles(&all, eps), 3000);
+        assert_eq!(coincident_particles(&Particles::default(), eps), 0);
     }
 
     #[test]
