@@ -40,7 +40,18 @@ pub fn trace_forward_x8(
     x: f32x8,
     y: f32x8,
 ) -> Option<(f32x8, f32x8)> {
-    let dt = -dt;
+    backtrace_x8(vel, inv_dx, -dt, x, y)
+}
+
+/// [`backtrace`] for eight positions at once, bit for bit.
+#[inline]
+pub fn backtrace_x8(
+    vel: &MacVel,
+    inv_dx: f32,
+    dt: f32,
+    x: f32x8,
+    y: f32x8,
+) -> Option<(f32x8, f32x8)> {
     let k = |x: f32x8, y: f32x8| {
         Some((
             sample_bilinear_x8(&vel.u, U_FACE, inv_dx, x, y)?,
@@ -84,14 +95,31 @@ fn advect_component(
         .for_each(|(jr, row)| {
             let j = ja + jr;
             let y = (j as f32 + s.oy) * dx;
-            for (i, out) in row.iter_mut().enumerate().take(ib).skip(ia) {
-                if fixed[j * w + i] == FIXED {
-                    *out = 0.0;
-                    continue;
+            // departure points eight faces at a time (bit for bit `backtrace`), then the
+            // cubic sample per face
+            let mut i = ia;
+            while i < ib {
+                let n = (ib - i).min(8);
+                let xs: [f32; 8] = std::array::from_fn(|l| ((i + l) as f32 + s.ox) * dx);
+                let back = if n == 8 {
+                    backtrace_x8(src_vel, inv_dx, dt, f32x8::from(xs), f32x8::splat(y))
+                        .map(|(xb, yb)| (xb.to_array(), yb.to_array()))
+                } else {
+                    None
+                };
+                for l in 0..n {
+                    let out = &mut row[i + l];
+                    if fixed[j * w + i + l] == FIXED {
+                        *out = 0.0;
+                        continue;
+                    }
+                    let (xb, yb) = match back {
+                        Some((bx, by)) => (bx[l], by[l]),
+                        None => backtrace(src_vel, inv_dx, dt, xs[l], y),
+                    };
+                    *out = sample_cubic_clamped(src, s, inv_dx, xb, yb);
                 }
-                let x = (i as f32 + s.ox) * dx;
-                let (xb, yb) = backtrace(src_vel, inv_dx, dt, x, y);
-                *out = sample_cubic_clamped(src, s, inv_dx, xb, yb);
+                i += n;
             }
         });
 }
