@@ -1,10 +1,12 @@
 //! The per-frame reductions: volume from the level set with sub-cell accuracy, energies,
 //! divergence, surface probes. Sums accumulate in `f64`.
 
+use super::interp::sample_bilinear_x8;
 use super::{maintain, transfer, u_window, v_window};
 use crate::backend::{MeasureParams, Measures};
-use crate::grid::{CellKind, Field2, GridSize, MacVel, Region};
+use crate::grid::{CellKind, Field2, GridSize, MacVel, Region, U_FACE, V_FACE};
 use crate::state::State;
+use wide::f32x8;
 
 /// Fraction of a triangle where a linear function with corner values `a, b, c` is negative.
 #[inline]
@@ -147,6 +149,30 @@ pub fn liquid_stats(
     (sum_s / nn, max_s, max_d, sum_p / nn, n)
 }
 
+/// [`transfer::grid_velocity`] at the first eight (or fewer) positions of `xs`, `ys`.
+fn grid_velocities_x8(vel: &MacVel, inv_dx: f32, xs: &[f32], ys: &[f32]) -> [(f32, f32); 8] {
+    let n = xs.len().min(8);
+    let mut out = [(0.0f32, 0.0f32); 8];
+    if n == 8 {
+        let lanes = |v: &[f32]| f32x8::from(<[f32; 8]>::try_from(&v[..8]).unwrap());
+        let (x, y) = (lanes(xs), lanes(ys));
+        if let (Some(u), Some(v)) = (
+            sample_bilinear_x8(&vel.u, U_FACE, inv_dx, x, y),
+            sample_bilinear_x8(&vel.v, V_FACE, inv_dx, x, y),
+        ) {
+            let (u, v) = (u.to_array(), v.to_array());
+            for l in 0..8 {
+                out[l] = (u[l], v[l]);
+            }
+            return out;
+        }
+    }
+    for l in 0..n {
+        out[l] = transfer::grid_velocity(vel, inv_dx, xs[l], ys[l]);
+    }
+    out
+}
+
 /// The frame's measures with the reference formulas (f64 sums in a fixed order) over a
 /// host copy of the state: the CPU backend's `measure`, and the GPU backend's host check of
 /// its device reduction. Volume and energies sum over the cells (and faces) of `active`,
@@ -215,11 +241,17 @@ pub fn frame_measures(
     let p = &st.particles;
     let inv_dx = 1.0 / g.dx;
     let mut pe_p = 0.0f64;
+    // marker particles (no velocity of their own) take the grid's, eight at a time
+    // (bit for bit `grid_velocity`); the sum runs in particle order either way
+    let mut grid_uv = [(0.0f32, 0.0f32); 8];
     for k in 0..p.len() {
         let (u, v) = if p.has_velocity() {
             (p.vx[k], p.vy[k])
         } else {
-            transfer::grid_velocity(&st.vel, inv_dx, p.x[k], p.y[k])
+            if k % 8 == 0 {
+                grid_uv = grid_velocities_x8(&st.vel, inv_dx, &p.x[k..], &p.y[k..]);
+            }
+            grid_uv[k % 8]
         };
         pe_p +=
             0.5 * (u as f64 * u as f64 + v as f64 * v as f64) + pot(p.x[k] as f64, p.y[k] as f64);
