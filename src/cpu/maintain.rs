@@ -275,21 +275,26 @@ pub fn reseed_particles(
     for c in dst.c.iter_mut() {
         c.clear();
     }
-    for k in 0..src.len() {
+    // the kept particles, in order: copied as runs between the dropped ones
+    let mut k = 0;
+    while k < src.len() {
         if drop[k] {
+            k += 1;
             continue;
         }
-        dst.x.push(src.x[k]);
-        dst.y.push(src.y[k]);
+        let end = (k..src.len()).find(|&l| drop[l]).unwrap_or(src.len());
+        dst.x.extend_from_slice(&src.x[k..end]);
+        dst.y.extend_from_slice(&src.y[k..end]);
         if has_vel {
-            dst.vx.push(src.vx[k]);
-            dst.vy.push(src.vy[k]);
+            dst.vx.extend_from_slice(&src.vx[k..end]);
+            dst.vy.extend_from_slice(&src.vy[k..end]);
         }
         if has_c {
             for (d, s) in dst.c.iter_mut().zip(src.c.iter()) {
-                d.push(s[k]);
+                d.extend_from_slice(&s[k..end]);
             }
         }
+        k = end;
     }
     let s = (n0 as f64).sqrt().ceil() as usize;
     let inv_dx = 1.0 / g.dx;
