@@ -70,6 +70,12 @@ pub fn sample_bilinear(f: &Field2<f32>, s: Stagger, inv_dx: f32, x: f32, y: f32)
         + st.w[3] * d[st.idx[3]]
 }
 
+/// The first eight values of `v` as SIMD lanes (panics if `v` is shorter).
+#[inline(always)]
+pub fn lanes8(v: &[f32]) -> f32x8 {
+    f32x8::from(<[f32; 8]>::try_from(&v[..8]).unwrap())
+}
+
 /// Lower stencil index and fraction along one axis of `n ≥ 2` samples, eight positions at
 /// a time: the lanes of [`axis`] (the same IEEE operations; a NaN coordinate lands on a
 /// finite stencil here where `axis` gives a NaN fraction, and both leave the caller's NaN

@@ -10,7 +10,7 @@
 //! these two fix); Ando & Tsuruno 2011 for the pairwise push used in separation.
 
 use super::bins::Bins;
-use super::interp::{floor_isize, sample_bilinear_grad};
+use super::interp::{floor_isize, lanes8, sample_bilinear_grad};
 use super::particles::{push_inside_box, push_out_of_solid};
 use super::transfer::grid_velocity;
 use crate::grid::{CellKind, Field2, GridSize, MacVel, U_FACE, V_FACE};
@@ -161,8 +161,8 @@ pub fn separate_particles(
                     let (vpx, vpy) = (f32x8::splat(px), f32x8::splat(py));
                     let (mut dx, mut dy) = (0.0f32, 0.0f32);
                     for q in (0..padded).step_by(8) {
-                        let ex = vpx - f32x8::from(<[f32; 8]>::try_from(&cx[q..q + 8]).unwrap());
-                        let ey = vpy - f32x8::from(<[f32; 8]>::try_from(&cy[q..q + 8]).unwrap());
+                        let ex = vpx - lanes8(&cx[q..]);
+                        let ey = vpy - lanes8(&cy[q..]);
                         let mut near = (ex * ex + ey * ey).cmp_lt(vr2).move_mask();
                         while near != 0 {
                             let l = ci[q + near.trailing_zeros() as usize];

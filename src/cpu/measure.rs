@@ -1,12 +1,11 @@
 //! The per-frame reductions: volume from the level set with sub-cell accuracy, energies,
 //! divergence, surface probes. Sums accumulate in `f64`.
 
-use super::interp::sample_bilinear_x8;
+use super::interp::{lanes8, sample_bilinear_x8};
 use super::{maintain, transfer, u_window, v_window};
 use crate::backend::{MeasureParams, Measures};
 use crate::grid::{CellKind, Field2, GridSize, MacVel, Region, U_FACE, V_FACE};
 use crate::state::State;
-use wide::f32x8;
 
 /// Fraction of a triangle where a linear function with corner values `a, b, c` is negative.
 #[inline]
@@ -154,8 +153,7 @@ fn grid_velocities_x8(vel: &MacVel, inv_dx: f32, xs: &[f32], ys: &[f32]) -> [(f3
     let n = xs.len().min(8);
     let mut out = [(0.0f32, 0.0f32); 8];
     if n == 8 {
-        let lanes = |v: &[f32]| f32x8::from(<[f32; 8]>::try_from(&v[..8]).unwrap());
-        let (x, y) = (lanes(xs), lanes(ys));
+        let (x, y) = (lanes8(xs), lanes8(ys));
         if let (Some(u), Some(v)) = (
             sample_bilinear_x8(&vel.u, U_FACE, inv_dx, x, y),
             sample_bilinear_x8(&vel.v, V_FACE, inv_dx, x, y),

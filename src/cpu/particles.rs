@@ -7,11 +7,10 @@
 //! moved along the solid's distance gradient to just outside it (Bridson 2nd ed., §7.3).
 
 use super::advect::{trace_forward, trace_forward_x8};
-use super::interp::sample_bilinear_grad;
+use super::interp::{lanes8, sample_bilinear_grad};
 use crate::grid::{Field2, GridSize, MacVel, CENTRE};
 use crate::state::Particles;
 use rayon::prelude::*;
-use wide::f32x8;
 
 /// A reproducible number in `[0, 1)` from a particle's position bits.
 #[inline]
@@ -98,10 +97,7 @@ pub fn advect_particles(
             let mut xs8 = xs.chunks_exact_mut(8);
             let mut ys8 = ys.chunks_exact_mut(8);
             for (x8, y8) in (&mut xs8).zip(&mut ys8) {
-                let (x, y) = (
-                    f32x8::from(<[f32; 8]>::try_from(&x8[..]).unwrap()),
-                    f32x8::from(<[f32; 8]>::try_from(&y8[..]).unwrap()),
-                );
+                let (x, y) = (lanes8(x8), lanes8(y8));
                 let Some((nx, ny)) = trace_forward_x8(vel, inv_dx, dt, x, y) else {
                     for (x, y) in x8.iter_mut().zip(y8.iter_mut()) {
                         let (nx, ny) = trace_forward(vel, inv_dx, dt, *x, *y);

@@ -13,7 +13,7 @@
 //! in the same order ([`particles_to_grid`]), which gives the same sums bit for bit.
 
 use super::bins::Bins;
-use super::interp::{bilinear_stencil, bilinear_stencil_x8, sample_bilinear};
+use super::interp::{bilinear_stencil, bilinear_stencil_x8, lanes8, sample_bilinear};
 use crate::grid::{Field2, GridSize, MacVel, Region, Stagger, U_FACE, V_FACE};
 use crate::state::Particles;
 use rayon::prelude::*;
@@ -224,8 +224,7 @@ pub fn grid_to_particles(
             };
             // eight particles in SIMD lanes, bit for bit `one`
             let eight = |px: &[f32], py: &[f32], pu: &mut [f32], pv: &mut [f32]| -> bool {
-                let lanes = |v: &[f32]| f32x8::from(<[f32; 8]>::try_from(v).unwrap());
-                let (x, y) = (lanes(px), lanes(py));
+                let (x, y) = (lanes8(px), lanes8(py));
                 let (Some(su), Some(sv)) = (
                     bilinear_stencil_x8(new.u.w, new.u.h, U_FACE, inv_dx, x, y),
                     bilinear_stencil_x8(new.v.w, new.v.h, V_FACE, inv_dx, x, y),
@@ -238,8 +237,8 @@ pub fn grid_to_particles(
                         let (uo, vo) = (su.dot(&o.u.data), sv.dot(&o.v.data));
                         let (keep, rr) = (f32x8::splat(1.0 - r), f32x8::splat(r));
                         (
-                            keep * un + rr * (lanes(pu) + un - uo),
-                            keep * vn + rr * (lanes(pv) + vn - vo),
+                            keep * un + rr * (lanes8(pu) + un - uo),
+                            keep * vn + rr * (lanes8(pv) + vn - vo),
                         )
                     }
                     None => (un, vn),
@@ -289,10 +288,9 @@ pub fn grid_to_particles(
                 .for_each(|(((xs, ys), (us, vs)), ((cux, cuy), (cvx, cvy)))| {
                     let n8 = xs.len() / 8 * 8;
                     let mut done = 0;
-                    let lanes = |v: &[f32]| f32x8::from(<[f32; 8]>::try_from(v).unwrap());
                     while done < n8 {
                         let q = done..done + 8;
-                        let (px, py) = (lanes(&xs[q.clone()]), lanes(&ys[q.clone()]));
+                        let (px, py) = (lanes8(&xs[q.clone()]), lanes8(&ys[q.clone()]));
                         let (Some(su), Some(sv)) = (
                             bilinear_stencil_x8(new.u.w, new.u.h, U_FACE, inv_dx, px, py),
                             bilinear_stencil_x8(new.v.w, new.v.h, V_FACE, inv_dx, px, py),
