@@ -171,6 +171,40 @@ fn symmetric(methods: &[Method], frames: u64, cells: f64, phi_dx: f32) {
     }
 }
 
+/// Mirror symmetry for the whole 50 frames, in the large: every frame, for every method,
+/// the liquid's centroid stays within 1 dx of the centre line and its left and right
+/// halves within 10 % of each other (`block`); `still` within 1e-4 dx and 0.001 %. Measured
+/// at 64² (session 9): `block` sl 0.15 dx / 6.8 %, pic 0.06 dx / 0.9 %, flip 0.16 dx /
+/// 3.6 %, apic 0.60 dx / 6.3 % at worst; `still` ≤ 1.7e-6 dx / 8.3e-6 %. What this proves and
+/// what it does not: a one-sided stencil, a wall condition wrong on one side or an index
+/// shifted by a cell drives the liquid sideways by many cells and fails it, and so does a
+/// sideways gravity of 0.3 m/s² (flip fails); a bias as small as 0.05 m/s² does not
+/// (0.8 dx / 8.8 % at worst), because after the
+/// impact the splash amplifies rounding-level asymmetry ~100× every two frames (see the
+/// test below and the ignored cell-by-cell one above) — the rounding-level symmetry is
+/// held to 1e-3 dx through the fall by [`symmetric_scenes_stay_symmetric_through_the_fall`].
+#[test]
+fn symmetric_scenes_stay_balanced_for_50_frames() {
+    for (name, centroid_dx, halves_pct) in [("block", 1.0, 10.0), ("still", 1e-4, 1e-3)] {
+        let sc = scene(name, Some(64));
+        for m in METHODS {
+            let mut sim = wavetank::Simulation::new(&sc, config(&sc, m, 16)).unwrap();
+            let (mut worst_c, mut worst_h) = (0.0f64, 0.0f64);
+            for frame in 1..=50 {
+                sim.step_frame();
+                let (c, h) = mirror_balance(&sim.state());
+                assert!(
+                    c.abs() <= centroid_dx && h.abs() <= halves_pct,
+                    "{name} {m} frame {frame}: centroid {c:+.3} dx off the centre line \
+                     (bound {centroid_dx}), halves differ by {h:+.2} % (bound {halves_pct} %)"
+                );
+                (worst_c, worst_h) = (worst_c.max(c.abs()), worst_h.max(h.abs()));
+            }
+            eprintln!("{name} {m}: 50 frames, centroid within {worst_c:.3} dx, halves within {worst_h:.2} %");
+        }
+    }
+}
+
 /// What of the symmetry holds: through the fall and the block's first contact with the
 /// floor (10 frames at 64²) `block` and `still` stay mirror-symmetric at rounding level —
 /// every liquid cell mirrored, phi within 1e-3 dx of its mirror (measured ≤ 4e-5 dx on

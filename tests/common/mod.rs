@@ -57,6 +57,24 @@ pub fn mirror_asymmetry(st: &State) -> (usize, usize, f32) {
     (liquid, mismatched, worst / g.dx)
 }
 
+/// The liquid's balance about the box's vertical centre line, from phi's sub-cell liquid
+/// fraction `clamp(1/2 − phi/dx, 0, 1)` per cell: the centroid's offset from the centre
+/// line (dx) and the left half's area minus the right half's (% of the liquid's area).
+pub fn mirror_balance(st: &State) -> (f64, f64) {
+    let g = st.grid;
+    let (mut area, mut moment, mut left_minus_right) = (0.0f64, 0.0f64, 0.0f64);
+    for j in 0..g.ny {
+        for i in 0..g.nx {
+            let f = (0.5 - st.phi.at(i, j) / g.dx).clamp(0.0, 1.0) as f64;
+            let x = i as f64 + 0.5 - g.nx as f64 / 2.0;
+            area += f;
+            moment += f * x;
+            left_minus_right += if x < 0.0 { f } else { -f };
+        }
+    }
+    (moment / area, 100.0 * left_minus_right / area)
+}
+
 /// Asserts the mirror symmetry of [`mirror_asymmetry`]: at most a fraction `cells` of the
 /// liquid cells without a mirror image, phi within `phi_dx` dx of its mirror.
 pub fn assert_mirror_symmetric(st: &State, cells: f64, phi_dx: f32, what: &str) {
