@@ -19,7 +19,7 @@
 //! The system lives on a padded copy of the liquid's bounding region (a ring of zero
 //! coefficients), so stencil offsets never leave the arrays and non-liquid entries stay 0.
 
-use super::vecops::{axpy, dot, max_abs, xpby};
+use super::vecops::{axpy_on, dot_on, for_each_range, max_abs, max_abs_on, xpby_on, Support};
 use crate::grid::{CellKind, Field2, GridSize, MacVel, Region};
 
 /// Smallest surface fraction θ used in the ghost-fluid coefficient (as Batty and Jet).
@@ -318,6 +318,47 @@ impl Poisson {
         }
     }
 
+    /// The rows' unknowns (from the first to the last of each row) as a [`Support`] for
+    /// the solver's vector kernels.
+    pub fn support(&self) -> Support {
+        let w = self.w;
+        Support::new(
+            self.diag.len(),
+            (0..self.h).filter_map(|j| {
+                let row = &self.diag[j * w..(j + 1) * w];
+                let lo = row.iter().position(|&d| d != 0.0)?;
+                let hi = row.iter().rposition(|&d| d != 0.0)?;
+                Some((j * w + lo, j * w + hi + 1))
+            }),
+        )
+    }
+
+    /// [`Self::apply`] on the entries of `sup` only, bit for bit the same there. Every
+    /// entry of `out` outside `sup` must already be 0 (it is left alone; the dense form
+    /// writes 0 there).
+    pub fn apply_on(&self, s: &[f64], out: &mut [f64], sup: &Support) {
+        let w = self.w;
+        let n = s.len();
+        for_each_range(sup, |r| {
+            let (a, b) = (r.start.max(w + 1), r.end.min(n - w - 1));
+            if a >= b {
+                return;
+            }
+            let (d, sc) = (&self.diag[a..b], &s[a..b]);
+            let (axc, axl) = (&self.ax[a..b], &self.ax[a - 1..b - 1]);
+            let (ayc, ayd) = (&self.ay[a..b], &self.ay[a - w..b - w]);
+            let (sr, sl) = (&s[a + 1..b + 1], &s[a - 1..b - 1]);
+            let (su, sd) = (&s[a + w..b + w], &s[a - w..b - w]);
+            for (k, o) in out[a..b].iter_mut().enumerate() {
+                *o = d[k] * sc[k]
+                    + axc[k] * sr[k]
+                    + axl[k] * sl[k]
+                    + ayc[k] * su[k]
+                    + ayd[k] * sd[k];
+            }
+        });
+    }
+
     /// The MIC(0) preconditioner: `1/sqrt(e)` per entry (Bridson Figure 5.7).
     pub fn mic0(&self, tau: f64, sigma: f64) -> Vec<f64> {
         let w = self.w;
@@ -609,31 +650,35 @@ pub fn solve_pcg(
         stats.converged = true;
         return stats;
     }
+    // the vector kernels visit the rows' unknowns only (bit for bit the dense kernels:
+    // every other entry of p, r, z, s and t is 0), not the whole padded region, which a
+    // splash can stretch to the whole grid around a few thousand unknowns
+    let sup = sys.support();
     let mut z = vec![0.0; n];
     precond(&r, &mut z);
     let mut s = z.clone();
     let mut t = vec![0.0; n];
-    let mut sigma = dot(&r, &z);
+    let mut sigma = dot_on(&r, &z, &sup);
     for it in 1..=params.max_iterations {
-        sys.apply(&s, &mut t);
-        let st = dot(&s, &t);
+        sys.apply_on(&s, &mut t, &sup);
+        let st = dot_on(&s, &t, &sup);
         if st <= 0.0 {
             stats.iterations = it;
             break;
         }
         let alpha = sigma / st;
-        axpy(alpha, &s, p);
-        axpy(-alpha, &t, &mut r);
-        rnorm = max_abs(&r);
+        axpy_on(alpha, &s, p, &sup);
+        axpy_on(-alpha, &t, &mut r, &sup);
+        rnorm = max_abs_on(&r, &sup);
         stats.iterations = it;
         if rnorm <= target {
             stats.converged = true;
             break;
         }
         precond(&r, &mut z);
-        let sigma_new = dot(&r, &z);
+        let sigma_new = dot_on(&r, &z, &sup);
         let beta = sigma_new / sigma;
-        xpby(&z, beta, &mut s);
+        xpby_on(&z, beta, &mut s, &sup);
         sigma = sigma_new;
     }
     stats.residual = rnorm / bnorm;
@@ -706,6 +751,7 @@ pub fn project(
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+    use crate::cpu::vecops::dot;
 
     fn column(
         nx: usize,

@@ -97,6 +97,165 @@ pub fn xpby(x: &[f64], beta: f64, y: &mut [f64]) {
     }
 }
 
+/// The entries of a padded vector a solve can touch (its unknowns), as the kernels above
+/// visit them: within each [`CHUNK`] the 4-aligned quads that hold an unknown, merged, and
+/// the chunk's scalar tail (its last `len % 4` entries, kept whole). The `*_on` kernels
+/// below visit only these, and give the results of their dense forms **bit for bit** when
+/// every entry outside the support is 0 in the vectors they read and write (the Poisson
+/// system's layout: non-unknowns are 0 in `p`, `r`, `z`, `s`, `t`): a skipped quad adds
+/// exactly `+0` to a lane (`fma(0, y, acc) = acc`, and a lane is never `−0`), leaves `y`
+/// of `axpy`/`xpby` at 0 and does not raise a max.
+#[derive(Clone, Debug, Default)]
+pub struct Support {
+    /// Vector length.
+    n: usize,
+    /// Half-open quad-aligned ranges, ascending, each inside one chunk's quad part.
+    ranges: Vec<(usize, usize)>,
+    /// `ranges[first[c]..first[c + 1]]` are chunk `c`'s.
+    first: Vec<usize>,
+}
+
+impl Support {
+    /// The support of the half-open index ranges `spans` (ascending, disjoint) in a vector
+    /// of length `n`.
+    pub fn new(n: usize, spans: impl IntoIterator<Item = (usize, usize)>) -> Support {
+        let chunks = n.div_ceil(CHUNK);
+        let mut per: Vec<Vec<(usize, usize)>> = vec![vec![]; chunks];
+        for (a, b) in spans {
+            if a >= b {
+                continue;
+            }
+            let mut a = a / 4 * 4;
+            let b = b.min(n);
+            while a < b {
+                let c = a / CHUNK;
+                let quads_end = c * CHUNK + (n.min((c + 1) * CHUNK) - c * CHUNK) / 4 * 4;
+                let e = b
+                    .div_ceil(4)
+                    .saturating_mul(4)
+                    .min(quads_end)
+                    .min((c + 1) * CHUNK);
+                if a < e {
+                    match per[c].last_mut() {
+                        Some(last) if last.1 >= a => last.1 = last.1.max(e),
+                        _ => per[c].push((a, e)),
+                    }
+                }
+                // past this chunk (or into its tail, which is always visited)
+                a = (c + 1) * CHUNK;
+            }
+        }
+        let mut first = Vec::with_capacity(chunks + 1);
+        let mut ranges = vec![];
+        for r in per {
+            first.push(ranges.len());
+            ranges.extend(r);
+        }
+        first.push(ranges.len());
+        Support { n, ranges, first }
+    }
+
+    /// Every entry of a vector of length `n`.
+    pub fn dense(n: usize) -> Support {
+        Support::new(n, [(0, n)])
+    }
+
+    /// Chunk `c`'s quad ranges and its scalar tail.
+    #[inline]
+    fn chunk(&self, c: usize) -> (&[(usize, usize)], std::ops::Range<usize>) {
+        let (lo, hi) = (c * CHUNK, self.n.min((c + 1) * CHUNK));
+        let tail = lo + (hi - lo) / 4 * 4..hi;
+        (&self.ranges[self.first[c]..self.first[c + 1]], tail)
+    }
+
+    /// Number of chunks.
+    fn chunks(&self) -> usize {
+        self.first.len() - 1
+    }
+}
+
+/// [`dot`] over a [`Support`], bit for bit.
+pub fn dot_on(a: &[f64], b: &[f64], sup: &Support) -> f64 {
+    debug_assert!(a.len() == sup.n && b.len() == sup.n);
+    (0..sup.chunks())
+        .map(|c| {
+            let (ranges, tail) = sup.chunk(c);
+            let mut acc = f64x4::ZERO;
+            for &(s, e) in ranges {
+                for q in (s..e).step_by(4) {
+                    acc = load(&a[q..q + 4]).mul_add(load(&b[q..q + 4]), acc);
+                }
+            }
+            let l = acc.to_array();
+            let mut s = (l[0] + l[1]) + (l[2] + l[3]);
+            for k in tail {
+                s += a[k] * b[k];
+            }
+            s
+        })
+        .sum()
+}
+
+/// [`max_abs`] over a [`Support`].
+pub fn max_abs_on(a: &[f64], sup: &Support) -> f64 {
+    let mut m = 0.0f64;
+    for c in 0..sup.chunks() {
+        let (ranges, tail) = sup.chunk(c);
+        for &(s, e) in ranges {
+            m = a[s..e].iter().fold(m, |m, &x| m.max(x.abs()));
+        }
+        m = a[tail].iter().fold(m, |m, &x| m.max(x.abs()));
+    }
+    m
+}
+
+/// [`axpy`] over a [`Support`], bit for bit.
+pub fn axpy_on(alpha: f64, x: &[f64], y: &mut [f64], sup: &Support) {
+    let al = f64x4::splat(alpha);
+    for c in 0..sup.chunks() {
+        let (ranges, tail) = sup.chunk(c);
+        for &(s, e) in ranges {
+            for q in (s..e).step_by(4) {
+                let r = load(&x[q..q + 4]).mul_add(al, load(&y[q..q + 4]));
+                y[q..q + 4].copy_from_slice(&r.to_array());
+            }
+        }
+        for i in tail {
+            y[i] += alpha * x[i];
+        }
+    }
+}
+
+/// [`xpby`] over a [`Support`], bit for bit.
+pub fn xpby_on(x: &[f64], beta: f64, y: &mut [f64], sup: &Support) {
+    let be = f64x4::splat(beta);
+    for c in 0..sup.chunks() {
+        let (ranges, tail) = sup.chunk(c);
+        for &(s, e) in ranges {
+            for q in (s..e).step_by(4) {
+                let r = load(&y[q..q + 4]).mul_add(be, load(&x[q..q + 4]));
+                y[q..q + 4].copy_from_slice(&r.to_array());
+            }
+        }
+        for i in tail {
+            y[i] = x[i] + beta * y[i];
+        }
+    }
+}
+
+/// Calls `f(range)` for every quad range and tail of a [`Support`], in order.
+pub fn for_each_range(sup: &Support, mut f: impl FnMut(std::ops::Range<usize>)) {
+    for c in 0..sup.chunks() {
+        let (ranges, tail) = sup.chunk(c);
+        for &(s, e) in ranges {
+            f(s..e);
+        }
+        if !tail.is_empty() {
+            f(tail);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -114,5 +273,57 @@ mod tests {
         xpby(&a, 2.0, &mut y);
         assert!((y[20010] - (a[20010] + 2.0 * b[20010])).abs() < 1e-15);
         assert_eq!(max_abs(&[1.0, -3.0, 2.0]), 3.0);
+    }
+
+    /// The support kernels are the dense ones bit for bit on vectors that are 0 off the
+    /// support, for lengths with and without a scalar tail, spans that share a quad or
+    /// cross a chunk's edge, on one thread and on the dense kernels' parallel path.
+    #[test]
+    fn support_kernels_are_the_dense_ones_bit_for_bit() {
+        for n in [37usize, 4096, 9000, 20011, 70003] {
+            // row-like spans with gaps of 2..9 zeros, one crossing each chunk edge
+            let mut spans = vec![];
+            let mut k = 1;
+            while k < n {
+                let e = (k + 11 + k % 23).min(n);
+                spans.push((k, e));
+                k = e + 2 + k % 8;
+            }
+            spans.push((CHUNK - 3, CHUNK + 5));
+            spans.sort();
+            let mut merged: Vec<(usize, usize)> = vec![];
+            for (a, b) in spans {
+                let b = b.min(n);
+                match merged.last_mut() {
+                    Some(l) if l.1 >= a => l.1 = l.1.max(b),
+                    _ if a < b => merged.push((a, b)),
+                    _ => {}
+                }
+            }
+            let on = |k: usize| merged.iter().any(|&(a, b)| a <= k && k < b);
+            let vec = |f: fn(f64) -> f64| -> Vec<f64> {
+                (0..n)
+                    .map(|k| if on(k) { f(k as f64 * 0.731) } else { 0.0 })
+                    .collect()
+            };
+            let (a, b) = (vec(f64::sin), vec(f64::cos));
+            let sup = Support::new(n, merged.iter().copied());
+            assert_eq!(
+                dot_on(&a, &b, &sup).to_bits(),
+                dot(&a, &b).to_bits(),
+                "n {n}"
+            );
+            assert_eq!(max_abs_on(&a, &sup), max_abs(&a), "n {n}");
+            let (mut y1, mut y2) = (b.clone(), b.clone());
+            axpy(-0.37, &a, &mut y1);
+            axpy_on(-0.37, &a, &mut y2, &sup);
+            assert!(y1.iter().zip(&y2).all(|(p, q)| p.to_bits() == q.to_bits()));
+            let (mut y1, mut y2) = (b.clone(), b.clone());
+            xpby(&a, 1.93, &mut y1);
+            xpby_on(&a, 1.93, &mut y2, &sup);
+            assert!(y1.iter().zip(&y2).all(|(p, q)| p.to_bits() == q.to_bits()));
+            let dense = Support::dense(n);
+            assert_eq!(dot_on(&a, &b, &dense).to_bits(), dot(&a, &b).to_bits());
+        }
     }
 }
