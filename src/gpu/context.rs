@@ -17,6 +17,40 @@ pub const GRID_WG: u32 = 8;
 /// Threads per workgroup of the 1D kernels (particles, reductions).
 pub const LINEAR_WG: u32 = 64;
 
+/// Seconds of one device wait before [`GpuContext::wait`] prints a note and waits on.
+pub const WAIT_SLICE_S: u64 = 60;
+/// The environment variable that sets [`device_timeout`] (whole seconds, ≥ 1).
+pub const DEVICE_TIMEOUT_ENV: &str = "WAVETANK_DEVICE_TIMEOUT_S";
+/// Default of [`device_timeout`]: 30 minutes.
+pub const DEFAULT_DEVICE_TIMEOUT_S: u64 = 1800;
+
+/// How long [`GpuContext::wait`] waits for one submission in all before it calls the
+/// device hung (s): `WAVETANK_DEVICE_TIMEOUT_S` if it is set and valid, else
+/// [`DEFAULT_DEVICE_TIMEOUT_S`] (an invalid value is named on stderr); read once per process.
+pub fn device_timeout() -> u64 {
+    static TIMEOUT: std::sync::OnceLock<u64> = std::sync::OnceLock::new();
+    *TIMEOUT.get_or_init(|| {
+        let v = std::env::var(DEVICE_TIMEOUT_ENV).ok();
+        parse_device_timeout(v.as_deref()).unwrap_or_else(|msg| {
+            eprintln!("wavetank: {msg}; using {DEFAULT_DEVICE_TIMEOUT_S} s");
+            DEFAULT_DEVICE_TIMEOUT_S
+        })
+    })
+}
+
+/// [`device_timeout`]'s value from the variable's text (`None`: unset → the default).
+pub fn parse_device_timeout(v: Option<&str>) -> Result<u64, String> {
+    match v {
+        None => Ok(DEFAULT_DEVICE_TIMEOUT_S),
+        Some(t) => match t.trim().parse::<u64>() {
+            Ok(n) if n >= 1 => Ok(n),
+            _ => Err(format!(
+                "ignoring {DEVICE_TIMEOUT_ENV}={t:?} (allowed: whole seconds, at least 1)"
+            )),
+        },
+    }
+}
+
 /// Which adapter to use.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum AdapterChoice {
@@ -381,13 +415,36 @@ impl GpuContext {
         }
     }
 
-    /// Waits for all submitted work (bounded: a hang becomes a fault after 60 s).
+    /// Waits for all submitted work, in slices of [`WAIT_SLICE_S`] s. A slow adapter can
+    /// legitimately take minutes for one submission (under the frame plan a whole frame is
+    /// one submission: `block` at 128² on lavapipe takes 9 s, at 512² minutes), so a
+    /// slice that runs out only prints a note on stderr; the wait becomes a fault (a hang)
+    /// after [`device_timeout`] s in all.
     pub fn wait(&self) {
-        if let Err(e) = self.device.poll(wgpu::PollType::Wait {
-            submission_index: None,
-            timeout: Some(std::time::Duration::from_secs(60)),
-        }) {
-            self.set_fault(format!("waiting for the device failed: {e}"));
+        let limit = device_timeout();
+        let mut waited = 0u64;
+        loop {
+            let slice = WAIT_SLICE_S.min(limit - waited).max(1);
+            match self.device.poll(wgpu::PollType::Wait {
+                submission_index: None,
+                timeout: Some(std::time::Duration::from_secs(slice)),
+            }) {
+                Ok(_) => return,
+                Err(wgpu::PollError::Timeout) if waited + slice < limit => {
+                    waited += slice;
+                    eprintln!(
+                        "wavetank: still waiting for the device after {waited} s (gives up \
+                         after {limit} s; {DEVICE_TIMEOUT_ENV} sets that)"
+                    );
+                }
+                Err(e) => {
+                    self.set_fault(format!(
+                        "waiting for the device failed after {} s: {e}",
+                        waited + slice
+                    ));
+                    return;
+                }
+            }
         }
     }
 }
@@ -395,6 +452,19 @@ impl GpuContext {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn device_timeout_parses_whole_seconds_and_names_bad_values() {
+        assert_eq!(parse_device_timeout(None), Ok(DEFAULT_DEVICE_TIMEOUT_S));
+        assert_eq!(parse_device_timeout(Some(" 120 ")), Ok(120));
+        for bad in ["0", "-5", "1.5", "soon", ""] {
+            let e = parse_device_timeout(Some(bad)).unwrap_err();
+            assert!(
+                e.contains(DEVICE_TIMEOUT_ENV) && e.contains("at least 1"),
+                "{e}"
+            );
+        }
+    }
 
     #[test]
     fn adapter_choice_parses_names() {
