@@ -244,6 +244,7 @@ pub fn run(
         }
         let f = sim.step_frame();
         if let Some(msg) = sim.fault() {
+            summary.stopped_by = Some(format!("device_fault: {msg}"));
             fault = Some(RunError::Backend {
                 backend: sim.backend_name(),
                 frame: k - 1,

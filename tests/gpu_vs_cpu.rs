@@ -248,7 +248,13 @@ fn a_device_fault_ends_the_run_with_the_output_written() {
     );
     let csv = std::fs::read_to_string(dir.path().join("metrics.csv")).unwrap();
     assert_eq!(csv.lines().count(), 2, "header + frame 0: {csv}");
-    assert!(dir.path().join("summary.json").exists());
+    let summary = std::fs::read_to_string(dir.path().join("summary.json")).unwrap();
+    assert!(
+        summary.contains(
+            "\"stopped_by\": \"device_fault: device lost (Unknown): injected by the test\""
+        ),
+        "the summary names the fault: {summary}"
+    );
 }
 
 /// A dam break against an interior solid block (solid masks, the solids' distance field,
