@@ -209,38 +209,52 @@ pub fn max_abs_on(a: &[f64], sup: &Support) -> f64 {
     m
 }
 
-/// [`axpy`] over a [`Support`], bit for bit.
-pub fn axpy_on(alpha: f64, x: &[f64], y: &mut [f64], sup: &Support) {
-    let al = f64x4::splat(alpha);
+/// `y ← f(x, y)` entry by entry over a [`Support`]: `quad` on its quads (four lanes),
+/// `scalar` on the chunks' tails — where the dense kernels use them.
+#[inline(always)]
+fn update_on(
+    x: &[f64],
+    y: &mut [f64],
+    sup: &Support,
+    quad: impl Fn(f64x4, f64x4) -> f64x4,
+    scalar: impl Fn(f64, f64) -> f64,
+) {
     for c in 0..sup.chunks() {
         let (ranges, tail) = sup.chunk(c);
         for &(s, e) in ranges {
             for q in (s..e).step_by(4) {
-                let r = load(&x[q..q + 4]).mul_add(al, load(&y[q..q + 4]));
+                let r = quad(load(&x[q..q + 4]), load(&y[q..q + 4]));
                 y[q..q + 4].copy_from_slice(&r.to_array());
             }
         }
         for i in tail {
-            y[i] += alpha * x[i];
+            y[i] = scalar(x[i], y[i]);
         }
     }
+}
+
+/// [`axpy`] over a [`Support`], bit for bit.
+pub fn axpy_on(alpha: f64, x: &[f64], y: &mut [f64], sup: &Support) {
+    let al = f64x4::splat(alpha);
+    update_on(
+        x,
+        y,
+        sup,
+        |xv, yv| xv.mul_add(al, yv),
+        |xi, yi| yi + alpha * xi,
+    );
 }
 
 /// [`xpby`] over a [`Support`], bit for bit.
 pub fn xpby_on(x: &[f64], beta: f64, y: &mut [f64], sup: &Support) {
     let be = f64x4::splat(beta);
-    for c in 0..sup.chunks() {
-        let (ranges, tail) = sup.chunk(c);
-        for &(s, e) in ranges {
-            for q in (s..e).step_by(4) {
-                let r = load(&y[q..q + 4]).mul_add(be, load(&x[q..q + 4]));
-                y[q..q + 4].copy_from_slice(&r.to_array());
-            }
-        }
-        for i in tail {
-            y[i] = x[i] + beta * y[i];
-        }
-    }
+    update_on(
+        x,
+        y,
+        sup,
+        |xv, yv| yv.mul_add(be, xv),
+        |xi, yi| xi + beta * yi,
+    );
 }
 
 /// Calls `f(range)` for every quad range and tail of a [`Support`], in order.
