@@ -186,6 +186,38 @@ pub fn frame_measures(
     max_particles_per_cell: usize,
     mp: &MeasureParams,
 ) -> Measures {
+    // the coincidence count (a hash of every particle) is independent of the rest: it
+    // runs beside it on a second thread (the same numbers either way)
+    let (coincident_particles, m) = rayon::join(
+        || maintain::coincident_particles(&st.particles, 1e-3 * st.grid.dx),
+        || {
+            field_measures(
+                st,
+                active,
+                liquid_region,
+                div_target,
+                projected_divergence,
+                max_particles_per_cell,
+                mp,
+            )
+        },
+    );
+    Measures {
+        coincident_particles,
+        ..m
+    }
+}
+
+/// [`frame_measures`] but the coincidence count (0 here).
+fn field_measures(
+    st: &State,
+    active: Region,
+    liquid_region: Region,
+    div_target: &Field2<f32>,
+    projected_divergence: f64,
+    max_particles_per_cell: usize,
+    mp: &MeasureParams,
+) -> Measures {
     let g = st.grid;
     let a = active;
     let dx = g.dx as f64;
@@ -275,7 +307,7 @@ pub fn frame_measures(
         surface_left: surface_height(&g, &st.phi, 0),
         surface_right: surface_height(&g, &st.phi, g.nx - 1),
         max_particles_per_cell,
-        coincident_particles: maintain::coincident_particles(p, 1e-3 * g.dx),
+        coincident_particles: 0,
         liquid_cells: n_liq,
     }
 }
