@@ -523,21 +523,12 @@ impl Backend for CpuBackend {
 
     fn extrapolate_velocity(&mut self, layers: usize) {
         let g = self.st.grid;
-        extrapolate::extrapolate(
-            &mut self.st.vel.u,
-            &mut self.cov.valid_u,
-            u_window(&g, self.cov.active),
-            layers,
-        );
-        extrapolate::extrapolate(
-            &mut self.st.vel.v,
-            &mut self.cov.valid_v,
-            v_window(&g, self.cov.active),
-            layers,
-        );
-        // faces the layers did not reach carry no stale velocity
-        let zero_unknown =
-            |f: &mut Field2<f32>, valid: &[u8], (ia, ib, ja, jb): (usize, usize, usize, usize)| {
+        // one component: its layers, then the faces they did not reach carry no stale
+        // velocity
+        let component =
+            |f: &mut Field2<f32>, valid: &mut [u8], window: (usize, usize, usize, usize)| {
+                extrapolate::extrapolate(f, valid, window, layers);
+                let (ia, ib, ja, jb) = window;
                 for j in ja..jb {
                     for i in ia..ib {
                         if valid[j * f.w + i] == UNKNOWN {
@@ -546,16 +537,11 @@ impl Backend for CpuBackend {
                     }
                 }
             };
-        zero_unknown(
-            &mut self.st.vel.u,
-            &self.cov.valid_u,
-            u_window(&g, self.cov.active),
-        );
-        zero_unknown(
-            &mut self.st.vel.v,
-            &self.cov.valid_v,
-            v_window(&g, self.cov.active),
-        );
+        // u and v are independent: side by side (the same numbers either way)
+        let (wu, wv) = (u_window(&g, self.cov.active), v_window(&g, self.cov.active));
+        let (u, v) = (&mut self.st.vel.u, &mut self.st.vel.v);
+        let (valid_u, valid_v) = (&mut self.cov.valid_u, &mut self.cov.valid_v);
+        rayon::join(|| component(u, valid_u, wu), || component(v, valid_v, wv));
     }
 
     fn grid_to_particles(&mut self, mode: G2p) {
