@@ -228,29 +228,6 @@ impl CpuBackend {
         );
     }
 
-    /// Relative particle-density excess `n̄/n₀ − 1` of an interior liquid cell, with `n̄` the
-    /// mean count over its 3×3 neighbourhood; `None` unless all nine cells are liquid (the
-    /// surface layer is sparse by nature and is left alone).
-    fn density_excess(&self, i: usize, j: usize, n0: f64) -> Option<f64> {
-        let g = self.st.grid;
-        if i == 0 || j == 0 || i + 1 >= g.nx || j + 1 >= g.ny {
-            return None;
-        }
-        let mut n = 0usize;
-        for jj in j - 1..=j + 1 {
-            for ii in i - 1..=i + 1 {
-                if self.st.kinds.at(ii, jj) != CellKind::Liquid {
-                    return None;
-                }
-            }
-            n += self
-                .bins
-                .row_range(i as isize - 1, i as isize + 1, jj as isize)
-                .len();
-        }
-        Some(n as f64 / (9.0 * n0) - 1.0)
-    }
-
     /// Base kind of a cell when no liquid is there.
     fn empty_kind(&self, i: usize, j: usize) -> CellKind {
         if self.st.solid.at(i, j) {
@@ -421,26 +398,38 @@ impl Backend for CpuBackend {
     fn solve_pressure(&mut self, dt: f32, rho: f32, params: &PressureParams) -> SolveStats {
         let g = self.st.grid;
         let lr = self.cov.liquid_region;
-        self.poisson =
-            Poisson::assemble(&g, &self.st.kinds, &self.st.phi, &self.st.vel, dt, rho, lr);
-        for j in lr.j0..lr.j1 {
-            for i in lr.i0..lr.i1 {
-                let density = if params.density_correction > 0.0 {
-                    self.density_excess(i, j, params.particles_per_cell)
-                        .map_or(0.0, |e| {
-                            params.density_correction * (e - DENSITY_DEADBAND).max(0.0) / dt as f64
-                        })
-                } else {
-                    0.0
-                };
-                let t = if self.st.kinds.at(i, j) == CellKind::Liquid {
-                    (density + params.volume_divergence) as f32
-                } else {
-                    0.0
-                };
-                self.div_target.set(i, j, t);
+        use rayon::prelude::*;
+        // the matrix, and the divergence targets (rows in parallel) beside it
+        let (kinds, bins, st) = (&self.st.kinds, &self.bins, &self.st);
+        let targets = &mut self.div_target;
+        let target = |i: usize, j: usize| -> f32 {
+            if kinds.at(i, j) != CellKind::Liquid {
+                return 0.0;
             }
-        }
+            let density = if params.density_correction > 0.0 {
+                density_excess(&g, kinds, bins, i, j, params.particles_per_cell).map_or(0.0, |e| {
+                    params.density_correction * (e - DENSITY_DEADBAND).max(0.0) / dt as f64
+                })
+            } else {
+                0.0
+            };
+            (density + params.volume_divergence) as f32
+        };
+        let (poisson, ()) = rayon::join(
+            || Poisson::assemble(&g, &st.kinds, &st.phi, &st.vel, dt, rho, lr),
+            || {
+                let w = targets.w;
+                targets.data[lr.j0 * w..lr.j1 * w]
+                    .par_chunks_mut(w)
+                    .enumerate()
+                    .for_each(|(r, row)| {
+                        for i in lr.i0..lr.i1 {
+                            row[i] = target(i, lr.j0 + r);
+                        }
+                    })
+            },
+        );
+        self.poisson = poisson;
         if params.density_correction > 0.0 || params.volume_divergence != 0.0 {
             self.poisson
                 .add_divergence_target(&g, dt, rho, &self.div_target);
@@ -655,4 +644,32 @@ impl Backend for CpuBackend {
             mp,
         )
     }
+}
+
+/// Relative particle-density excess `n̄/n₀ − 1` of an interior liquid cell, with `n̄` the
+/// mean count over its 3×3 neighbourhood; `None` unless all nine cells are liquid (the
+/// surface layer is sparse by nature and is left alone).
+fn density_excess(
+    g: &GridSize,
+    kinds: &Field2<CellKind>,
+    bins: &Bins,
+    i: usize,
+    j: usize,
+    n0: f64,
+) -> Option<f64> {
+    if i == 0 || j == 0 || i + 1 >= g.nx || j + 1 >= g.ny {
+        return None;
+    }
+    let mut n = 0usize;
+    for jj in j - 1..=j + 1 {
+        for ii in i - 1..=i + 1 {
+            if kinds.at(ii, jj) != CellKind::Liquid {
+                return None;
+            }
+        }
+        n += bins
+            .row_range(i as isize - 1, i as isize + 1, jj as isize)
+            .len();
+    }
+    Some(n as f64 / (9.0 * n0) - 1.0)
 }
