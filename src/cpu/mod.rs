@@ -423,8 +423,8 @@ impl Backend for CpuBackend {
                     .par_chunks_mut(w)
                     .enumerate()
                     .for_each(|(r, row)| {
-                        for i in lr.i0..lr.i1 {
-                            row[i] = target(i, lr.j0 + r);
+                        for (i, t) in row.iter_mut().enumerate().take(lr.i1).skip(lr.i0) {
+                            *t = target(i, lr.j0 + r);
                         }
                     })
             },
