@@ -72,7 +72,9 @@ pub struct RunArgs {
     #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
     pub backend: BackendChoice,
     /// GPU adapter for `--backend gpu`: hardware (default) | lavapipe | a name filter
-    /// [env: WAVETANK_ADAPTER].
+    /// [env: WAVETANK_ADAPTER]. A device that stays busy with one submission past
+    /// WAVETANK_DEVICE_TIMEOUT_S seconds (default 1800) is called hung and the run stops
+    /// with its output written.
     #[arg(long, value_name = "ADAPTER")]
     pub adapter: Option<String>,
     /// Pressure solver: miccg (MIC(0)-PCG, CPU default; CPU only) | mgpcg (multigrid-PCG,
