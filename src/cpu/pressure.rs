@@ -850,6 +850,39 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn matrix_vector_product_on_the_support_is_the_dense_one_bit_for_bit() {
+        // a wavy pool in the whole grid: empty rows above it, ragged rows at its surface
+        let (g, kinds, phi) = wavy_pool(40, 32);
+        let vel = MacVel::zeros(&g);
+        let sys = Poisson::assemble(&g, &kinds, &phi, &vel, 0.01, 1000.0, Region::full(&g));
+        let n = sys.diag.len();
+        let sup = sys.support();
+        let mut seed = 11u64;
+        let s: Vec<f64> = (0..n)
+            .map(|k| {
+                if sys.diag[k] > 0.0 {
+                    lcg(&mut seed)
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let (mut dense, mut on) = (vec![0.0; n], vec![0.0; n]);
+        sys.apply(&s, &mut dense);
+        sys.apply_on(&s, &mut on, &sup);
+        assert!(dense
+            .iter()
+            .zip(&on)
+            .all(|(a, b)| a.to_bits() == b.to_bits()));
+        // the support holds every unknown, and far fewer entries than the padded region
+        let mut covered = vec![false; n];
+        crate::cpu::vecops::for_each_range(&sup, |r| r.for_each(|k| covered[k] = true));
+        assert!((0..n).all(|k| sys.diag[k] == 0.0 || covered[k]));
+        let visited = covered.iter().filter(|&&c| c).count();
+        assert!(visited < n * 3 / 4, "{visited} of {n} entries visited");
+    }
+
+    #[test]
     fn matrix_is_symmetric_and_manufactured_problem_solves() {
         let (g, kinds, phi) = wavy_pool(40, 32);
         let vel = MacVel::zeros(&g);
