@@ -400,16 +400,17 @@ impl Backend for CpuBackend {
         let lr = self.cov.liquid_region;
         use rayon::prelude::*;
         // the matrix, and the divergence targets (rows in parallel) beside it
-        let (kinds, bins, st) = (&self.st.kinds, &self.bins, &self.st);
+        let (st, bins) = (&self.st, &self.bins);
         let targets = &mut self.div_target;
         let target = |i: usize, j: usize| -> f32 {
-            if kinds.at(i, j) != CellKind::Liquid {
+            if st.kinds.at(i, j) != CellKind::Liquid {
                 return 0.0;
             }
             let density = if params.density_correction > 0.0 {
-                density_excess(&g, kinds, bins, i, j, params.particles_per_cell).map_or(0.0, |e| {
-                    params.density_correction * (e - DENSITY_DEADBAND).max(0.0) / dt as f64
-                })
+                density_excess(&g, &st.kinds, bins, i, j, params.particles_per_cell)
+                    .map_or(0.0, |e| {
+                        params.density_correction * (e - DENSITY_DEADBAND).max(0.0) / dt as f64
+                    })
             } else {
                 0.0
             };

@@ -130,11 +130,7 @@ impl Support {
             while a < b {
                 let c = a / CHUNK;
                 let quads_end = c * CHUNK + (n.min((c + 1) * CHUNK) - c * CHUNK) / 4 * 4;
-                let e = b
-                    .div_ceil(4)
-                    .saturating_mul(4)
-                    .min(quads_end)
-                    .min((c + 1) * CHUNK);
+                let e = b.div_ceil(4).saturating_mul(4).min(quads_end);
                 if a < e {
                     match per[c].last_mut() {
                         Some(last) if last.1 >= a => last.1 = last.1.max(e),
@@ -153,11 +149,6 @@ impl Support {
         }
         first.push(ranges.len());
         Support { n, ranges, first }
-    }
-
-    /// Every entry of a vector of length `n`.
-    pub fn dense(n: usize) -> Support {
-        Support::new(n, [(0, n)])
     }
 
     /// Chunk `c`'s quad ranges and its scalar tail.
@@ -336,7 +327,7 @@ mod tests {
             xpby(&a, 1.93, &mut y1);
             xpby_on(&a, 1.93, &mut y2, &sup);
             assert!(y1.iter().zip(&y2).all(|(p, q)| p.to_bits() == q.to_bits()));
-            let dense = Support::dense(n);
+            let dense = Support::new(n, [(0, n)]);
             assert_eq!(dot_on(&a, &b, &dense).to_bits(), dot(&a, &b).to_bits());
         }
     }
