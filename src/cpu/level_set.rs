@@ -25,6 +25,13 @@ pub struct LevelSetParams {
     /// 0.5 cells of the circle (calibrated by the tests below; 0.4 is flatter but rounder
     /// shapes come out 0.57 cells off).
     pub particle_radius: f32,
+    /// Narrow band (cells): phi is the signed distance up to this far from the surface and
+    /// `±distance_cap·dx` beyond. Every reader of phi uses its sign or its values within two
+    /// cells of the zero crossing (where the ghost-fluid θ, the liquid fractions, the
+    /// surface heights and the frames' coverage come from; |phi| ≤ 1 cell at the crossing
+    /// itself, Zhu–Bridson's `R − r`), so 4 leaves a margin and confines the fast sweep's
+    /// work to a band around the surface.
+    pub distance_cap: f32,
 }
 
 impl Default for LevelSetParams {
@@ -32,6 +39,7 @@ impl Default for LevelSetParams {
         LevelSetParams {
             kernel_radius: 1.5,
             particle_radius: 0.5,
+            distance_cap: 4.0,
         }
     }
 }
@@ -284,49 +292,147 @@ fn mirror_planes(c: f32, rk: f32, extent: f32) -> ([Option<f32>; 2], usize) {
 /// Redistances `phi` inside `region` to a signed distance with `|∇phi| = 1`, keeping the
 /// values of cells that have a 4-neighbour of the opposite sign (the zero crossing).
 /// Values are capped at `cap` (m) in magnitude. Outside `region`, `phi` is left alone.
+///
+/// Two rounds of the four Gauss–Seidel orderings of Zhao 2005, with *locking* (Bak,
+/// McLaurin & Museth 2010, "Improved fast iterative algorithm for eikonal equations"): a
+/// cell is evaluated only if a 4-neighbour changed since its last evaluation, because
+/// otherwise the upwind update would compute the same candidate as last time, which did not
+/// lower it; and each row is scanned only over the span that holds such cells. Skipping
+/// those no-op updates gives the plain sweeps' result bit for bit (tested against them). A
+/// candidate at or above `cap` changes nothing, so with a cap of a few cells (the level
+/// set's narrow band, [`LevelSetParams::distance_cap`]) the work is confined to a band
+/// around the surface instead of the whole region.
 pub fn fast_sweep(g: &GridSize, region: Region, cap: f32, phi: &mut Field2<f32>) {
     let (w, h) = (region.i1 - region.i0, region.j1 - region.j0);
     if w == 0 || h == 0 {
         return;
     }
-    let dx = g.dx;
-    // Work on a region-local copy of |phi| with a fixed flag per cell.
-    let mut d = vec![cap; w * h];
-    let mut fixed = vec![false; w * h];
-    let mut sign = vec![1.0f32; w * h];
-    let at = |i: usize, j: usize| phi.data[(region.j0 + j) * g.nx + region.i0 + i];
-    for j in 0..h {
-        for i in 0..w {
-            let v = at(i, j);
-            let k = j * w + i;
-            sign[k] = if v < 0.0 { -1.0 } else { 1.0 };
-            let neg = v < 0.0;
-            let opposite = |ii: usize, jj: usize| (at(ii, jj) < 0.0) != neg;
-            let crossing = (i > 0 && opposite(i - 1, j))
-                || (i + 1 < w && opposite(i + 1, j))
-                || (j > 0 && opposite(i, j - 1))
-                || (j + 1 < h && opposite(i, j + 1));
-            if crossing {
-                fixed[k] = true;
-                d[k] = v.abs().min(cap);
-            }
+    let mut s = Sweeper::new(g, region, cap, phi);
+    for _round in 0..2 {
+        for j in 0..h {
+            s.row_forward(j);
+        }
+        for j in 0..h {
+            s.row_backward(j);
+        }
+        for j in (0..h).rev() {
+            s.row_backward(j);
+        }
+        for j in (0..h).rev() {
+            s.row_forward(j);
         }
     }
-    let update = |d: &mut [f32], i: usize, j: usize| {
-        let k = j * w + i;
-        if fixed[k] {
-            return;
+    s.write(g, region, cap, phi);
+}
+
+/// Per padded cell of [`Sweeper`]: a zero-crossing or border cell, never updated.
+const FIXED: u8 = 1;
+/// A 4-neighbour changed since the cell's last evaluation.
+const DIRTY: u8 = 2;
+/// `phi < 0` (the sign to put back).
+const NEG: u8 = 4;
+
+/// The state of [`fast_sweep`]: region-local `|phi|` with a one-cell border of `+∞` (what
+/// the plain sweeps read beyond the region's edge, so the update needs no bounds checks),
+/// per-cell flags, and per row the span `lo..hi` (local columns) that holds its dirty cells.
+struct Sweeper {
+    w: usize,
+    pw: usize,
+    dx: f32,
+    d: Vec<f32>,
+    flags: Vec<u8>,
+    lo: Vec<usize>,
+    hi: Vec<usize>,
+}
+
+impl Sweeper {
+    fn new(g: &GridSize, region: Region, cap: f32, phi: &Field2<f32>) -> Self {
+        let (w, h) = (region.i1 - region.i0, region.j1 - region.j0);
+        let pw = w + 2;
+        let mut d = vec![f32::INFINITY; pw * (h + 2)];
+        let mut flags = vec![FIXED; pw * (h + 2)];
+        let row = |j: usize| &phi.data[(region.j0 + j) * g.nx + region.i0..][..w];
+        for j in 0..h {
+            let cur = row(j);
+            let below = (j > 0).then(|| row(j - 1));
+            let above = (j + 1 < h).then(|| row(j + 1));
+            let (dr, fr) = (
+                &mut d[(j + 1) * pw + 1..][..w],
+                &mut flags[(j + 1) * pw + 1..][..w],
+            );
+            for i in 0..w {
+                let v = cur[i];
+                let neg = v < 0.0;
+                let opposite = |x: f32| (x < 0.0) != neg;
+                let crossing = (i > 0 && opposite(cur[i - 1]))
+                    || (i + 1 < w && opposite(cur[i + 1]))
+                    || below.is_some_and(|b| opposite(b[i]))
+                    || above.is_some_and(|a| opposite(a[i]));
+                let sign = if neg { NEG } else { 0 };
+                if crossing {
+                    dr[i] = v.abs().min(cap);
+                    fr[i] = FIXED | sign;
+                } else {
+                    dr[i] = cap;
+                    fr[i] = sign;
+                }
+            }
         }
-        let a = if i > 0 { d[k - 1] } else { f32::INFINITY }.min(if i + 1 < w {
-            d[k + 1]
-        } else {
-            f32::INFINITY
-        });
-        let b = if j > 0 { d[k - w] } else { f32::INFINITY }.min(if j + 1 < h {
-            d[k + w]
-        } else {
-            f32::INFINITY
-        });
+        let mut s = Sweeper {
+            w,
+            pw,
+            dx: g.dx,
+            d,
+            flags,
+            lo: vec![usize::MAX; h],
+            hi: vec![0; h],
+        };
+        // The first evaluations that can lower a value are next to a fixed cell below the
+        // cap: a cell whose neighbours are all at `cap` (or +∞ beyond the edge) gets a
+        // candidate above `cap`.
+        for j in 0..h {
+            for i in 0..w {
+                let k = s.at(i, j);
+                let seeded = |n: usize| s.flags[n] & FIXED != 0 && s.d[n] < cap;
+                if s.flags[k] & FIXED == 0
+                    && (seeded(k - 1) || seeded(k + 1) || seeded(k - pw) || seeded(k + pw))
+                {
+                    s.mark(i, j);
+                }
+            }
+        }
+        s
+    }
+
+    /// Padded index of local cell `(i, j)`.
+    #[inline(always)]
+    fn at(&self, i: usize, j: usize) -> usize {
+        (j + 1) * self.pw + i + 1
+    }
+
+    /// Marks local cell `(i, j)` (which may be a border cell, one outside) dirty unless it is
+    /// fixed, widening its row's span.
+    #[inline(always)]
+    fn mark(&mut self, i: usize, j: usize) {
+        let k = self.at(i, j);
+        if self.flags[k] & FIXED == 0 {
+            self.flags[k] |= DIRTY;
+            self.lo[j] = self.lo[j].min(i);
+            self.hi[j] = self.hi[j].max(i + 1);
+        }
+    }
+
+    /// Zhao's upwind update of a dirty cell (Zhao 2005, eq. 2.4); true if it lowered the
+    /// value. The caller marks the neighbours.
+    #[inline(always)]
+    fn update(&mut self, k: usize) -> bool {
+        if self.flags[k] & DIRTY == 0 {
+            return false;
+        }
+        self.flags[k] &= !DIRTY;
+        let (d, pw, dx) = (&mut self.d, self.pw, self.dx);
+        let a = d[k - 1].min(d[k + 1]);
+        let b = d[k - pw].min(d[k + pw]);
         let cand = if (a - b).abs() >= dx {
             a.min(b) + dx
         } else {
@@ -334,35 +440,78 @@ pub fn fast_sweep(g: &GridSize, region: Region, cap: f32, phi: &mut Field2<f32>)
         };
         if cand < d[k] {
             d[k] = cand;
+            true
+        } else {
+            false
         }
-    };
-    for _round in 0..2 {
-        for j in 0..h {
-            for i in 0..w {
-                update(&mut d, i, j);
+    }
+
+    /// Marks the neighbours of `(i, j)` in the rows above and below.
+    #[inline(always)]
+    fn mark_vertical(&mut self, i: usize, j: usize) {
+        if j > 0 {
+            self.mark(i, j - 1);
+        }
+        if j + 1 < self.lo.len() {
+            self.mark(i, j + 1);
+        }
+    }
+
+    /// Row `j` left to right over its dirty span, which grows as the scan lowers values.
+    fn row_forward(&mut self, j: usize) {
+        let (mut i, mut end) = (self.lo[j], self.hi[j]);
+        (self.lo[j], self.hi[j]) = (usize::MAX, 0);
+        while i < end {
+            if self.update(self.at(i, j)) {
+                self.mark_vertical(i, j);
+                if i > 0 {
+                    // behind the scan: the row's span for the next sweep
+                    self.mark(i - 1, j);
+                }
+                let n = self.at(i + 1, j);
+                if i + 1 < self.w && self.flags[n] & FIXED == 0 {
+                    // ahead: this scan reaches it
+                    self.flags[n] |= DIRTY;
+                    end = end.max(i + 2);
+                }
             }
+            i += 1;
         }
-        for j in 0..h {
-            for i in (0..w).rev() {
-                update(&mut d, i, j);
-            }
-        }
-        for j in (0..h).rev() {
-            for i in (0..w).rev() {
-                update(&mut d, i, j);
-            }
-        }
-        for j in (0..h).rev() {
-            for i in 0..w {
-                update(&mut d, i, j);
+    }
+
+    /// Row `j` right to left over its dirty span, which grows as the scan lowers values.
+    fn row_backward(&mut self, j: usize) {
+        let (mut start, mut i) = (self.lo[j], self.hi[j]);
+        (self.lo[j], self.hi[j]) = (usize::MAX, 0);
+        while i > start {
+            i -= 1;
+            if self.update(self.at(i, j)) {
+                self.mark_vertical(i, j);
+                if i + 1 < self.w {
+                    self.mark(i + 1, j);
+                }
+                let n = self.at(i, j) - 1;
+                if i > 0 && self.flags[n] & FIXED == 0 {
+                    self.flags[n] |= DIRTY;
+                    start = start.min(i - 1);
+                }
             }
         }
     }
-    for j in 0..h {
-        let row = (region.j0 + j) * g.nx + region.i0;
-        for i in 0..w {
-            let k = j * w + i;
-            phi.data[row + i] = sign[k] * d[k].min(cap);
+
+    /// Writes `±min(d, cap)` back into `phi`.
+    fn write(&self, g: &GridSize, region: Region, cap: f32, phi: &mut Field2<f32>) {
+        for j in 0..self.lo.len() {
+            let out = &mut phi.data[(region.j0 + j) * g.nx + region.i0..][..self.w];
+            let k0 = self.at(0, j);
+            for (i, o) in out.iter_mut().enumerate() {
+                let sign = if self.flags[k0 + i] & NEG != 0 {
+                    -1.0
+                } else {
+                    1.0
+                };
+                *o = sign * self.d[k0 + i].min(cap);
+            }
         }
     }
 }
@@ -370,6 +519,94 @@ pub fn fast_sweep(g: &GridSize, region: Region, cap: f32, phi: &mut Field2<f32>)
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The plain sweeps (no locking): the reference [`fast_sweep`] is tested against.
+    /// Redistances `phi` inside `region` to a signed distance with `|∇phi| = 1`, keeping the
+    /// values of cells that have a 4-neighbour of the opposite sign (the zero crossing).
+    /// Values are capped at `cap` (m) in magnitude. Outside `region`, `phi` is left alone.
+    fn fast_sweep_plain(g: &GridSize, region: Region, cap: f32, phi: &mut Field2<f32>) {
+        let (w, h) = (region.i1 - region.i0, region.j1 - region.j0);
+        if w == 0 || h == 0 {
+            return;
+        }
+        let dx = g.dx;
+        // Work on a region-local copy of |phi| with a fixed flag per cell.
+        let mut d = vec![cap; w * h];
+        let mut fixed = vec![false; w * h];
+        let mut sign = vec![1.0f32; w * h];
+        let at = |i: usize, j: usize| phi.data[(region.j0 + j) * g.nx + region.i0 + i];
+        for j in 0..h {
+            for i in 0..w {
+                let v = at(i, j);
+                let k = j * w + i;
+                sign[k] = if v < 0.0 { -1.0 } else { 1.0 };
+                let neg = v < 0.0;
+                let opposite = |ii: usize, jj: usize| (at(ii, jj) < 0.0) != neg;
+                let crossing = (i > 0 && opposite(i - 1, j))
+                    || (i + 1 < w && opposite(i + 1, j))
+                    || (j > 0 && opposite(i, j - 1))
+                    || (j + 1 < h && opposite(i, j + 1));
+                if crossing {
+                    fixed[k] = true;
+                    d[k] = v.abs().min(cap);
+                }
+            }
+        }
+        let update = |d: &mut [f32], i: usize, j: usize| {
+            let k = j * w + i;
+            if fixed[k] {
+                return;
+            }
+            let a = if i > 0 { d[k - 1] } else { f32::INFINITY }.min(if i + 1 < w {
+                d[k + 1]
+            } else {
+                f32::INFINITY
+            });
+            let b = if j > 0 { d[k - w] } else { f32::INFINITY }.min(if j + 1 < h {
+                d[k + w]
+            } else {
+                f32::INFINITY
+            });
+            let cand = if (a - b).abs() >= dx {
+                a.min(b) + dx
+            } else {
+                0.5 * (a + b + (2.0 * dx * dx - (a - b) * (a - b)).sqrt())
+            };
+            if cand < d[k] {
+                d[k] = cand;
+            }
+        };
+        for _round in 0..2 {
+            for j in 0..h {
+                for i in 0..w {
+                    update(&mut d, i, j);
+                }
+            }
+            for j in 0..h {
+                for i in (0..w).rev() {
+                    update(&mut d, i, j);
+                }
+            }
+            for j in (0..h).rev() {
+                for i in (0..w).rev() {
+                    update(&mut d, i, j);
+                }
+            }
+            for j in (0..h).rev() {
+                for i in 0..w {
+                    update(&mut d, i, j);
+                }
+            }
+        }
+        for j in 0..h {
+            let row = (region.j0 + j) * g.nx + region.i0;
+            for i in 0..w {
+                let k = j * w + i;
+                phi.data[row + i] = sign[k] * d[k].min(cap);
+            }
+        }
+    }
+
     use crate::cpu::bins::sort_by_cell;
 
     fn disk_particles(g: &GridSize, c: (f32, f32), rad: f32) -> Particles {
@@ -458,6 +695,7 @@ mod tests {
             LevelSetParams {
                 kernel_radius: 1.0,
                 particle_radius: 0.3,
+                ..Default::default()
             },
         ] {
             let want = gathered(&g, &p, &bins, &prm);
@@ -528,6 +766,79 @@ mod tests {
         for j in 0..g.ny {
             let y = (j as f32 + 0.5) * g.dx;
             assert!((phi.at(7, j) - (y - 1.62)).abs() < 1e-4, "row {j}");
+        }
+    }
+
+    #[test]
+    fn locked_sweeps_are_the_plain_sweeps_bit_for_bit() {
+        let mut seed = 11u64;
+        let mut rnd = move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 40) as f32 / (1u64 << 24) as f32
+        };
+        for trial in 0..24 {
+            let g = GridSize {
+                nx: 8 + (rnd() * 40.0) as usize,
+                ny: 8 + (rnd() * 40.0) as usize,
+                dx: 0.02,
+            };
+            // a union of random disks, its distances perturbed, plus scattered specks
+            // (cells of their own sign: spray), so fronts meet from every side
+            let disks: Vec<(f32, f32, f32)> = (0..1 + (rnd() * 5.0) as usize)
+                .map(|_| {
+                    (
+                        rnd() * g.width(),
+                        rnd() * g.height(),
+                        rnd() * 0.3 * g.width(),
+                    )
+                })
+                .collect();
+            let mut phi = Field2::new(g.nx, g.ny, 0.0);
+            for j in 0..g.ny {
+                for i in 0..g.nx {
+                    let (x, y) = ((i as f32 + 0.5) * g.dx, (j as f32 + 0.5) * g.dx);
+                    let mut v = disks
+                        .iter()
+                        .map(|&(cx, cy, r)| ((x - cx).powi(2) + (y - cy).powi(2)).sqrt() - r)
+                        .fold(f32::INFINITY, f32::min);
+                    v *= 0.5 + rnd();
+                    if rnd() < 0.03 {
+                        v = -0.4 * g.dx * rnd();
+                    }
+                    phi.set(i, j, v);
+                }
+            }
+            // the whole grid, or a sub-region (the level set's active region)
+            let region = if trial % 2 == 0 {
+                Region::full(&g)
+            } else {
+                let i0 = (rnd() * g.nx as f32 * 0.4) as usize;
+                let j0 = (rnd() * g.ny as f32 * 0.4) as usize;
+                Region {
+                    i0,
+                    i1: g.nx - (rnd() * (g.nx - i0 - 1) as f32 * 0.5) as usize,
+                    j0,
+                    j1: g.ny - (rnd() * (g.ny - j0 - 1) as f32 * 0.5) as usize,
+                }
+            };
+            // the default cap (beyond any distance) and a tight one that clips
+            let cap = if trial % 3 == 0 {
+                3.0 * g.dx
+            } else {
+                (g.nx + g.ny) as f32 * g.dx
+            };
+            let (mut a, mut b) = (phi.clone(), phi);
+            fast_sweep(&g, region, cap, &mut a);
+            fast_sweep_plain(&g, region, cap, &mut b);
+            for (k, (x, y)) in a.data.iter().zip(&b.data).enumerate() {
+                assert_eq!(
+                    x.to_bits(),
+                    y.to_bits(),
+                    "trial {trial}: cell {k}: {x} vs {y}"
+                );
+            }
         }
     }
 }

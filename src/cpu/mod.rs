@@ -290,7 +290,8 @@ impl Backend for CpuBackend {
             new_active,
             &mut self.st.phi,
         );
-        level_set::fast_sweep(&g, new_active, far, &mut self.st.phi);
+        let cap = far.min(self.level_set.distance_cap * g.dx);
+        level_set::fast_sweep(&g, new_active, cap, &mut self.st.phi);
     }
 
     fn classify_cells(&mut self) {

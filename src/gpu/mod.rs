@@ -802,7 +802,8 @@ impl GpuBackend {
         }
         // redistancing: init (arms the first gate), gated chunks of sweeps, write back
         let mut r = self.params();
-        r.f0 = far;
+        // the narrow band's cap, as the CPU's `build_level_set`
+        r.f0 = far.min(ls.distance_cap * dx);
         let spare = &self.spare[0];
         {
             let b = &self.b;
