@@ -96,7 +96,9 @@ pub struct RunArgs {
     /// Write no PNG frames and no GIF.
     #[arg(long)]
     pub no_frames: bool,
-    /// Also write phi, u, v, p and the particles as .npy for every image frame.
+    /// Also write phi, u, v, p and the particles as .npy for every image frame (phi in m: the
+    /// signed distance within 4 cells of the surface, ±4 dx beyond it inside the liquid's
+    /// region, and the box's width + height outside).
     #[arg(long)]
     pub save_fields: bool,
     /// Draw the particles in the frames.
