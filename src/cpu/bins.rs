@@ -8,7 +8,6 @@
 
 use crate::grid::{GridSize, Region};
 use crate::state::Particles;
-use rayon::prelude::*;
 use std::ops::Range;
 
 /// Where each cell's particles sit in the sorted arrays.
@@ -18,14 +17,35 @@ pub struct Bins {
     pub region: Region,
     /// `start[k]..start[k+1]` are the particles of region-local cell `k` (row-major).
     pub start: Vec<u32>,
+    /// The sort's scratch (kept so a sort allocates nothing once the sizes settle): each
+    /// particle's cell, then its region-local cell index.
+    cells: Vec<[u32; 2]>,
+    keys: Vec<u32>,
+    /// Next free slot per cell, then the source index of each sorted slot.
+    cursor: Vec<u32>,
+    order: Vec<u32>,
 }
 
 /// The cell holding position `(x, y)` (m), clamped to the grid.
 #[inline]
 pub fn cell_of(g: &GridSize, inv_dx: f32, x: f32, y: f32) -> (usize, usize) {
-    let i = ((x * inv_dx).max(0.0) as usize).min(g.nx - 1);
-    let j = ((y * inv_dx).max(0.0) as usize).min(g.ny - 1);
-    (i, j)
+    (
+        clamped_floor(x * inv_dx, g.nx - 1),
+        clamped_floor(y * inv_dx, g.ny - 1),
+    )
+}
+
+/// `floor(max(v, 0))` limited to `max` (NaN → 0): the index of the cell holding grid
+/// coordinate `v`. The float is clamped before the conversion, so the conversion needs no
+/// saturation or NaN handling (a single `cvttss2si`; `as usize` costs ten times that on
+/// the x86-64 baseline, measured).
+#[inline(always)]
+pub fn clamped_floor(v: f32, max: usize) -> usize {
+    // max(NaN, 0) = 0; the bound is exact for max < 2^24
+    let c = v.max(0.0).min(max as f32);
+    // SAFETY: `c` is finite and in [0, max] ⊂ [0, 2^32), where truncation is defined (and
+    // is floor, c being non-negative)
+    unsafe { c.to_int_unchecked::<u32>() as usize }
 }
 
 impl Bins {
@@ -66,69 +86,77 @@ impl Bins {
 /// Sorts `src` by cell into `dst` (stable), fills `bins`, then swaps `src` and `dst` so
 /// `src` holds the sorted particles. Particles already in cell order stay where they are
 /// (`dst` untouched), which is what the stable sort would give.
+///
+/// Sequential passes over `u32` scratch kept in `bins` (each particle's cell and the
+/// bounding region; region-local keys, counts and whether they are already in order;
+/// prefix sums; slots), then one gather per particle array: at a few tens of thousands of
+/// particles, spreading these over threads cost more than it saved (measured).
 pub fn sort_by_cell(g: &GridSize, src: &mut Particles, dst: &mut Particles, bins: &mut Bins) {
     let n = src.len();
     let inv_dx = 1.0 / g.dx;
-    let cells: Vec<(usize, usize)> = src
-        .x
-        .par_iter()
-        .zip(src.y.par_iter())
-        .map(|(&x, &y)| cell_of(g, inv_dx, x, y))
-        .collect();
-    let mut r = Region {
-        i0: g.nx,
-        i1: 0,
-        j0: g.ny,
-        j1: 0,
+    bins.cells.clear();
+    bins.cells.extend(src.x.iter().zip(&src.y).map(|(&x, &y)| {
+        let (i, j) = cell_of(g, inv_dx, x, y);
+        [i as u32, j as u32]
+    }));
+    let (mut lo, mut hi) = ([u32::MAX; 2], [0u32; 2]);
+    for c in &bins.cells {
+        lo = [lo[0].min(c[0]), lo[1].min(c[1])];
+        hi = [hi[0].max(c[0]), hi[1].max(c[1])];
+    }
+    let r = if n == 0 {
+        Region::default()
+    } else {
+        Region {
+            i0: lo[0] as usize,
+            i1: hi[0] as usize + 1,
+            j0: lo[1] as usize,
+            j1: hi[1] as usize + 1,
+        }
     };
-    for &(i, j) in &cells {
-        r.i0 = r.i0.min(i);
-        r.i1 = r.i1.max(i + 1);
-        r.j0 = r.j0.min(j);
-        r.j1 = r.j1.max(j + 1);
-    }
-    if n == 0 {
-        r = Region::default();
-    }
-    let w = r.i1 - r.i0;
-    let mut start = vec![0u32; r.cells() + 1];
-    let local: Vec<usize> = cells
-        .iter()
-        .map(|&(i, j)| (j - r.j0) * w + (i - r.i0))
-        .collect();
-    for &k in &local {
-        start[k + 1] += 1;
-    }
+    let w = (r.i1 - r.i0) as u32;
+    let (i0, j0) = (r.i0 as u32, r.j0 as u32);
+    let start = &mut bins.start;
+    start.clear();
+    start.resize(r.cells() + 1, 0);
+    bins.keys.clear();
+    let mut sorted = true;
+    let mut last = 0u32;
+    bins.keys.extend(bins.cells.iter().map(|&[i, j]| {
+        let k = (j - j0) * w + (i - i0);
+        start[k as usize + 1] += 1;
+        sorted &= k >= last;
+        last = k;
+        k
+    }));
     for k in 0..r.cells() {
         start[k + 1] += start[k];
     }
     bins.region = r;
-    if local.windows(2).all(|w| w[0] <= w[1]) {
+    if sorted {
         // already in cell order (nothing crossed a cell since the last sort): the stable
         // sort is the identity, so only the bins are new
-        bins.start = start;
         return;
     }
-    let mut cursor = start.clone();
-    let order: Vec<usize> = {
-        let mut order = vec![0usize; n];
-        for (p, &k) in local.iter().enumerate() {
-            order[cursor[k] as usize] = p;
-            cursor[k] += 1;
-        }
-        order
-    };
-    permute(src, dst, &order);
+    bins.cursor.clear();
+    bins.cursor.extend_from_slice(&start[..r.cells()]);
+    bins.order.clear();
+    bins.order.resize(n, 0);
+    for (p, &k) in bins.keys.iter().enumerate() {
+        let c = &mut bins.cursor[k as usize];
+        bins.order[*c as usize] = p as u32;
+        *c += 1;
+    }
+    permute(src, dst, &bins.order);
     std::mem::swap(src, dst);
-    bins.start = start;
 }
 
 /// `dst[k] = src[order[k]]` for every particle array that `src` carries.
-fn permute(src: &Particles, dst: &mut Particles, order: &[usize]) {
-    fn gather(s: &[f32], d: &mut Vec<f32>, order: &[usize]) {
+fn permute(src: &Particles, dst: &mut Particles, order: &[u32]) {
+    fn gather(s: &[f32], d: &mut Vec<f32>, order: &[u32]) {
         d.clear();
         if !s.is_empty() {
-            d.par_extend(order.par_iter().map(|&k| s[k]));
+            d.extend(order.iter().map(|&k| s[k as usize]));
         }
     }
     gather(&src.x, &mut dst.x, order);
@@ -170,5 +198,35 @@ mod tests {
         let (before, start) = (p.x.clone(), bins.start.clone());
         sort_by_cell(&g, &mut p, &mut scratch, &mut bins);
         assert_eq!((p.x, bins.start), (before, start));
+    }
+
+    #[test]
+    fn cell_of_clamps_like_floor_of_the_positive_part() {
+        let g = GridSize {
+            nx: 5,
+            ny: 3,
+            dx: 0.5,
+        };
+        let want = |v: f32, n: usize| ((v.max(0.0) as usize).min(n - 1), v);
+        for v in [
+            f32::NAN,
+            -0.7,
+            -0.0,
+            -3.0,
+            0.0,
+            0.49,
+            0.5,
+            1.999,
+            2.0,
+            7.3,
+            1e20,
+            f32::INFINITY,
+        ] {
+            for (x, y) in [(v, 0.3), (0.3, v)] {
+                let (i, j) = cell_of(&g, 1.0 / g.dx, x, y);
+                assert_eq!(i, want(x * 2.0, g.nx).0, "x = {x}");
+                assert_eq!(j, want(y * 2.0, g.ny).0, "y = {y}");
+            }
+        }
     }
 }

@@ -496,25 +496,48 @@ impl MicFactors {
     pub fn apply(&self, r: &[f64], q: &mut [f64], z: &mut [f64]) {
         let (w, h) = (self.w, self.h);
         let (pc, lx, ly, ux, uy) = (&self.pc, &self.lx, &self.ly, &self.ux, &self.uy);
+        let n = w * h;
+        assert!(
+            [pc, lx, ly, ux, uy].iter().all(|v| v.len() == n)
+                && r.len() == n
+                && q.len() == n
+                && z.len() == n
+        );
         // forward: rows 1..h-1 upwards, columns 1..w-1 rightwards
         let fwd = |q: &mut [f64], k: usize| {
-            q[k] = (pc[k] * r[k] - ly[k] * q[k - w]) - lx[k] * q[k - 1];
+            debug_assert!(k >= w && k < n);
+            // SAFETY: the sweeps visit rows 1..h-1 and the spans' columns, which lie in
+            // 1..w-1 (`spans` never includes the padding ring), so k, k − 1 and k − w are
+            // inside the n-entry arrays (all of length n, asserted above)
+            unsafe {
+                *q.get_unchecked_mut(k) = (pc.get_unchecked(k) * r.get_unchecked(k)
+                    - ly.get_unchecked(k) * q.get_unchecked(k - w))
+                    - lx.get_unchecked(k) * q.get_unchecked(k - 1);
+            }
         };
         let mut j = 1;
         while j + 1 < h {
             let m = MIC_ROWS.min(h - 1 - j);
             let (lo, hi) = self.union_span(j, m);
+            assert!(lo > hi || (lo >= 1 && hi + 1 < w));
             skewed_sweep(lo, hi, m, |d, i| fwd(q, (j + d) * w + i));
             j += m;
         }
         // backward: rows h-2..1 downwards, columns w-2..1 leftwards
         let bwd = |z: &mut [f64], k: usize| {
-            z[k] = (pc[k] * q[k] - uy[k] * z[k + w]) - ux[k] * z[k + 1];
+            debug_assert!(k + w < n);
+            // SAFETY: as for `fwd`: k + 1 and k + w are inside the arrays
+            unsafe {
+                *z.get_unchecked_mut(k) = (pc.get_unchecked(k) * q.get_unchecked(k)
+                    - uy.get_unchecked(k) * z.get_unchecked(k + w))
+                    - ux.get_unchecked(k) * z.get_unchecked(k + 1);
+            }
         };
         let mut top = h - 1; // one past the highest row not yet done
         while top > 1 {
             let m = MIC_ROWS.min(top - 1);
             let (lo, hi) = self.union_span(top - m, m);
+            assert!(lo > hi || (lo >= 1 && hi + 1 < w));
             // step s is column w-1-s
             let (first, last) = if lo <= hi {
                 (w - 1 - hi, w - 1 - lo)
