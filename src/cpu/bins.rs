@@ -6,6 +6,7 @@
 //! count. The sort writes into a second particle buffer and
 //! the two are swapped (no in-place permutation).
 
+use super::interp::clamped_floor;
 use crate::grid::{GridSize, Region};
 use crate::state::Particles;
 use std::ops::Range;
@@ -33,19 +34,6 @@ pub fn cell_of(g: &GridSize, inv_dx: f32, x: f32, y: f32) -> (usize, usize) {
         clamped_floor(x * inv_dx, g.nx - 1),
         clamped_floor(y * inv_dx, g.ny - 1),
     )
-}
-
-/// `floor(max(v, 0))` limited to `max` (NaN → 0): the index of the cell holding grid
-/// coordinate `v`. The float is clamped before the conversion, so the conversion needs no
-/// saturation or NaN handling (a single `cvttss2si`; `as usize` costs ten times that on
-/// the x86-64 baseline, measured).
-#[inline(always)]
-pub fn clamped_floor(v: f32, max: usize) -> usize {
-    // max(NaN, 0) = 0; the bound is exact for max < 2^24
-    let c = v.max(0.0).min(max as f32);
-    // SAFETY: `c` is finite and in [0, max] ⊂ [0, 2^32), where truncation is defined (and
-    // is floor, c being non-negative)
-    unsafe { c.to_int_unchecked::<u32>() as usize }
 }
 
 impl Bins {

@@ -23,8 +23,28 @@ pub struct Stencil4 {
 /// same value for every finite, infinite or NaN `x`.
 #[inline]
 pub fn floor_isize(x: f32) -> isize {
+    // |x| < 2³¹ (false for NaN): one truncating conversion without the saturation and NaN
+    // fix-ups that `as` needs
+    if x > -2_147_483_648.0 && x < 2_147_483_648.0 {
+        // SAFETY: x is finite and within i32's range, where truncation is defined
+        let t = unsafe { x.to_int_unchecked::<i32>() } as isize;
+        return t - (x < t as f32) as isize;
+    }
     let t = x as isize;
     t.saturating_sub((x < t as f32) as isize)
+}
+
+/// `floor(max(v, 0))` limited to `max` (NaN → 0), e.g. the index of the cell holding grid
+/// coordinate `v`. The float is clamped before the conversion, so the conversion needs no
+/// saturation or NaN handling (a single `cvttss2si`; `as usize` costs about ten times that
+/// on the x86-64 baseline, measured).
+#[inline(always)]
+pub fn clamped_floor(v: f32, max: usize) -> usize {
+    // max(NaN, 0) = 0; the bound is exact for max < 2^24
+    let c = v.max(0.0).min(max as f32);
+    // SAFETY: `c` is finite and in [0, max] ⊂ [0, 2^32), where truncation is defined (and
+    // is floor, c being non-negative)
+    unsafe { c.to_int_unchecked::<u32>() as usize }
 }
 
 /// Lower stencil index and fraction along one axis of `n` samples for grid coordinate `g`.
@@ -36,7 +56,7 @@ fn axis(g: f32, n: usize) -> (usize, f32) {
     let gc = g.clamp(0.0, (n - 1) as f32);
     // gc ≥ 0 (or NaN → 0): truncation is floor, without a libm `floorf` call on targets
     // without SSE4.1
-    let i0 = (gc as usize).min(n - 2);
+    let i0 = clamped_floor(gc, n - 2);
     (i0, gc - i0 as f32)
 }
 
@@ -355,6 +375,12 @@ mod tests {
             -2.999_999_8,
             1e7 + 1.0,
             -1e7,
+            2_147_483_520.0,
+            -2_147_483_648.0,
+            2_147_483_648.0,
+            -3e9,
+            3e9,
+            1e30,
             f32::NAN,
             f32::INFINITY,
             f32::NEG_INFINITY,
