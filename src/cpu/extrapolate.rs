@@ -80,35 +80,44 @@ pub fn extrapolate(
         if layer + 1 == layers {
             break;
         }
-        // the next layer's candidates: unknown window faces beside the faces just filled
+        // the next layer's candidates: unknown window faces beside the faces just filled,
+        // each once (marked `CANDIDATE` while listed; `layer_value` reads only `VALID`
+        // faces, so the mark changes no value, and a layer's values do not depend on the
+        // order they are computed in)
         frontier.clear();
+        let mut push = |k: usize, frontier: &mut Vec<usize>| {
+            if valid[k] == UNKNOWN {
+                valid[k] = CANDIDATE;
+                frontier.push(k);
+            }
+        };
         for &(k, _) in &updates {
             let (i, j) = (k % w, k / w);
             if i > ia {
-                frontier.push(k - 1);
+                push(k - 1, &mut frontier);
             }
             if i + 1 < ib {
-                frontier.push(k + 1);
+                push(k + 1, &mut frontier);
             }
             if j > ja {
-                frontier.push(k - w);
+                push(k - w, &mut frontier);
             }
             if j + 1 < jb {
-                frontier.push(k + w);
+                push(k + w, &mut frontier);
             }
         }
-        frontier.sort_unstable();
-        frontier.dedup();
         updates.clear();
         for &k in &frontier {
-            if valid[k] == UNKNOWN {
-                if let Some(v) = layer_value(f, valid, k) {
-                    updates.push((k, v));
-                }
+            valid[k] = UNKNOWN;
+            if let Some(v) = layer_value(f, valid, k) {
+                updates.push((k, v));
             }
         }
     }
 }
+
+/// A face listed in the next layer's frontier (only while it is being listed).
+const CANDIDATE: u8 = 3;
 
 #[cfg(test)]
 mod tests {

@@ -380,6 +380,14 @@ pub fn coincident_particles(p: &Particles, eps: f32) -> usize {
         if group.len() < 2 {
             continue;
         }
+        if group.len() <= 8 {
+            // a bucket holds one or two keys on average: count the keys another key of the
+            // bucket equals, pair by pair, without sorting
+            count += (0..group.len())
+                .filter(|&a| (0..group.len()).any(|b| b != a && group[b] == group[a]))
+                .count();
+            continue;
+        }
         group.sort_unstable();
         let mut k = 0;
         while k < group.len() {
