@@ -360,13 +360,29 @@ impl Poisson {
     }
 
     /// The MIC(0) preconditioner: `1/sqrt(e)` per entry (Bridson Figure 5.7).
+    ///
+    /// Each entry depends on its left and lower neighbours only, so the rows are factored
+    /// `MIC_ROWS` at a time, skewed as the substitutions are ([`skewed_sweep`]), over the
+    /// columns between the group's first and last unknown: the same expression per entry in
+    /// an order that keeps four recurrences (each a square root and a division long) in
+    /// flight instead of one. Entries that are not unknowns stay 0.
     pub fn mic0(&self, tau: f64, sigma: f64) -> Vec<f64> {
-        let w = self.w;
+        let (w, h) = (self.w, self.h);
         let mut pc = vec![0.0; self.diag.len()];
-        for k in w + 1..self.diag.len() - w - 1 {
+        // per row, the first and last column with an unknown (`lo > hi`: none)
+        let spans: Vec<(usize, usize)> = (0..h)
+            .map(|j| {
+                let row = &self.diag[j * w..(j + 1) * w];
+                match row.iter().position(|&d| d != 0.0) {
+                    Some(lo) => (lo, row.iter().rposition(|&d| d != 0.0).unwrap_or(lo)),
+                    None => (1, 0),
+                }
+            })
+            .collect();
+        let mut entry = |k: usize| {
             let d = self.diag[k];
             if d == 0.0 {
-                continue;
+                return;
             }
             let (axl, ayl, pl) = (self.ax[k - 1], self.ay[k - 1], pc[k - 1]);
             let (ayd, axd, pd) = (self.ay[k - w], self.ax[k - w], pc[k - w]);
@@ -378,6 +394,15 @@ impl Poisson {
                 e = d;
             }
             pc[k] = 1.0 / e.sqrt();
+        };
+        let mut j = 1;
+        while j + 1 < h {
+            let m = MIC_ROWS.min(h - 1 - j);
+            let (lo, hi) = union_span(&spans[j..j + m]);
+            // the padding ring holds no unknown
+            assert!(lo > hi || (lo >= 1 && hi + 1 < w));
+            skewed_sweep(lo, hi, m, |d, i| entry((j + d) * w + i));
+            j += m;
         }
         pc
     }
@@ -414,6 +439,18 @@ impl Poisson {
         }
         f
     }
+}
+
+/// Columns `lo..=hi` holding every row's span (`lo > hi`: none).
+#[inline]
+fn union_span(spans: &[(usize, usize)]) -> (usize, usize) {
+    spans.iter().fold((usize::MAX, 0), |(a, b), &(lo, hi)| {
+        if lo <= hi {
+            (a.min(lo), b.max(hi))
+        } else {
+            (a, b)
+        }
+    })
 }
 
 /// Rows the MIC(0) substitutions advance together (skewed by one entry per row, so the
@@ -475,15 +512,7 @@ impl MicFactors {
     /// Columns `lo..=hi` holding every unknown of rows `j..j+m` (`lo > hi`: none).
     #[inline]
     fn union_span(&self, j: usize, m: usize) -> (usize, usize) {
-        self.spans[j..j + m]
-            .iter()
-            .fold((usize::MAX, 0), |(a, b), &(lo, hi)| {
-                if lo <= hi {
-                    (a.min(lo), b.max(hi))
-                } else {
-                    (a, b)
-                }
-            })
+        union_span(&self.spans[j..j + m])
     }
 
     /// `z = M⁻¹ r`: forward then backward substitution. `q` is scratch. Both sweeps run
@@ -903,6 +932,50 @@ pub(crate) mod tests {
         assert!((0..n).all(|k| sys.diag[k] == 0.0 || covered[k]));
         let visited = covered.iter().filter(|&&c| c).count();
         assert!(visited < n * 3 / 4, "{visited} of {n} entries visited");
+    }
+
+    #[test]
+    fn skewed_factorisation_is_the_row_major_one_bit_for_bit() {
+        // the wavy pool (a solid block, ragged surface rows) plus drops of spray scattered
+        // over the air, so row spans are wide and full of gaps
+        let (g, mut kinds, mut phi) = wavy_pool(40, 32);
+        let mut seed = 5u64;
+        for j in 0..g.ny {
+            for i in 0..g.nx {
+                if kinds.at(i, j) == CellKind::Air && lcg(&mut seed) > 0.42 {
+                    kinds.set(i, j, CellKind::Liquid);
+                    phi.set(i, j, -0.3 * g.dx);
+                }
+            }
+        }
+        let vel = MacVel::zeros(&g);
+        let sys = Poisson::assemble(&g, &kinds, &phi, &vel, 0.01, 1000.0, Region::full(&g));
+        // reference: Bridson's Figure 5.7 loop in row-major order
+        let (tau, sigma) = (0.97, 0.25);
+        let w = sys.w;
+        let mut want = vec![0.0f64; sys.diag.len()];
+        for k in w + 1..sys.diag.len() - w - 1 {
+            let d = sys.diag[k];
+            if d == 0.0 {
+                continue;
+            }
+            let (axl, ayl, pl) = (sys.ax[k - 1], sys.ay[k - 1], want[k - 1]);
+            let (ayd, axd, pd) = (sys.ay[k - w], sys.ax[k - w], want[k - w]);
+            let mut e = d
+                - (axl * pl).powi(2)
+                - (ayd * pd).powi(2)
+                - tau * (axl * ayl * pl * pl + ayd * axd * pd * pd);
+            if e < sigma * d {
+                e = d;
+            }
+            want[k] = 1.0 / e.sqrt();
+        }
+        let got = sys.mic0(tau, sigma);
+        assert!(sys.unknowns > 600);
+        assert!(got
+            .iter()
+            .zip(&want)
+            .all(|(a, b)| a.to_bits() == b.to_bits()));
     }
 
     #[test]

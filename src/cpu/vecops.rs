@@ -173,8 +173,8 @@ pub fn dot_on(a: &[f64], b: &[f64], sup: &Support) -> f64 {
             let (ranges, tail) = sup.chunk(c);
             let mut acc = f64x4::ZERO;
             for &(s, e) in ranges {
-                for q in (s..e).step_by(4) {
-                    acc = load(&a[q..q + 4]).mul_add(load(&b[q..q + 4]), acc);
+                for (x, y) in a[s..e].chunks_exact(4).zip(b[s..e].chunks_exact(4)) {
+                    acc = load(x).mul_add(load(y), acc);
                 }
             }
             let l = acc.to_array();
@@ -189,15 +189,30 @@ pub fn dot_on(a: &[f64], b: &[f64], sup: &Support) -> f64 {
 
 /// [`max_abs`] over a [`Support`].
 pub fn max_abs_on(a: &[f64], sup: &Support) -> f64 {
-    let mut m = 0.0f64;
+    // four running maxima, one per lane of the quads (a max is exact, so any grouping
+    // gives the same value): four independent chains instead of one. `x > m` is false for
+    // NaN, which is skipped as `f64::max` skips it, and compiles to a plain `maxpd`.
+    let mut m = [0.0f64; 4];
+    let up = |m: &mut f64, x: f64| {
+        let x = x.abs();
+        if x > *m {
+            *m = x;
+        }
+    };
     for c in 0..sup.chunks() {
         let (ranges, tail) = sup.chunk(c);
         for &(s, e) in ranges {
-            m = a[s..e].iter().fold(m, |m, &x| m.max(x.abs()));
+            for q in a[s..e].chunks_exact(4) {
+                for l in 0..4 {
+                    up(&mut m[l], q[l]);
+                }
+            }
         }
-        m = a[tail].iter().fold(m, |m, &x| m.max(x.abs()));
+        for &x in &a[tail] {
+            up(&mut m[0], x);
+        }
     }
-    m
+    (m[0].max(m[1])).max(m[2].max(m[3]))
 }
 
 /// `y ← f(x, y)` entry by entry over a [`Support`]: `quad` on its quads (four lanes),
@@ -213,9 +228,9 @@ fn update_on(
     for c in 0..sup.chunks() {
         let (ranges, tail) = sup.chunk(c);
         for &(s, e) in ranges {
-            for q in (s..e).step_by(4) {
-                let r = quad(load(&x[q..q + 4]), load(&y[q..q + 4]));
-                y[q..q + 4].copy_from_slice(&r.to_array());
+            for (xq, yq) in x[s..e].chunks_exact(4).zip(y[s..e].chunks_exact_mut(4)) {
+                let r = quad(load(xq), load(yq));
+                yq.copy_from_slice(&r.to_array());
             }
         }
         for i in tail {
