@@ -168,8 +168,11 @@ pub fn particles_to_grid(
     valid_u: &mut [u8],
     valid_v: &mut [u8],
 ) {
-    transfer_component(g, p, bins, Comp::U, affine, region, &mut vel.u, valid_u);
-    transfer_component(g, p, bins, Comp::V, affine, region, &mut vel.v, valid_v);
+    // the two components side by side (each also splits its bands over the threads)
+    rayon::join(
+        || transfer_component(g, p, bins, Comp::U, affine, region, &mut vel.u, valid_u),
+        || transfer_component(g, p, bins, Comp::V, affine, region, &mut vel.v, valid_v),
+    );
 }
 
 /// How grid velocities return to the particles.
