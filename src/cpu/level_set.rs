@@ -103,6 +103,70 @@ impl Sums {
     }
 }
 
+/// A block of 4 columns × `rows` rows of a band's sums ([`Sums::add_block`]).
+struct BlockAt {
+    /// Global column and row of the block's first cell.
+    i: isize,
+    j: isize,
+    /// Rows in the block (0..=4).
+    rows: usize,
+    /// Index of the first cell in the band's sums, and the sums' row length.
+    k0: usize,
+    rw: usize,
+}
+
+impl Sums {
+    /// [`Sums::add_x4`] of every particle in `range` (in order) to every row of the block,
+    /// with the block's sums held in registers: bit for bit the per-row calls, since each
+    /// lane adds the same term (`+0` outside the kernel) in the same order.
+    #[inline(always)]
+    fn add_block(
+        &mut self,
+        at: &BlockAt,
+        range: std::ops::Range<usize>,
+        p: &Particles,
+        dx: f32,
+        inv_r2: f32,
+    ) {
+        let load = |v: &[f32], k: usize| f32x4::from(<[f32; 4]>::try_from(&v[k..k + 4]).unwrap());
+        let rows = at.rows.min(4);
+        let (mut bw, mut bx, mut by) = ([f32x4::ZERO; 4], [f32x4::ZERO; 4], [f32x4::ZERO; 4]);
+        let mut cy = [0.0f32; 4];
+        for r in 0..rows {
+            let k = at.k0 + r * at.rw;
+            (bw[r], bx[r], by[r]) = (load(&self.w, k), load(&self.x, k), load(&self.y, k));
+            cy[r] = ((at.j + r as isize) as f32 + 0.5) * dx;
+        }
+        // the columns' centres, as `(i as f32 + 0.5) * dx` per column
+        let cx = f32x4::from(std::array::from_fn::<f32, 4, _>(|l| {
+            ((at.i + l as isize) as f32 + 0.5) * dx
+        }));
+        let (one, zero, vr2) = (f32x4::ONE, f32x4::ZERO, f32x4::splat(inv_r2));
+        for k in range {
+            let (px, py) = (p.x[k], p.y[k]);
+            let ex = f32x4::splat(px) - cx;
+            let ex2 = ex * ex;
+            let (vpx, vpy) = (f32x4::splat(px), f32x4::splat(py));
+            for r in 0..rows {
+                let ddy = py - cy[r];
+                let s2 = (ex2 + f32x4::splat(ddy * ddy)) * vr2;
+                let inside = s2.cmp_lt(one);
+                let t = one - s2;
+                let w = t * t * t;
+                bw[r] += inside.blend(w, zero);
+                bx[r] += inside.blend(w * vpx, zero);
+                by[r] += inside.blend(w * vpy, zero);
+            }
+        }
+        for r in 0..rows {
+            let k = at.k0 + r * at.rw;
+            self.w[k..k + 4].copy_from_slice(&bw[r].to_array());
+            self.x[k..k + 4].copy_from_slice(&bx[r].to_array());
+            self.y[k..k + 4].copy_from_slice(&by[r].to_array());
+        }
+    }
+}
+
 /// Cell rows per band of the level-set scatter (fixed, so the work split does not depend
 /// on the thread count).
 const BAND_ROWS: usize = 16;
@@ -198,16 +262,51 @@ pub fn phi_from_particles(
                     let ib_c = (ci + reach).min(i1 as isize - 1);
                     let ja_c = (cj - reach).max(ja as isize);
                     let jb_c = (cj + reach).min(jb as isize - 1);
+                    // cells whose centre can lie within R of particle k (a margin past the
+                    // bound; the s² < 1 test decides): columns ia..=ib, rows jlo..=jhi
+                    let cells = |k: usize| {
+                        let fx = p.x[k] * inv_dx - 0.5;
+                        let fy = p.y[k] * inv_dx - 0.5;
+                        (
+                            ia_c.max(floor_isize(fx - kr - 1e-3) + 1),
+                            ib_c.min(floor_isize(fx + kr + 1e-3)),
+                            ja_c.max(floor_isize(fy - kr - 1e-3) + 1),
+                            jb_c.min(floor_isize(fy + kr + 1e-3)),
+                        )
+                    };
+                    // The usual bin (no wall image, every particle's cells inside one block
+                    // of 4 columns × ≤ 4 rows): the block's sums stay in registers while
+                    // the bin's particles add to them in index order. Each cell gets the
+                    // terms the per-particle loop below would add, in its order, and cells
+                    // of the block beyond a particle's kernel get exactly +0 (their s² ≥ 1:
+                    // the margin above is far beyond rounding).
+                    let (mut ua, mut ub, mut ul, mut uh) =
+                        (isize::MAX, isize::MIN, isize::MAX, isize::MIN);
+                    for k in range.clone() {
+                        let (a, b, l, h) = cells(k);
+                        (ua, ub, ul, uh) = (ua.min(a), ub.max(b), ul.min(l), uh.max(h));
+                    }
+                    if ub - ua < 4
+                        && uh - ul < 4
+                        && ua >= plain_i.0
+                        && ub < plain_i.1
+                        && ul >= plain_j.0
+                        && uh < plain_j.1
+                        && ua + 4 <= i1 as isize
+                    {
+                        let at = BlockAt {
+                            i: ua,
+                            j: ul,
+                            rows: (uh - ul + 1).max(0) as usize,
+                            k0: (ul as usize - ja) * rw + (ua as usize - i0),
+                            rw,
+                        };
+                        acc.add_block(&at, range, p, dx, inv_r2);
+                        continue;
+                    }
                     for k in range {
                         let (px, py) = (p.x[k], p.y[k]);
-                        // cells whose centre can lie within R (a margin past the bound;
-                        // the s² < 1 test decides)
-                        let fx = px * inv_dx - 0.5;
-                        let fy = py * inv_dx - 0.5;
-                        let ia = ia_c.max(floor_isize(fx - kr - 1e-3) + 1);
-                        let ib = ib_c.min(floor_isize(fx + kr + 1e-3));
-                        let jlo = ja_c.max(floor_isize(fy - kr - 1e-3) + 1);
-                        let jhi = jb_c.min(floor_isize(fy + kr + 1e-3));
+                        let (ia, ib, jlo, jhi) = cells(k);
                         let all_plain = ia >= plain_i.0
                             && ib < plain_i.1
                             && jlo >= plain_j.0
