@@ -262,11 +262,12 @@ pub fn phi_from_particles(
                     let ib_c = (ci + reach).min(i1 as isize - 1);
                     let ja_c = (cj - reach).max(ja as isize);
                     let jb_c = (cj + reach).min(jb as isize - 1);
-                    // cells whose centre can lie within R of particle k (a margin past the
-                    // bound; the s² < 1 test decides): columns ia..=ib, rows jlo..=jhi
-                    let cells = |k: usize| {
-                        let fx = p.x[k] * inv_dx - 0.5;
-                        let fy = p.y[k] * inv_dx - 0.5;
+                    // cells whose centre can lie within R of a particle at (x, y) (a margin
+                    // past the bound; the s² < 1 test decides): columns ia..=ib, rows
+                    // jlo..=jhi
+                    let cells_at = |x: f32, y: f32| {
+                        let fx = x * inv_dx - 0.5;
+                        let fy = y * inv_dx - 0.5;
                         (
                             ia_c.max(floor_isize(fx - kr - 1e-3) + 1),
                             ib_c.min(floor_isize(fx + kr + 1e-3)),
@@ -274,18 +275,28 @@ pub fn phi_from_particles(
                             jb_c.min(floor_isize(fy + kr + 1e-3)),
                         )
                     };
+                    let cells = |k: usize| cells_at(p.x[k], p.y[k]);
                     // The usual bin (no wall image, every particle's cells inside one block
                     // of 4 columns × ≤ 4 rows): the block's sums stay in registers while
                     // the bin's particles add to them in index order. Each cell gets the
                     // terms the per-particle loop below would add, in its order, and cells
                     // of the block beyond a particle's kernel get exactly +0 (their s² ≥ 1:
                     // the margin above is far beyond rounding).
-                    let (mut ua, mut ub, mut ul, mut uh) =
-                        (isize::MAX, isize::MIN, isize::MAX, isize::MIN);
+                    // The union of the particles' cells: every step of `cells_at` is
+                    // monotonic in x and in y (rounding included), so it is the cells of the
+                    // bin's smallest and largest coordinates.
+                    let (mut x0, mut x1, mut y0, mut y1) = (
+                        p.x[range.start],
+                        p.x[range.start],
+                        p.y[range.start],
+                        p.y[range.start],
+                    );
                     for k in range.clone() {
-                        let (a, b, l, h) = cells(k);
-                        (ua, ub, ul, uh) = (ua.min(a), ub.max(b), ul.min(l), uh.max(h));
+                        (x0, x1) = (x0.min(p.x[k]), x1.max(p.x[k]));
+                        (y0, y1) = (y0.min(p.y[k]), y1.max(p.y[k]));
                     }
+                    let (ua, _, ul, _) = cells_at(x0, y0);
+                    let (_, ub, _, uh) = cells_at(x1, y1);
                     if ub - ua < 4
                         && uh - ul < 4
                         && ua >= plain_i.0
