@@ -102,7 +102,71 @@ fn transfer_component(
                 for ci in br.i0 as isize..br.i1 as isize {
                     let fi0 = (ci + di0).max(ia as isize);
                     let fi1 = (ci + di1).min(ib as isize - 1);
-                    for k in bins.row_range(ci, ci, cj) {
+                    let range = bins.row_range(ci, ci, cj);
+                    if range.is_empty() {
+                        continue;
+                    }
+                    if fi1 - fi0 < 3 && fj1 - fj0 < 3 {
+                        // the bin's faces (at most 3 × 3) summed in registers, each face's
+                        // terms added in particle order as below; the x weights are computed
+                        // once per particle and column instead of once per row
+                        let (nc, nr) = (
+                            (fi1 - fi0 + 1).max(0) as usize,
+                            (fj1 - fj0 + 1).max(0) as usize,
+                        );
+                        let mut bw = [[0.0f32; 3]; 3];
+                        let mut bu = [[0.0f32; 3]; 3];
+                        let mut fys = [0.0f32; 3];
+                        let mut fxs = [0.0f32; 3];
+                        for c in 0..nc {
+                            fxs[c] = ((fi0 + c as isize) as f32 + s.ox) * dx;
+                        }
+                        for r in 0..nr {
+                            let fj = fj0 + r as isize;
+                            fys[r] = (fj as f32 + s.oy) * dx;
+                            let row = (fj as usize - fa) * w + fi0 as usize;
+                            for c in 0..nc {
+                                bw[r][c] = sw[row + c];
+                                bu[r][c] = su[row + c];
+                            }
+                        }
+                        for k in range {
+                            let (px, py) = (p.x[k], p.y[k]);
+                            let mut ddxs = [0.0f32; 3];
+                            let mut wxs = [0.0f32; 3];
+                            for c in 0..nc {
+                                ddxs[c] = fxs[c] - px;
+                                wxs[c] = 1.0 - (ddxs[c] * inv_dx).abs();
+                            }
+                            for r in 0..nr {
+                                let ddy = fys[r] - py;
+                                let wy = 1.0 - (ddy * inv_dx).abs();
+                                if wy.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
+                                    continue;
+                                }
+                                for c in 0..nc {
+                                    if wxs[c] > 0.0 {
+                                        let wgt = wxs[c] * wy;
+                                        let mut val = vel[k];
+                                        if affine {
+                                            val += cx[k] * ddxs[c] + cy[k] * ddy;
+                                        }
+                                        bw[r][c] += wgt;
+                                        bu[r][c] += wgt * val;
+                                    }
+                                }
+                            }
+                        }
+                        for r in 0..nr {
+                            let row = ((fj0 + r as isize) as usize - fa) * w + fi0 as usize;
+                            for c in 0..nc {
+                                sw[row + c] = bw[r][c];
+                                su[row + c] = bu[r][c];
+                            }
+                        }
+                        continue;
+                    }
+                    for k in range {
                         let (px, py) = (p.x[k], p.y[k]);
                         for fj in fj0..=fj1 {
                             let fy = (fj as f32 + s.oy) * dx;
