@@ -118,17 +118,15 @@ fn transfer_component(
                         let mut bu = [[0.0f32; 3]; 3];
                         let mut fys = [0.0f32; 3];
                         let mut fxs = [0.0f32; 3];
-                        for c in 0..nc {
-                            fxs[c] = ((fi0 + c as isize) as f32 + s.ox) * dx;
+                        for (c, fx) in fxs.iter_mut().enumerate().take(nc) {
+                            *fx = ((fi0 + c as isize) as f32 + s.ox) * dx;
                         }
                         for r in 0..nr {
                             let fj = fj0 + r as isize;
                             fys[r] = (fj as f32 + s.oy) * dx;
                             let row = (fj as usize - fa) * w + fi0 as usize;
-                            for c in 0..nc {
-                                bw[r][c] = sw[row + c];
-                                bu[r][c] = su[row + c];
-                            }
+                            bw[r][..nc].copy_from_slice(&sw[row..row + nc]);
+                            bu[r][..nc].copy_from_slice(&su[row..row + nc]);
                         }
                         for k in range {
                             let (px, py) = (p.x[k], p.y[k]);
@@ -159,10 +157,8 @@ fn transfer_component(
                         }
                         for r in 0..nr {
                             let row = ((fj0 + r as isize) as usize - fa) * w + fi0 as usize;
-                            for c in 0..nc {
-                                sw[row + c] = bw[r][c];
-                                su[row + c] = bu[r][c];
-                            }
+                            sw[row..row + nc].copy_from_slice(&bw[r][..nc]);
+                            su[row..row + nc].copy_from_slice(&bu[r][..nc]);
                         }
                         continue;
                     }
