@@ -19,7 +19,7 @@
 //! The system lives on a padded copy of the liquid's bounding region (a ring of zero
 //! coefficients), so stencil offsets never leave the arrays and non-liquid entries stay 0.
 
-use super::vecops::{axpy_on, dot_on, for_each_range, max_abs, max_abs_on, xpby_on, Support};
+use super::vecops::{cg_update_on, dot_on, for_each_range, max_abs, xpby_on, Support};
 use crate::grid::{CellKind, Field2, GridSize, MacVel, Region};
 
 /// Smallest surface fraction θ used in the ghost-fluid coefficient (as Batty and Jet).
@@ -719,9 +719,7 @@ pub fn solve_pcg(
             break;
         }
         let alpha = sigma / st;
-        axpy_on(alpha, &s, p, &sup);
-        axpy_on(-alpha, &t, &mut r, &sup);
-        rnorm = max_abs_on(&r, &sup);
+        rnorm = cg_update_on(alpha, &s, &t, p, &mut r, &sup);
         stats.iterations = it;
         if rnorm <= target {
             stats.converged = true;

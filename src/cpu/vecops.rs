@@ -251,6 +251,51 @@ pub fn axpy_on(alpha: f64, x: &[f64], y: &mut [f64], sup: &Support) {
     );
 }
 
+/// CG's update `p += α s`, `r −= α t` and then `max |r|` in one pass over a [`Support`]:
+/// bit for bit [`axpy_on`]`(α, s, p)`, [`axpy_on`]`(−α, t, r)` and [`max_abs_on`]`(r)`
+/// (the same expression per entry, and a max is exact in any grouping).
+pub fn cg_update_on(
+    alpha: f64,
+    s: &[f64],
+    t: &[f64],
+    p: &mut [f64],
+    r: &mut [f64],
+    sup: &Support,
+) -> f64 {
+    let (al, nal) = (f64x4::splat(alpha), f64x4::splat(-alpha));
+    let mut m = [0.0f64; 4];
+    let up = |m: &mut f64, x: f64| {
+        let x = x.abs();
+        if x > *m {
+            *m = x;
+        }
+    };
+    for c in 0..sup.chunks() {
+        let (ranges, tail) = sup.chunk(c);
+        for &(a, e) in ranges {
+            let quads = s[a..e]
+                .chunks_exact(4)
+                .zip(t[a..e].chunks_exact(4))
+                .zip(p[a..e].chunks_exact_mut(4).zip(r[a..e].chunks_exact_mut(4)));
+            for ((sq, tq), (pq, rq)) in quads {
+                let pv = load(sq).mul_add(al, load(pq));
+                let rv = load(tq).mul_add(nal, load(rq)).to_array();
+                pq.copy_from_slice(&pv.to_array());
+                rq.copy_from_slice(&rv);
+                for l in 0..4 {
+                    up(&mut m[l], rv[l]);
+                }
+            }
+        }
+        for i in tail {
+            p[i] += alpha * s[i];
+            r[i] += -alpha * t[i];
+            up(&mut m[0], r[i]);
+        }
+    }
+    (m[0].max(m[1])).max(m[2].max(m[3]))
+}
+
 /// [`xpby`] over a [`Support`], bit for bit.
 pub fn xpby_on(x: &[f64], beta: f64, y: &mut [f64], sup: &Support) {
     let be = f64x4::splat(beta);
@@ -342,6 +387,16 @@ mod tests {
             xpby(&a, 1.93, &mut y1);
             xpby_on(&a, 1.93, &mut y2, &sup);
             assert!(y1.iter().zip(&y2).all(|(p, q)| p.to_bits() == q.to_bits()));
+            // CG's fused update: the two axpys and the max-norm, bit for bit
+            let (s, t) = (vec(f64::sin), vec(|x| (1.7 * x).cos()));
+            let (mut p1, mut r1, mut p2, mut r2) = (a.clone(), b.clone(), a.clone(), b.clone());
+            axpy_on(0.61, &s, &mut p1, &sup);
+            axpy_on(-0.61, &t, &mut r1, &sup);
+            let m1 = max_abs_on(&r1, &sup);
+            let m2 = cg_update_on(0.61, &s, &t, &mut p2, &mut r2, &sup);
+            assert_eq!(m1.to_bits(), m2.to_bits(), "n {n}");
+            assert!(p1.iter().zip(&p2).all(|(x, y)| x.to_bits() == y.to_bits()));
+            assert!(r1.iter().zip(&r2).all(|(x, y)| x.to_bits() == y.to_bits()));
             let dense = Support::new(n, [(0, n)]);
             assert_eq!(dot_on(&a, &b, &dense).to_bits(), dot(&a, &b).to_bits());
         }
