@@ -21,7 +21,8 @@ struct Params {
     point_px: f32,
     view_px: vec2<f32>,
     srgb: u32,
-    _pad: u32,
+    // the level set's narrow band (m): phi is a distance within it and ±band beyond
+    band: f32,
 }
 
 const L_SURFACE: u32 = 1u;
@@ -181,7 +182,8 @@ fn fs_field(in: FieldOut) -> @location(0) vec4<f32> {
 
     var col = AIR;
     if has(L_PHI) {
-        col = mix(col, diverging(d / (8.0 * P.dx)), 0.55);
+        // the band spans the colour map; beyond it phi is ±band (or the far value)
+        col = mix(col, diverging(d / P.band), 0.55);
     }
     if has(L_CELLS) && kind == 1u {
         // blocky cells, with a faint edge so single cells read as cells
@@ -199,7 +201,8 @@ fn fs_field(in: FieldOut) -> @location(0) vec4<f32> {
     } else if has(L_PRESSURE) && kind == 1u {
         col = liquid;
     }
-    if has(L_CONTOURS) {
+    // contours only inside the band: beyond it phi is flat at ±band, not a distance
+    if has(L_CONTOURS) && abs(d) < P.band {
         let dist_px = abs(fract(fc + 0.5) - 0.5) / afc;
         let line = 1.0 - smoothstep(0.5, 1.5, dist_px);
         let zero = abs(fc) < 0.5;

@@ -233,6 +233,49 @@ fn every_layer_draws_without_errors() {
     }
 }
 
+/// The simulator's phi is a distance only within its narrow band (4 cells) and flat at
+/// ±4 dx beyond: the contour layer draws no lines there (a flat ±4 dx is a whole number of
+/// the default 2-cell spacing, which once painted the whole far field as one contour).
+#[test]
+fn contours_stop_at_the_level_sets_narrow_band() {
+    let Some((device, queue)) = device() else {
+        return;
+    };
+    let mut st = disc_state();
+    let band = wavetank::cpu::level_set::LevelSetParams::default().distance_cap * st.grid.dx;
+    for v in st.phi.data.iter_mut() {
+        *v = v.clamp(-band, band);
+    }
+    let (w, h) = (NX as u32 * SCALE, NY as u32 * SCALE);
+    let render = |contours: bool| {
+        let layers = Layers {
+            contours,
+            particles: false,
+            ..Layers::default()
+        };
+        let s = ViewStyle { layers, ..style() };
+        render_to_image(&device, &queue, &st, &s, w, h).expect("render")
+    };
+    let (with, without) = (render(true), render(false));
+    // far from the disc (more than 4 cells from its edge) and from the solid block
+    let far = [(0.93, 0.08), (0.05, 0.7), (0.9, 0.45)];
+    for (x, y) in far {
+        let d = ((x - CENTRE[0]).powi(2) + (y - CENTRE[1]).powi(2)).sqrt() - RADIUS;
+        assert!(d > 1.5 * band, "({x}, {y}) is not far: {d}");
+        let (px, py) = pixel(x, y);
+        assert_eq!(
+            with.get_pixel(px, py).0,
+            without.get_pixel(px, py).0,
+            "a contour line at ({x}, {y}), beyond the band"
+        );
+    }
+    // inside the band the contours are drawn: some pixel near the disc differs
+    let differs = (0..w)
+        .flat_map(|px| (0..h).map(move |py| (px, py)))
+        .any(|(px, py)| with.get_pixel(px, py) != without.get_pixel(px, py));
+    assert!(differs, "no contour drawn at all");
+}
+
 /// `shaders/view.wgsl` parses and validates with naga (no device needed).
 #[test]
 fn view_shader_validates_with_naga() {

@@ -187,29 +187,33 @@ pub fn dot_on(a: &[f64], b: &[f64], sup: &Support) -> f64 {
         .sum()
 }
 
+/// `m ← max(m, |x|)` for the lane maxima of [`max_abs_on`] and [`cg_update_on`]: `|x| > m`
+/// is false for NaN, which is skipped as `f64::max` skips it, and compiles to a plain
+/// `maxpd`.
+#[inline(always)]
+fn raise_abs_max(m: &mut f64, x: f64) {
+    let x = x.abs();
+    if x > *m {
+        *m = x;
+    }
+}
+
 /// [`max_abs`] over a [`Support`].
 pub fn max_abs_on(a: &[f64], sup: &Support) -> f64 {
     // four running maxima, one per lane of the quads (a max is exact, so any grouping
-    // gives the same value): four independent chains instead of one. `x > m` is false for
-    // NaN, which is skipped as `f64::max` skips it, and compiles to a plain `maxpd`.
+    // gives the same value): four independent chains instead of one
     let mut m = [0.0f64; 4];
-    let up = |m: &mut f64, x: f64| {
-        let x = x.abs();
-        if x > *m {
-            *m = x;
-        }
-    };
     for c in 0..sup.chunks() {
         let (ranges, tail) = sup.chunk(c);
         for &(s, e) in ranges {
             for q in a[s..e].chunks_exact(4) {
                 for l in 0..4 {
-                    up(&mut m[l], q[l]);
+                    raise_abs_max(&mut m[l], q[l]);
                 }
             }
         }
         for &x in &a[tail] {
-            up(&mut m[0], x);
+            raise_abs_max(&mut m[0], x);
         }
     }
     (m[0].max(m[1])).max(m[2].max(m[3]))
@@ -264,12 +268,6 @@ pub fn cg_update_on(
 ) -> f64 {
     let (al, nal) = (f64x4::splat(alpha), f64x4::splat(-alpha));
     let mut m = [0.0f64; 4];
-    let up = |m: &mut f64, x: f64| {
-        let x = x.abs();
-        if x > *m {
-            *m = x;
-        }
-    };
     for c in 0..sup.chunks() {
         let (ranges, tail) = sup.chunk(c);
         for &(a, e) in ranges {
@@ -283,14 +281,14 @@ pub fn cg_update_on(
                 pq.copy_from_slice(&pv.to_array());
                 rq.copy_from_slice(&rv);
                 for l in 0..4 {
-                    up(&mut m[l], rv[l]);
+                    raise_abs_max(&mut m[l], rv[l]);
                 }
             }
         }
         for i in tail {
             p[i] += alpha * s[i];
             r[i] += -alpha * t[i];
-            up(&mut m[0], r[i]);
+            raise_abs_max(&mut m[0], r[i]);
         }
     }
     (m[0].max(m[1])).max(m[2].max(m[3]))

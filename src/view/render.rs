@@ -110,7 +110,8 @@ struct Params {
     point_px: f32,
     view_px: [f32; 2],
     srgb: u32,
-    _pad: u32,
+    /// The level set's narrow band (m; `LevelSetParams::distance_cap` cells).
+    band: f32,
 }
 
 /// Device buffers the renderer reads, in the GPU backend's layout: `phi`, `pressure`
@@ -404,7 +405,7 @@ impl ViewRenderer {
             point_px: style.point_px.max(0.5),
             view_px: [view_px[0].max(1.0), view_px[1].max(1.0)],
             srgb: self.format.is_srgb() as u32,
-            _pad: 0,
+            band: crate::cpu::level_set::LevelSetParams::default().distance_cap * g.dx,
         };
         queue.write_buffer(&self.params, 0, bytemuck::bytes_of(&params));
         let pos = if f.particles > 0 { f.pos } else { &self.spare };
