@@ -18,12 +18,14 @@ pub struct Bins {
     pub region: Region,
     /// `start[k]..start[k+1]` are the particles of region-local cell `k` (row-major).
     pub start: Vec<u32>,
-    /// The sort's scratch (kept so a sort allocates nothing once the sizes settle): each
-    /// particle's cell, then its region-local cell index.
+    // The sort's scratch, kept so a sort allocates nothing once the sizes settle:
+    /// Each particle's cell `[i, j]`.
     cells: Vec<[u32; 2]>,
+    /// Each particle's region-local cell index.
     keys: Vec<u32>,
-    /// Next free slot per cell, then the source index of each sorted slot.
+    /// The next free sorted slot of each cell.
     cursor: Vec<u32>,
+    /// The source index of each sorted slot.
     order: Vec<u32>,
 }
 
