@@ -40,10 +40,10 @@ pub fn floor_isize(x: f32) -> isize {
 /// on the x86-64 baseline, measured).
 #[inline(always)]
 pub fn clamped_floor(v: f32, max: usize) -> usize {
-    // max(NaN, 0) = 0; the bound is exact for max < 2^24
-    let c = v.max(0.0).min(max as f32);
-    // SAFETY: `c` is finite and in [0, max] ⊂ [0, 2^32), where truncation is defined (and
-    // is floor, c being non-negative)
+    // max(NaN, 0) = 0; the bound is exact for max ≤ 2^24 (any grid that fits in memory)
+    let c = v.max(0.0).min(max.min(1 << 24) as f32);
+    // SAFETY: `c` is finite and in [0, 2^24] ⊂ [0, 2^32), where truncation is defined
+    // (and is floor, c being non-negative)
     unsafe { c.to_int_unchecked::<u32>() as usize }
 }
 
