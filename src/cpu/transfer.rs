@@ -106,88 +106,60 @@ fn transfer_component(
                     if range.is_empty() {
                         continue;
                     }
-                    if fi1 - fi0 < 3 && fj1 - fj0 < 3 {
-                        // the bin's faces (at most 3 × 3) summed in registers, each face's
-                        // terms added in particle order as below; the x weights are computed
-                        // once per particle and column instead of once per row
-                        let (nc, nr) = (
-                            (fi1 - fi0 + 1).max(0) as usize,
-                            (fj1 - fj0 + 1).max(0) as usize,
-                        );
-                        let mut bw = [[0.0f32; 3]; 3];
-                        let mut bu = [[0.0f32; 3]; 3];
-                        let mut fys = [0.0f32; 3];
-                        let mut fxs = [0.0f32; 3];
-                        for (c, fx) in fxs.iter_mut().enumerate().take(nc) {
-                            *fx = ((fi0 + c as isize) as f32 + s.ox) * dx;
-                        }
-                        for r in 0..nr {
-                            let fj = fj0 + r as isize;
-                            fys[r] = (fj as f32 + s.oy) * dx;
-                            let row = (fj as usize - fa) * w + fi0 as usize;
-                            bw[r][..nc].copy_from_slice(&sw[row..row + nc]);
-                            bu[r][..nc].copy_from_slice(&su[row..row + nc]);
-                        }
-                        for k in range {
-                            let (px, py) = (p.x[k], p.y[k]);
-                            let mut ddxs = [0.0f32; 3];
-                            let mut wxs = [0.0f32; 3];
-                            for c in 0..nc {
-                                ddxs[c] = fxs[c] - px;
-                                wxs[c] = 1.0 - (ddxs[c] * inv_dx).abs();
-                            }
-                            for r in 0..nr {
-                                let ddy = fys[r] - py;
-                                let wy = 1.0 - (ddy * inv_dx).abs();
-                                if wy.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
-                                    continue;
-                                }
-                                for c in 0..nc {
-                                    if wxs[c] > 0.0 {
-                                        let wgt = wxs[c] * wy;
-                                        let mut val = vel[k];
-                                        if affine {
-                                            val += cx[k] * ddxs[c] + cy[k] * ddy;
-                                        }
-                                        bw[r][c] += wgt;
-                                        bu[r][c] += wgt * val;
-                                    }
-                                }
-                            }
-                        }
-                        for r in 0..nr {
-                            let row = ((fj0 + r as isize) as usize - fa) * w + fi0 as usize;
-                            sw[row..row + nc].copy_from_slice(&bw[r][..nc]);
-                            su[row..row + nc].copy_from_slice(&bu[r][..nc]);
-                        }
-                        continue;
+                    // the bin's faces (at most 3 × 3: `di`, `dj` span two or three) summed
+                    // in registers, each face's terms added in particle order (the gather's
+                    // order); the x weights computed once per particle and column
+                    debug_assert!(fi1 - fi0 < 3 && fj1 - fj0 < 3);
+                    let (nc, nr) = (
+                        (fi1 - fi0 + 1).max(0) as usize,
+                        (fj1 - fj0 + 1).max(0) as usize,
+                    );
+                    let mut bw = [[0.0f32; 3]; 3];
+                    let mut bu = [[0.0f32; 3]; 3];
+                    let mut fys = [0.0f32; 3];
+                    let mut fxs = [0.0f32; 3];
+                    for (c, fx) in fxs.iter_mut().enumerate().take(nc) {
+                        *fx = ((fi0 + c as isize) as f32 + s.ox) * dx;
+                    }
+                    for r in 0..nr {
+                        let fj = fj0 + r as isize;
+                        fys[r] = (fj as f32 + s.oy) * dx;
+                        let row = (fj as usize - fa) * w + fi0 as usize;
+                        bw[r][..nc].copy_from_slice(&sw[row..row + nc]);
+                        bu[r][..nc].copy_from_slice(&su[row..row + nc]);
                     }
                     for k in range {
                         let (px, py) = (p.x[k], p.y[k]);
-                        for fj in fj0..=fj1 {
-                            let fy = (fj as f32 + s.oy) * dx;
-                            let ddy = fy - py;
+                        let mut ddxs = [0.0f32; 3];
+                        let mut wxs = [0.0f32; 3];
+                        for c in 0..nc {
+                            ddxs[c] = fxs[c] - px;
+                            wxs[c] = 1.0 - (ddxs[c] * inv_dx).abs();
+                        }
+                        for r in 0..nr {
+                            let ddy = fys[r] - py;
                             let wy = 1.0 - (ddy * inv_dx).abs();
                             // (NaN is skipped too, as the gather's `wy > 0` test does)
                             if wy.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
                                 continue;
                             }
-                            let row = (fj as usize - fa) * w;
-                            for fi in fi0..=fi1 {
-                                let fx = (fi as f32 + s.ox) * dx;
-                                let ddx = fx - px;
-                                let wx = 1.0 - (ddx * inv_dx).abs();
-                                if wx > 0.0 {
-                                    let wgt = wx * wy;
+                            for c in 0..nc {
+                                if wxs[c] > 0.0 {
+                                    let wgt = wxs[c] * wy;
                                     let mut val = vel[k];
                                     if affine {
-                                        val += cx[k] * ddx + cy[k] * ddy;
+                                        val += cx[k] * ddxs[c] + cy[k] * ddy;
                                     }
-                                    sw[row + fi as usize] += wgt;
-                                    su[row + fi as usize] += wgt * val;
+                                    bw[r][c] += wgt;
+                                    bu[r][c] += wgt * val;
                                 }
                             }
                         }
+                    }
+                    for r in 0..nr {
+                        let row = ((fj0 + r as isize) as usize - fa) * w + fi0 as usize;
+                        sw[row..row + nc].copy_from_slice(&bw[r][..nc]);
+                        su[row..row + nc].copy_from_slice(&bu[r][..nc]);
                     }
                 }
             }
