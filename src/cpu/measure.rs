@@ -186,38 +186,6 @@ pub fn frame_measures(
     max_particles_per_cell: usize,
     mp: &MeasureParams,
 ) -> Measures {
-    // the coincidence count (a hash of every particle) is independent of the rest: it
-    // runs beside it on a second thread (the same numbers either way)
-    let (coincident_particles, m) = rayon::join(
-        || maintain::coincident_particles(&st.particles, 1e-3 * st.grid.dx),
-        || {
-            field_measures(
-                st,
-                active,
-                liquid_region,
-                div_target,
-                projected_divergence,
-                max_particles_per_cell,
-                mp,
-            )
-        },
-    );
-    Measures {
-        coincident_particles,
-        ..m
-    }
-}
-
-/// [`frame_measures`] but the coincidence count (0 here).
-fn field_measures(
-    st: &State,
-    active: Region,
-    liquid_region: Region,
-    div_target: &Field2<f32>,
-    projected_divergence: f64,
-    max_particles_per_cell: usize,
-    mp: &MeasureParams,
-) -> Measures {
     let g = st.grid;
     let dx = g.dx as f64;
     // potential measured from the box corner lowest along gravity
@@ -228,92 +196,92 @@ fn field_measures(
         if gv[1] > 0.0 { h } else { 0.0 },
     ];
     let pot = |x: f64, y: f64| -(gv[0] * (x - x_low[0]) + gv[1] * (y - x_low[1]));
-    // three independent sums side by side (each in its own fixed order, so the numbers
-    // do not depend on the threads): the grid's volume and energies, the particles'
-    // energy, the liquid cells' statistics
-    let ((vol, pe, ke), (pe_p, (mean_s, max_s, mean_p, n_liq))) = rayon::join(
-        || {
-            let a = active;
-            let frac = liquid_fractions(&g, &st.phi, a);
-            let aw = a.i1 - a.i0;
-            let fr = |i: usize, j: usize| -> f64 {
-                if a.contains(i, j) {
-                    frac[(j - a.j0) * aw + (i - a.i0)]
-                } else {
-                    0.0
+    // Four independent measures, run side by side below (each sum in its own fixed order,
+    // so the numbers do not depend on the threads). The grid's volume and energies:
+    let grid_sums = || {
+        let a = active;
+        let frac = liquid_fractions(&g, &st.phi, a);
+        let aw = a.i1 - a.i0;
+        let fr = |i: usize, j: usize| -> f64 {
+            if a.contains(i, j) {
+                frac[(j - a.j0) * aw + (i - a.i0)]
+            } else {
+                0.0
+            }
+        };
+        let (mut vol, mut pe) = (0.0f64, 0.0f64);
+        for j in a.j0..a.j1 {
+            for i in a.i0..a.i1 {
+                let f = fr(i, j);
+                if f > 0.0 {
+                    vol += f;
+                    pe += f * pot((i as f64 + 0.5) * dx, (j as f64 + 0.5) * dx);
                 }
+            }
+        }
+        // kinetic energy on faces, weighted by the liquid fraction beside each face
+        let mut ke = 0.0f64;
+        let (wu, wv) = (u_window(&g, a), v_window(&g, a));
+        for j in wu.2..wu.3 {
+            for i in wu.0..wu.1 {
+                let f = 0.5
+                    * (if i > 0 { fr(i - 1, j) } else { 0.0 }
+                        + if i < g.nx { fr(i, j) } else { 0.0 });
+                let u = st.vel.u.at(i, j) as f64;
+                ke += f * u * u;
+            }
+        }
+        for j in wv.2..wv.3 {
+            for i in wv.0..wv.1 {
+                let f = 0.5
+                    * (if j > 0 { fr(i, j - 1) } else { 0.0 }
+                        + if j < g.ny { fr(i, j) } else { 0.0 });
+                let v = st.vel.v.at(i, j) as f64;
+                ke += f * v * v;
+            }
+        }
+        (vol, pe, ke)
+    };
+    // the particles' energy
+    let particle_energy = || {
+        let p = &st.particles;
+        let inv_dx = 1.0 / g.dx;
+        let mut pe_p = 0.0f64;
+        // marker particles (no velocity of their own) take the grid's, eight at a time
+        // (bit for bit `grid_velocity`); the sum runs in particle order either way
+        let mut grid_uv = [(0.0f32, 0.0f32); 8];
+        for k in 0..p.len() {
+            let (u, v) = if p.has_velocity() {
+                (p.vx[k], p.vy[k])
+            } else {
+                if k % 8 == 0 {
+                    grid_uv = grid_velocities_x8(&st.vel, inv_dx, &p.x[k..], &p.y[k..]);
+                }
+                grid_uv[k % 8]
             };
-            let (mut vol, mut pe) = (0.0f64, 0.0f64);
-            for j in a.j0..a.j1 {
-                for i in a.i0..a.i1 {
-                    let f = fr(i, j);
-                    if f > 0.0 {
-                        vol += f;
-                        pe += f * pot((i as f64 + 0.5) * dx, (j as f64 + 0.5) * dx);
-                    }
-                }
-            }
-            // kinetic energy on faces, weighted by the liquid fraction beside each face
-            let mut ke = 0.0f64;
-            let (wu, wv) = (u_window(&g, a), v_window(&g, a));
-            for j in wu.2..wu.3 {
-                for i in wu.0..wu.1 {
-                    let f = 0.5
-                        * (if i > 0 { fr(i - 1, j) } else { 0.0 }
-                            + if i < g.nx { fr(i, j) } else { 0.0 });
-                    let u = st.vel.u.at(i, j) as f64;
-                    ke += f * u * u;
-                }
-            }
-            for j in wv.2..wv.3 {
-                for i in wv.0..wv.1 {
-                    let f = 0.5
-                        * (if j > 0 { fr(i, j - 1) } else { 0.0 }
-                            + if j < g.ny { fr(i, j) } else { 0.0 });
-                    let v = st.vel.v.at(i, j) as f64;
-                    ke += f * v * v;
-                }
-            }
-            (vol, pe, ke)
-        },
-        || {
-            rayon::join(
-                || {
-                    let p = &st.particles;
-                    let inv_dx = 1.0 / g.dx;
-                    let mut pe_p = 0.0f64;
-                    // marker particles (no velocity of their own) take the grid's, eight at
-                    // a time (bit for bit `grid_velocity`); the sum runs in particle order
-                    // either way
-                    let mut grid_uv = [(0.0f32, 0.0f32); 8];
-                    for k in 0..p.len() {
-                        let (u, v) = if p.has_velocity() {
-                            (p.vx[k], p.vy[k])
-                        } else {
-                            if k % 8 == 0 {
-                                grid_uv = grid_velocities_x8(&st.vel, inv_dx, &p.x[k..], &p.y[k..]);
-                            }
-                            grid_uv[k % 8]
-                        };
-                        pe_p += 0.5 * (u as f64 * u as f64 + v as f64 * v as f64)
-                            + pot(p.x[k] as f64, p.y[k] as f64);
-                    }
-                    pe_p
-                },
-                || {
-                    let (mean_s, max_s, _, mean_p, n_liq) = liquid_stats(
-                        &g,
-                        &st.kinds,
-                        &st.vel,
-                        &st.pressure,
-                        div_target,
-                        liquid_region,
-                    );
-                    (mean_s, max_s, mean_p, n_liq)
-                },
-            )
-        },
-    );
+            pe_p += 0.5 * (u as f64 * u as f64 + v as f64 * v as f64)
+                + pot(p.x[k] as f64, p.y[k] as f64);
+        }
+        pe_p
+    };
+    // the liquid cells' statistics
+    let stats = || {
+        let (mean_s, max_s, _, mean_p, n_liq) = liquid_stats(
+            &g,
+            &st.kinds,
+            &st.vel,
+            &st.pressure,
+            div_target,
+            liquid_region,
+        );
+        (mean_s, max_s, mean_p, n_liq)
+    };
+    // particles sharing a position (a hash of every particle)
+    let coincident = || maintain::coincident_particles(&st.particles, 1e-3 * g.dx);
+    let ((vol, pe, ke), ((pe_p, (mean_s, max_s, mean_p, n_liq)), coincident_particles)) =
+        rayon::join(grid_sums, || {
+            rayon::join(|| rayon::join(particle_energy, stats), coincident)
+        });
     let cell_area = dx * dx;
     Measures {
         volume: vol * cell_area,
@@ -328,7 +296,7 @@ fn field_measures(
         surface_left: surface_height(&g, &st.phi, 0),
         surface_right: surface_height(&g, &st.phi, g.nx - 1),
         max_particles_per_cell,
-        coincident_particles: 0,
+        coincident_particles,
         liquid_cells: n_liq,
     }
 }
