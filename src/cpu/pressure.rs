@@ -324,12 +324,11 @@ impl Poisson {
         let w = self.w;
         Support::new(
             self.diag.len(),
-            (0..self.h).filter_map(|j| {
-                let row = &self.diag[j * w..(j + 1) * w];
-                let lo = row.iter().position(|&d| d != 0.0)?;
-                let hi = row.iter().rposition(|&d| d != 0.0)?;
-                Some((j * w + lo, j * w + hi + 1))
-            }),
+            row_spans(&self.diag, w)
+                .into_iter()
+                .enumerate()
+                .filter(|&(_, (lo, hi))| lo <= hi)
+                .map(|(j, (lo, hi))| (j * w + lo, j * w + hi + 1)),
         )
     }
 
@@ -369,16 +368,7 @@ impl Poisson {
     pub fn mic0(&self, tau: f64, sigma: f64) -> Vec<f64> {
         let (w, h) = (self.w, self.h);
         let mut pc = vec![0.0; self.diag.len()];
-        // per row, the first and last column with an unknown (`lo > hi`: none)
-        let spans: Vec<(usize, usize)> = (0..h)
-            .map(|j| {
-                let row = &self.diag[j * w..(j + 1) * w];
-                match row.iter().position(|&d| d != 0.0) {
-                    Some(lo) => (lo, row.iter().rposition(|&d| d != 0.0).unwrap_or(lo)),
-                    None => (1, 0),
-                }
-            })
-            .collect();
+        let spans = row_spans(&self.diag, w);
         let mut entry = |k: usize| {
             let d = self.diag[k];
             if d == 0.0 {
@@ -416,15 +406,7 @@ impl Poisson {
             ly: vec![0.0; n],
             ux: vec![0.0; n],
             uy: vec![0.0; n],
-            spans: (0..self.h)
-                .map(|j| {
-                    let row = &pc[j * w..(j + 1) * w];
-                    match row.iter().position(|&x| x != 0.0) {
-                        Some(lo) => (lo, row.iter().rposition(|&x| x != 0.0).unwrap_or(lo)),
-                        None => (1, 0),
-                    }
-                })
-                .collect(),
+            spans: row_spans(&pc, w),
             w,
             h: self.h,
             pc,
@@ -439,6 +421,18 @@ impl Poisson {
         }
         f
     }
+}
+
+/// Per row of a padded vector of row length `w`, the first and last column holding a
+/// nonzero entry (an unknown, for the diagonal or the preconditioner); `(1, 0)` (`lo > hi`)
+/// for a row without one.
+fn row_spans(v: &[f64], w: usize) -> Vec<(usize, usize)> {
+    v.chunks(w)
+        .map(|row| match row.iter().position(|&x| x != 0.0) {
+            Some(lo) => (lo, row.iter().rposition(|&x| x != 0.0).unwrap_or(lo)),
+            None => (1, 0),
+        })
+        .collect()
 }
 
 /// Columns `lo..=hi` holding every row's span (`lo > hi`: none).
