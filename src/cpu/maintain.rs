@@ -9,7 +9,7 @@
 //! reseeding and keeping particles apart); the seed paper's §4.2 (its corner collapse, which
 //! these two fix); Ando & Tsuruno 2011 for the pairwise push used in separation.
 
-use super::bins::Bins;
+use super::bins::{cell_of, Bins};
 use super::interp::{floor_isize, lanes8, sample_bilinear_grad};
 use super::particles::{push_inside_box, push_out_of_solid};
 use super::transfer::grid_velocity;
@@ -92,11 +92,12 @@ pub fn pair_hash(a: u32, b: u32) -> f32 {
 /// separate along a direction hashed from the pair. `src` must be sorted by cell with
 /// `bins`; the result goes to `dst` (velocities copied).
 ///
-/// Cell by cell: the particles of the cells within `⌈r⌉` cells of a cell are its
-/// candidates, copied once into a local buffer, and each of the cell's particles tests them
-/// eight at a time for `d² < r²`. The neighbours within `r` are pushed in index order
-/// (rows upwards, cells left to right, as a per-particle window walk would meet them), so
-/// every particle's sum is that of a plain loop over its neighbours, for any thread count.
+/// Particle by particle: the cells its neighbours within `r` can lie in are those that
+/// `[x − r, x + r] × [y − r, y + r]` touches (2 × 2 cells at the default `r = 0.4 dx`),
+/// whose sorted particles are one contiguous range per cell row; each range is tested
+/// eight at a time for `d² < r²` straight from the sorted arrays. The neighbours within
+/// `r` are pushed in index order (rows upwards, cells left to right), so every particle's
+/// sum is that of a plain loop over its neighbours, for any thread count.
 pub fn separate_particles(
     g: &GridSize,
     src: &Particles,
@@ -111,89 +112,86 @@ pub fn separate_particles(
     }
     let r = params.separation * g.dx / (params.per_cell.max(1) as f32).sqrt();
     let r2 = r * r;
-    // cells a particle's neighbours within r can lie in, each way (1 % past r: far beyond
-    // rounding, so no neighbour is missed)
-    let reach = (1.01 * r / g.dx).ceil() as isize;
+    // half-width of the window of cells searched (1 % past r: far beyond rounding, so no
+    // neighbour is missed)
+    let reach = 1.01 * r;
+    let inv_dx = 1.0 / g.dx;
     let (xs, ys) = (&src.x, &src.y);
+    let n = xs.len();
     let br = bins.region;
     // the sorted particles of each band of cell rows are one contiguous range of `dst`
-    let bands: Vec<(usize, usize)> = (br.j0..br.j1)
-        .step_by(SEPARATION_BAND_ROWS)
-        .map(|ja| (ja, (ja + SEPARATION_BAND_ROWS).min(br.j1)))
-        .collect();
-    let mut outs = Vec::with_capacity(bands.len());
+    let mut outs = Vec::new();
     let (mut rest_x, mut rest_y) = (&mut dst.x[..], &mut dst.y[..]);
     let mut at = 0;
-    for &(ja, jb) in &bands {
+    for ja in (br.j0..br.j1).step_by(SEPARATION_BAND_ROWS) {
+        let jb = (ja + SEPARATION_BAND_ROWS).min(br.j1);
         let end = bins
             .row_range(br.i0 as isize, br.i1 as isize - 1, jb as isize - 1)
             .end;
         let (hx, tx) = std::mem::take(&mut rest_x).split_at_mut(end - at);
         let (hy, ty) = std::mem::take(&mut rest_y).split_at_mut(end - at);
-        outs.push((ja, jb, at, hx, hy));
+        outs.push((at, hx, hy));
         (rest_x, rest_y, at) = (tx, ty, end);
     }
     let vr2 = f32x8::splat(r2);
-    outs.into_par_iter().for_each(|(ja, jb, first, ox, oy)| {
-        // candidate positions (padded with +∞, which fails d² < r²) and indices
-        let (mut cx, mut cy, mut ci) = (Vec::new(), Vec::new(), Vec::new());
-        for cj in ja..jb {
-            for cii in br.i0..br.i1 {
-                let own = bins.row_range(cii as isize, cii as isize, cj as isize);
-                if own.is_empty() {
-                    continue;
-                }
-                cx.clear();
-                cy.clear();
-                ci.clear();
-                for jj in cj as isize - reach..=cj as isize + reach {
-                    let range = bins.row_range(cii as isize - reach, cii as isize + reach, jj);
-                    cx.extend_from_slice(&xs[range.clone()]);
-                    cy.extend_from_slice(&ys[range.clone()]);
-                    ci.extend(range);
-                }
-                let n = cx.len();
-                let padded = n.div_ceil(8) * 8;
-                cx.resize(padded, f32::INFINITY);
-                cy.resize(padded, f32::INFINITY);
-                for k in own {
-                    let (px, py) = (xs[k], ys[k]);
-                    let (vpx, vpy) = (f32x8::splat(px), f32x8::splat(py));
-                    let (mut dx, mut dy) = (0.0f32, 0.0f32);
-                    for q in (0..padded).step_by(8) {
-                        let ex = vpx - lanes8(&cx[q..]);
-                        let ey = vpy - lanes8(&cy[q..]);
-                        let mut near = (ex * ex + ey * ey).cmp_lt(vr2).move_mask();
-                        while near != 0 {
-                            let l = ci[q + near.trailing_zeros() as usize];
-                            near &= near - 1;
-                            if l == k {
-                                continue;
-                            }
-                            let (ex, ey) = (px - xs[l], py - ys[l]);
-                            let d = (ex * ex + ey * ey).sqrt();
-                            let (nx, ny) = if d > 1e-6 * g.dx {
-                                (ex / d, ey / d)
-                            } else {
-                                // on one point: a direction from the pair, opposite for
-                                // the two
-                                let (a, b) = if k < l { (k, l) } else { (l, k) };
-                                let ang = std::f32::consts::TAU * pair_hash(a as u32, b as u32);
-                                let s = if k < l { 1.0 } else { -1.0 };
-                                (s * ang.cos(), s * ang.sin())
-                            };
-                            dx += 0.25 * (r - d) * nx;
-                            dy += 0.25 * (r - d) * ny;
+    outs.into_par_iter().for_each(|(first, ox, oy)| {
+        for (o, (ox, oy)) in ox.iter_mut().zip(oy.iter_mut()).enumerate() {
+            let k = first + o;
+            let (px, py) = (xs[k], ys[k]);
+            let (vpx, vpy) = (f32x8::splat(px), f32x8::splat(py));
+            let (ia, ja) = cell_of(g, inv_dx, px - reach, py - reach);
+            let (ib, jb) = cell_of(g, inv_dx, px + reach, py + reach);
+            let (mut dx, mut dy) = (0.0f32, 0.0f32);
+            for jj in ja..=jb {
+                let range = bins.row_range(ia as isize, ib as isize, jj as isize);
+                let mut q = range.start;
+                while q < range.end {
+                    // eight candidates from q (past the range's end: masked off; past the
+                    // arrays' end: padded with +∞, which fails d² < r²)
+                    let (cx, cy) = if q + 8 <= n {
+                        (lanes8(&xs[q..]), lanes8(&ys[q..]))
+                    } else {
+                        let (mut tx, mut ty) = ([f32::INFINITY; 8], [f32::INFINITY; 8]);
+                        tx[..n - q].copy_from_slice(&xs[q..]);
+                        ty[..n - q].copy_from_slice(&ys[q..]);
+                        (f32x8::from(tx), f32x8::from(ty))
+                    };
+                    let (ex, ey) = (vpx - cx, vpy - cy);
+                    let live = if range.end - q >= 8 {
+                        0xff
+                    } else {
+                        (1 << (range.end - q)) - 1
+                    };
+                    let mut near = (ex * ex + ey * ey).cmp_lt(vr2).move_mask() & live;
+                    while near != 0 {
+                        let l = q + near.trailing_zeros() as usize;
+                        near &= near - 1;
+                        if l == k {
+                            continue;
                         }
+                        let (ex, ey) = (px - xs[l], py - ys[l]);
+                        let d = (ex * ex + ey * ey).sqrt();
+                        let (nx, ny) = if d > 1e-6 * g.dx {
+                            (ex / d, ey / d)
+                        } else {
+                            // on one point: a direction from the pair, opposite for the two
+                            let (a, b) = if k < l { (k, l) } else { (l, k) };
+                            let ang = std::f32::consts::TAU * pair_hash(a as u32, b as u32);
+                            let s = if k < l { 1.0 } else { -1.0 };
+                            (s * ang.cos(), s * ang.sin())
+                        };
+                        dx += 0.25 * (r - d) * nx;
+                        dy += 0.25 * (r - d) * ny;
                     }
-                    let (mut nx, mut ny) = push_inside_box(g, px + dx, py + dy);
-                    if let Some(s) = solid_phi {
-                        (nx, ny) = push_out_of_solid(g, s, nx, ny);
-                    }
-                    ox[k - first] = nx;
-                    oy[k - first] = ny;
+                    q += 8;
                 }
             }
+            let (mut nx, mut ny) = push_inside_box(g, px + dx, py + dy);
+            if let Some(s) = solid_phi {
+                (nx, ny) = push_out_of_solid(g, s, nx, ny);
+            }
+            *ox = nx;
+            *oy = ny;
         }
     });
 }
@@ -521,6 +519,90 @@ mod tests {
         };
         assert_eq!(coincident_particles(&all, eps), 3000);
         assert_eq!(coincident_particles(&Particles::default(), eps), 0);
+    }
+
+    #[test]
+    fn separation_is_a_plain_loop_over_all_pairs_bit_for_bit() {
+        // reference: every other particle in index order (the sorted order, so rows
+        // upwards and cells left to right), the same expressions; a windowed search that
+        // missed a neighbour or met them in another order would differ
+        let reference =
+            |g: &GridSize, p: &Particles, solid: Option<&Field2<f32>>, m: &MaintainParams| {
+                let r = m.separation * g.dx / (m.per_cell.max(1) as f32).sqrt();
+                let mut out = p.clone();
+                for k in 0..p.len() {
+                    let (px, py) = (p.x[k], p.y[k]);
+                    let (mut dx, mut dy) = (0.0f32, 0.0f32);
+                    for l in 0..p.len() {
+                        let (ex, ey) = (px - p.x[l], py - p.y[l]);
+                        if l == k || ex * ex + ey * ey >= r * r {
+                            continue;
+                        }
+                        let d = (ex * ex + ey * ey).sqrt();
+                        let (nx, ny) = if d > 1e-6 * g.dx {
+                            (ex / d, ey / d)
+                        } else {
+                            let (a, b) = if k < l { (k, l) } else { (l, k) };
+                            let ang = std::f32::consts::TAU * pair_hash(a as u32, b as u32);
+                            let s = if k < l { 1.0 } else { -1.0 };
+                            (s * ang.cos(), s * ang.sin())
+                        };
+                        dx += 0.25 * (r - d) * nx;
+                        dy += 0.25 * (r - d) * ny;
+                    }
+                    let (mut nx, mut ny) = push_inside_box(g, px + dx, py + dy);
+                    if let Some(s) = solid {
+                        (nx, ny) = push_out_of_solid(g, s, nx, ny);
+                    }
+                    (out.x[k], out.y[k]) = (nx, ny);
+                }
+                out
+            };
+        let g = GridSize {
+            nx: 12,
+            ny: 9,
+            dx: 0.1,
+        };
+        // a solid disk in the middle of the box
+        let mut solid = Field2::new(g.nx, g.ny, 0.0f32);
+        for j in 0..g.ny {
+            for i in 0..g.nx {
+                let (x, y) = ((i as f32 + 0.5) * g.dx, (j as f32 + 0.5) * g.dx);
+                solid.set(i, j, ((x - 0.6).hypot(y - 0.45) - 0.15).max(-0.3));
+            }
+        }
+        for case in 0..12u64 {
+            // clumps, coincident pairs, particles on cell edges and near the walls
+            let mut p = Particles::default();
+            let n = 150 + 40 * case as usize;
+            for k in 0..n as u64 {
+                let (a, b) = (hash01(case, 2 * k), hash01(case, 2 * k + 1));
+                let (x, y) = match k % 5 {
+                    0 => (0.3 + 0.02 * a, 0.3 + 0.02 * b),
+                    1 => ((1 + k % 11) as f32 * g.dx, 0.9 * b),
+                    2 => (1.2 * a, 0.005 * b),
+                    3 if k > 3 => (p.x[k as usize - 3], p.y[k as usize - 3]),
+                    _ => (1.2 * a, 0.9 * b),
+                };
+                p.x.push(x);
+                p.y.push(y);
+                p.vx.push(a);
+                p.vy.push(b);
+            }
+            let (p, bins) = sorted(&g, p);
+            let m = MaintainParams {
+                separation: [0.8, 1.0, 0.3][case as usize % 3],
+                per_cell: [4, 1, 2, 4][case as usize % 4],
+                ..MaintainParams::default()
+            };
+            let s = (case % 2 == 1).then_some(&solid);
+            let mut out = Particles::default();
+            separate_particles(&g, &p, &bins, s, &m, &mut out);
+            let want = reference(&g, &p, s, &m);
+            assert_eq!(out.x, want.x, "case {case}");
+            assert_eq!(out.y, want.y, "case {case}");
+            assert_eq!(out.vx, p.vx);
+        }
     }
 
     #[test]
