@@ -332,6 +332,81 @@ pub fn reseed_particles(
     ReseedStats { added, removed }
 }
 
+/// [`coincident_particles`] for particles sorted by cell with `bins`: the same count (the
+/// same lattice keys, the same equality), found by comparing each particle's key with
+/// those of its own cell only — particles with one key lie within `eps` of each other, so
+/// only a particle closer than `4 eps` to its cell's edge (about 1.6 % of them) also looks
+/// at the eight cells around. Rows of cells in parallel (an integer sum: any split gives
+/// the same count). Particles outside the box or not finite (where the keys' 32-bit
+/// lattice could wrap), or an `eps` that is not small against a cell, take the general
+/// [`coincident_particles`].
+pub fn coincident_particles_binned(g: &GridSize, p: &Particles, bins: &Bins, eps: f32) -> usize {
+    let n = p.len();
+    if n < 2 {
+        return 0;
+    }
+    if !(4.0 * eps < g.dx) {
+        return coincident_particles(p, eps);
+    }
+    let (w, h) = (g.width(), g.height());
+    let inv = 1.0 / eps;
+    let inv_dx = 1.0 / g.dx;
+    // a particle this far (in cells) from its cell's edges has every particle of its key
+    // in its own cell
+    let margin = 4.0 * eps * inv_dx;
+    let br = bins.region;
+    let row = |j: usize| -> Option<usize> {
+        let mut count = 0;
+        // the keys of the cell's particles
+        let mut keys = Vec::new();
+        for i in br.i0..br.i1 {
+            let own = bins.row_range(i as isize, i as isize, j as isize);
+            keys.clear();
+            for k in own.clone() {
+                let (x, y) = (p.x[k], p.y[k]);
+                if !((0.0..=w).contains(&x) && (0.0..=h).contains(&y)) {
+                    return None;
+                }
+                keys.push(lattice_key(x, y, inv));
+            }
+            for (a, k) in own.enumerate() {
+                let key = keys[a];
+                let (fx, fy) = (p.x[k] * inv_dx - i as f32, p.y[k] * inv_dx - j as f32);
+                let shared = if fx > margin && fx < 1.0 - margin && fy > margin && fy < 1.0 - margin
+                {
+                    keys.iter().enumerate().any(|(b, &kb)| b != a && kb == key)
+                } else {
+                    let (i, j) = (i as isize, j as isize);
+                    (j - 1..=j + 1).any(|jj| {
+                        bins.row_range(i - 1, i + 1, jj)
+                            .any(|l| l != k && lattice_key(p.x[l], p.y[l], inv) == key)
+                    })
+                };
+                count += shared as usize;
+            }
+        }
+        Some(count)
+    };
+    match (br.j0..br.j1)
+        .into_par_iter()
+        .map(row)
+        .sum::<Option<usize>>()
+    {
+        Some(count) => count,
+        // somewhere outside the box or not finite
+        None => coincident_particles(p, eps),
+    }
+}
+
+/// The lattice point of spacing `1/inv` (m) nearest `(x, y)` as one `u64` (32 bits per
+/// axis: positions inside the box are far below 2³¹ lattice steps); only equality matters.
+#[inline]
+fn lattice_key(x: f32, y: f32, inv: f32) -> u64 {
+    let kx = floor_isize(x * inv + 0.5) as i32 as u32 as u64;
+    let ky = floor_isize(y * inv + 0.5) as i32 as u32 as u64;
+    (kx << 32) | ky
+}
+
 /// Particles sharing a position with another: positions are snapped to a lattice of
 /// spacing `eps` (m) and every particle whose lattice point holds another is counted.
 /// The lattice keys are partitioned by a hash of the key into about one bucket per
@@ -344,16 +419,10 @@ pub fn coincident_particles(p: &Particles, eps: f32) -> usize {
         return 0;
     }
     let inv = 1.0 / eps;
-    // one u64 per lattice point (32 bits per axis: positions inside the box are far below
-    // 2³¹ lattice steps); only equality matters
     let keys: Vec<u64> =
         p.x.par_iter()
             .zip(&p.y)
-            .map(|(&x, &y)| {
-                let kx = floor_isize(x * inv + 0.5) as i32 as u32 as u64;
-                let ky = floor_isize(y * inv + 0.5) as i32 as u32 as u64;
-                (kx << 32) | ky
-            })
+            .map(|(&x, &y)| lattice_key(x, y, inv))
             .collect();
     let bits = n.next_power_of_two().trailing_zeros().max(1);
     // Fibonacci hashing: the top `bits` bits of key · 2⁶⁴/φ
@@ -519,6 +588,48 @@ mod tests {
         };
         assert_eq!(coincident_particles(&all, eps), 3000);
         assert_eq!(coincident_particles(&Particles::default(), eps), 0);
+        // the cell-by-cell count, over particles sorted by cell, is the same count: the
+        // set above, the collapse, and pairs straddling cell edges (and corners) by less
+        // than a lattice step, some sharing their lattice point and some not
+        let g = GridSize {
+            nx: 128,
+            ny: 128,
+            dx: 0.02,
+        };
+        let mut edges = Particles::default();
+        for k in 0..4000u64 {
+            let (a, b) = (hash01(7, 2 * k), hash01(7, 2 * k + 1));
+            let (i, j) = ((a * 127.0) as u32 + 1, (b * 127.0) as u32 + 1);
+            let (xe, ye) = (i as f32 * g.dx, j as f32 * g.dx);
+            let off = eps * (hash01(8, k) - 0.5) * 1.2;
+            let (x, y) = match k % 4 {
+                0 => (xe, (b * 2.5) + 0.01),
+                1 => ((a * 2.5) + 0.01, ye),
+                _ => (xe, ye),
+            };
+            edges.x.extend([x - off, x + off]);
+            edges.y.extend([y + off * (k % 3) as f32, y - off]);
+        }
+        // and particles on the box's walls and corners
+        edges.x.extend([0.0, 0.0, 2.56, 2.56, 2.56, 0.0]);
+        edges.y.extend([0.0, 0.0, 2.56, 2.56, 1.0, 1.0]);
+        let n_edges = reference(&edges, eps);
+        assert!(n_edges > 1000 && n_edges < edges.len(), "{n_edges}");
+        for (q, want) in [(p, n), (all, 3000), (edges, n_edges)] {
+            let (q, bins) = sorted(&g, q);
+            assert_eq!(coincident_particles_binned(&g, &q, &bins, eps), want);
+        }
+        // outside the box or not finite: the general count
+        let (out, bins) = sorted(
+            &g,
+            Particles {
+                x: vec![-1.0, -1.0, f32::NAN, f32::NAN, 0.5],
+                y: vec![0.5, 0.5, 0.1, 0.1, 0.5],
+                ..Default::default()
+            },
+        );
+        let general = coincident_particles(&out, eps);
+        assert_eq!(coincident_particles_binned(&g, &out, &bins, eps), general);
     }
 
     #[test]

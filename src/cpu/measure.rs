@@ -1,6 +1,7 @@
 //! The per-frame reductions: volume from the level set with sub-cell accuracy, energies,
 //! divergence, surface probes. Sums accumulate in `f64`.
 
+use super::bins::Bins;
 use super::interp::{lanes8, sample_bilinear_x8};
 use super::{maintain, transfer, u_window, v_window};
 use crate::backend::{MeasureParams, Measures};
@@ -176,7 +177,9 @@ fn grid_velocities_x8(vel: &MacVel, inv_dx: f32, xs: &[f32], ys: &[f32]) -> [(f3
 /// its device reduction. Volume and energies sum over the cells (and faces) of `active`,
 /// the liquid statistics over `liquid_region`; `div_target` is the divergence the
 /// projection aimed for. The projected divergence and the fullest bin's particle count are
-/// the caller's (each backend keeps them its own way).
+/// the caller's (each backend keeps them its own way). `bins`, when the particles are
+/// sorted by cell with them, lets the coincidence count look within cells only
+/// ([`maintain::coincident_particles_binned`]; the same count).
 pub fn frame_measures(
     st: &State,
     active: Region,
@@ -184,6 +187,7 @@ pub fn frame_measures(
     div_target: &Field2<f32>,
     projected_divergence: f64,
     max_particles_per_cell: usize,
+    bins: Option<&Bins>,
     mp: &MeasureParams,
 ) -> Measures {
     let g = st.grid;
@@ -277,7 +281,11 @@ pub fn frame_measures(
         (mean_s, max_s, mean_p, n_liq)
     };
     // particles sharing a position (a hash of every particle)
-    let coincident = || maintain::coincident_particles(&st.particles, 1e-3 * g.dx);
+    let eps = 1e-3 * g.dx;
+    let coincident = || match bins {
+        Some(b) => maintain::coincident_particles_binned(&g, &st.particles, b, eps),
+        None => maintain::coincident_particles(&st.particles, eps),
+    };
     let ((vol, pe, ke), ((pe_p, (mean_s, max_s, mean_p, n_liq)), coincident_particles)) =
         rayon::join(grid_sums, || {
             rayon::join(|| rayon::join(particle_energy, stats), coincident)

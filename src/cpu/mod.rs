@@ -643,6 +643,7 @@ impl Backend for CpuBackend {
             &self.div_target,
             self.projected_divergence,
             self.bins.max_count(),
+            self.binned.then_some(&self.bins),
             mp,
         )
     }

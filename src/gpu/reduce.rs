@@ -601,6 +601,7 @@ pub fn measure_on_host(be: &GpuBackend, mp: &MeasureParams) -> Measures {
         &div_target,
         projected_divergence,
         counts.iter().copied().max().unwrap_or(0) as usize,
+        None,
         mp,
     )
 }
