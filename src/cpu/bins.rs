@@ -19,8 +19,9 @@ pub struct Bins {
     /// `start[k]..start[k+1]` are the particles of region-local cell `k` (row-major).
     pub start: Vec<u32>,
     // The sort's scratch, kept so a sort allocates nothing once the sizes settle:
-    /// Each particle's cell `[i, j]`.
-    cells: Vec<[u32; 2]>,
+    /// Each particle's cell column `i` and row `j`.
+    ci: Vec<u32>,
+    cj: Vec<u32>,
     /// Each particle's region-local cell index.
     keys: Vec<u32>,
     /// The next free sorted slot of each cell.
@@ -77,31 +78,40 @@ impl Bins {
 /// `src` holds the sorted particles. Particles already in cell order stay where they are
 /// (`dst` untouched), which is what the stable sort would give.
 ///
-/// Sequential passes over `u32` scratch kept in `bins` (each particle's cell and the
-/// bounding region; region-local keys, counts and whether they are already in order;
+/// Sequential passes over `u32` scratch kept in `bins` (each particle's cell column and
+/// row; the bounding region; region-local keys; whether they are already in order; counts;
 /// prefix sums; slots), then one gather per particle array: at a few tens of thousands of
-/// particles, spreading these over threads cost more than it saved (measured).
+/// particles, spreading these over threads cost more than it saved (measured). The
+/// element-wise passes are kept apart so they vectorise; counting in the same loop as the
+/// keys, or by runs of equal keys, was slower (0.066 and 0.090 against 0.046 ms for the
+/// keys and counts of 18 600 particles, measured).
 pub fn sort_by_cell(g: &GridSize, src: &mut Particles, dst: &mut Particles, bins: &mut Bins) {
     let n = src.len();
     let inv_dx = 1.0 / g.dx;
-    bins.cells.clear();
-    bins.cells.extend(src.x.iter().zip(&src.y).map(|(&x, &y)| {
-        let (i, j) = cell_of(g, inv_dx, x, y);
-        [i as u32, j as u32]
-    }));
-    let (mut lo, mut hi) = ([u32::MAX; 2], [0u32; 2]);
-    for c in &bins.cells {
-        lo = [lo[0].min(c[0]), lo[1].min(c[1])];
-        hi = [hi[0].max(c[0]), hi[1].max(c[1])];
-    }
+    // each particle's cell, one axis at a time (a clamp and a truncation per lane: these
+    // loops vectorise), then the bounding region
+    let axis = |c: &mut Vec<u32>, v: &[f32], cells: usize| {
+        c.clear();
+        c.extend(
+            v.iter()
+                .map(|&v| clamped_floor(v * inv_dx, cells - 1) as u32),
+        );
+    };
+    axis(&mut bins.ci, &src.x, g.nx);
+    axis(&mut bins.cj, &src.y, g.ny);
+    let bounds = |c: &[u32]| {
+        c.iter()
+            .fold((u32::MAX, 0), |(lo, hi), &v| (lo.min(v), hi.max(v)))
+    };
+    let ((ilo, ihi), (jlo, jhi)) = (bounds(&bins.ci), bounds(&bins.cj));
     let r = if n == 0 {
         Region::default()
     } else {
         Region {
-            i0: lo[0] as usize,
-            i1: hi[0] as usize + 1,
-            j0: lo[1] as usize,
-            j1: hi[1] as usize + 1,
+            i0: ilo as usize,
+            i1: ihi as usize + 1,
+            j0: jlo as usize,
+            j1: jhi as usize + 1,
         }
     };
     let w = (r.i1 - r.i0) as u32;
@@ -110,15 +120,17 @@ pub fn sort_by_cell(g: &GridSize, src: &mut Particles, dst: &mut Particles, bins
     start.clear();
     start.resize(r.cells() + 1, 0);
     bins.keys.clear();
-    let mut sorted = true;
-    let mut last = 0u32;
-    bins.keys.extend(bins.cells.iter().map(|&[i, j]| {
-        let k = (j - j0) * w + (i - i0);
+    bins.keys.extend(
+        bins.ci
+            .iter()
+            .zip(&bins.cj)
+            .map(|(&i, &j)| (j - j0) * w + (i - i0)),
+    );
+    let keys = &bins.keys;
+    let sorted = keys.windows(2).all(|k| k[0] <= k[1]);
+    for &k in keys {
         start[k as usize + 1] += 1;
-        sorted &= k >= last;
-        last = k;
-        k
-    }));
+    }
     for k in 0..r.cells() {
         start[k + 1] += start[k];
     }
@@ -188,6 +200,52 @@ mod tests {
         let (before, start) = (p.x.clone(), bins.start.clone());
         sort_by_cell(&g, &mut p, &mut scratch, &mut bins);
         assert_eq!((p.x, bins.start), (before, start));
+    }
+
+    #[test]
+    fn sort_is_the_standard_stable_sort_by_cell() {
+        let g = GridSize {
+            nx: 13,
+            ny: 7,
+            dx: 0.25,
+        };
+        let mut t = 0.37_f32;
+        let mut next = || {
+            t = (t * 7.31 + 0.113) % 1.0;
+            t
+        };
+        for n in [0, 1, 2, 9, 500, 3001] {
+            // some outside the box and some not finite (clamped into the edge cells)
+            let mut p = Particles::default();
+            for k in 0..n {
+                let (x, y) = match k % 97 {
+                    5 => (f32::NAN, 0.3),
+                    6 => (-0.2, 1e9),
+                    _ => (next() * 3.4 - 0.05, next() * 1.8 - 0.02),
+                };
+                p.x.push(x);
+                p.y.push(y);
+                p.vx.push(k as f32);
+                p.vy.push(-(k as f32));
+            }
+            let mut want: Vec<usize> = (0..n).collect();
+            let cell = |k: usize| {
+                let (i, j) = cell_of(&g, 1.0 / g.dx, p.x[k], p.y[k]);
+                (j, i)
+            };
+            want.sort_by_key(|&k| cell(k));
+            let (mut q, mut scratch, mut bins) = (p.clone(), Particles::default(), Bins::default());
+            sort_by_cell(&g, &mut q, &mut scratch, &mut bins);
+            let got: Vec<usize> = q.vx.iter().map(|&v| v as usize).collect();
+            assert_eq!(got, want, "n = {n}");
+            assert_eq!(q.vy, want.iter().map(|&k| -(k as f32)).collect::<Vec<_>>());
+            for (slot, &k) in want.iter().enumerate() {
+                let (j, i) = cell(k);
+                assert!(bins
+                    .row_range(i as isize, i as isize, j as isize)
+                    .contains(&slot));
+            }
+        }
     }
 
     #[test]

@@ -42,9 +42,9 @@ pub fn floor_isize(x: f32) -> isize {
 pub fn clamped_floor(v: f32, max: usize) -> usize {
     // max(NaN, 0) = 0; the bound is exact for max ≤ 2^24 (any grid that fits in memory)
     let c = v.max(0.0).min(max.min(1 << 24) as f32);
-    // SAFETY: `c` is finite and in [0, 2^24] ⊂ [0, 2^32), where truncation is defined
+    // SAFETY: `c` is finite and in [0, 2^24] ⊂ [0, 2^31), where truncation to i32 is defined
     // (and is floor, c being non-negative)
-    unsafe { c.to_int_unchecked::<u32>() as usize }
+    unsafe { c.to_int_unchecked::<i32>() as usize }
 }
 
 /// Lower stencil index and fraction along one axis of `n` samples for grid coordinate `g`.
