@@ -345,7 +345,8 @@ pub fn coincident_particles_binned(g: &GridSize, p: &Particles, bins: &Bins, eps
     if n < 2 {
         return 0;
     }
-    if !(4.0 * eps < g.dx) {
+    let eps_small = 4.0 * eps < g.dx;
+    if !eps_small {
         return coincident_particles(p, eps);
     }
     let (w, h) = (g.width(), g.height());

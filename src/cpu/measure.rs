@@ -180,6 +180,7 @@ fn grid_velocities_x8(vel: &MacVel, inv_dx: f32, xs: &[f32], ys: &[f32]) -> [(f3
 /// the caller's (each backend keeps them its own way). `bins`, when the particles are
 /// sorted by cell with them, lets the coincidence count look within cells only
 /// ([`maintain::coincident_particles_binned`]; the same count).
+#[allow(clippy::too_many_arguments)]
 pub fn frame_measures(
     st: &State,
     active: Region,
