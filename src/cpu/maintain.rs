@@ -356,12 +356,18 @@ pub fn coincident_particles_binned(g: &GridSize, p: &Particles, bins: &Bins, eps
     // in its own cell
     let margin = 4.0 * eps * inv_dx;
     let br = bins.region;
+    let bw = br.i1 - br.i0;
     let row = |j: usize| -> Option<usize> {
         let mut count = 0;
         // the keys of the cell's particles
         let mut keys = Vec::new();
-        for i in br.i0..br.i1 {
-            let own = bins.row_range(i as isize, i as isize, j as isize);
+        let starts = &bins.start[(j - br.j0) * bw..=(j - br.j0 + 1) * bw];
+        for (c, s) in starts.windows(2).enumerate() {
+            let own = s[0] as usize..s[1] as usize;
+            if own.is_empty() {
+                continue;
+            }
+            let i = br.i0 + c;
             keys.clear();
             for k in own.clone() {
                 let (x, y) = (p.x[k], p.y[k]);
