@@ -35,18 +35,41 @@ pub fn liquid_fractions(g: &GridSize, phi: &Field2<f32>, region: Region) -> Vec<
     // corners (i, j) for i in i0..=i1, j in j0..=j1
     let cw = w + 1;
     let mut corner = vec![0.0f32; cw * (h + 1)];
-    for cj in 0..=h {
-        for ci in 0..=w {
-            let (gi, gj) = ((region.i0 + ci) as isize, (region.j0 + cj) as isize);
-            let (mut s, mut n) = (0.0f32, 0);
-            for (di, dj) in [(-1, -1), (0, -1), (-1, 0), (0, 0)] {
-                let (ii, jj) = (gi + di, gj + dj);
-                if ii >= 0 && jj >= 0 && (ii as usize) < g.nx && (jj as usize) < g.ny {
-                    s += phi.at(ii as usize, jj as usize);
-                    n += 1;
-                }
+    // the mean of the (up to four) cells around corner (gi, gj), in a fixed order
+    let mean_around = |gi: usize, gj: usize| {
+        let (gi, gj) = (gi as isize, gj as isize);
+        let (mut s, mut n) = (0.0f32, 0);
+        for (di, dj) in [(-1, -1), (0, -1), (-1, 0), (0, 0)] {
+            let (ii, jj) = (gi + di, gj + dj);
+            if ii >= 0 && jj >= 0 && (ii as usize) < g.nx && (jj as usize) < g.ny {
+                s += phi.at(ii as usize, jj as usize);
+                n += 1;
             }
-            corner[cj * cw + ci] = s / n as f32;
+        }
+        s / n as f32
+    };
+    for cj in 0..=h {
+        let gj = region.j0 + cj;
+        let row = &mut corner[cj * cw..(cj + 1) * cw];
+        if gj == 0 || gj >= g.ny {
+            for (ci, c) in row.iter_mut().enumerate() {
+                *c = mean_around(region.i0 + ci, gj);
+            }
+            continue;
+        }
+        // a row of corners with cells above and below: the same sum without the checks,
+        // except at the first and last corner columns when they lie on the walls
+        let (below, above) = (
+            &phi.data[(gj - 1) * phi.w..gj * phi.w],
+            &phi.data[gj * phi.w..(gj + 1) * phi.w],
+        );
+        for (ci, c) in row.iter_mut().enumerate() {
+            let gi = region.i0 + ci;
+            *c = if gi == 0 || gi >= g.nx {
+                mean_around(gi, gj)
+            } else {
+                ((((0.0 + below[gi - 1]) + below[gi]) + above[gi - 1]) + above[gi]) / 4.0
+            };
         }
     }
     let mut frac = vec![0.0; w * h];
@@ -214,37 +237,46 @@ pub fn frame_measures(
                 0.0
             }
         };
-        let (mut vol, mut pe) = (0.0f64, 0.0f64);
-        for j in a.j0..a.j1 {
-            for i in a.i0..a.i1 {
-                let f = fr(i, j);
-                if f > 0.0 {
-                    vol += f;
-                    pe += f * pot((i as f64 + 0.5) * dx, (j as f64 + 0.5) * dx);
+        // the cells' sums, then the faces' (each its own sum; side by side on two threads
+        // they were no faster, measured)
+        let volume = || {
+            let (mut vol, mut pe) = (0.0f64, 0.0f64);
+            for j in a.j0..a.j1 {
+                for i in a.i0..a.i1 {
+                    let f = fr(i, j);
+                    if f > 0.0 {
+                        vol += f;
+                        pe += f * pot((i as f64 + 0.5) * dx, (j as f64 + 0.5) * dx);
+                    }
                 }
             }
-        }
+            (vol, pe)
+        };
         // kinetic energy on faces, weighted by the liquid fraction beside each face
-        let mut ke = 0.0f64;
-        let (wu, wv) = (u_window(&g, a), v_window(&g, a));
-        for j in wu.2..wu.3 {
-            for i in wu.0..wu.1 {
-                let f = 0.5
-                    * (if i > 0 { fr(i - 1, j) } else { 0.0 }
-                        + if i < g.nx { fr(i, j) } else { 0.0 });
-                let u = st.vel.u.at(i, j) as f64;
-                ke += f * u * u;
+        let kinetic = || {
+            let mut ke = 0.0f64;
+            let (wu, wv) = (u_window(&g, a), v_window(&g, a));
+            for j in wu.2..wu.3 {
+                for i in wu.0..wu.1 {
+                    let f = 0.5
+                        * (if i > 0 { fr(i - 1, j) } else { 0.0 }
+                            + if i < g.nx { fr(i, j) } else { 0.0 });
+                    let u = st.vel.u.at(i, j) as f64;
+                    ke += f * u * u;
+                }
             }
-        }
-        for j in wv.2..wv.3 {
-            for i in wv.0..wv.1 {
-                let f = 0.5
-                    * (if j > 0 { fr(i, j - 1) } else { 0.0 }
-                        + if j < g.ny { fr(i, j) } else { 0.0 });
-                let v = st.vel.v.at(i, j) as f64;
-                ke += f * v * v;
+            for j in wv.2..wv.3 {
+                for i in wv.0..wv.1 {
+                    let f = 0.5
+                        * (if j > 0 { fr(i, j - 1) } else { 0.0 }
+                            + if j < g.ny { fr(i, j) } else { 0.0 });
+                    let v = st.vel.v.at(i, j) as f64;
+                    ke += f * v * v;
+                }
             }
-        }
+            ke
+        };
+        let ((vol, pe), ke) = (volume(), kinetic());
         (vol, pe, ke)
     };
     // the particles' energy
@@ -351,6 +383,83 @@ mod tests {
                 .sum()
         };
         assert!((area - exact).abs() < 1e-4, "{area} vs {exact}");
+    }
+
+    #[test]
+    fn corner_means_are_the_checked_four_cell_means_bit_for_bit() {
+        // reference: every corner averages the cells around it that exist, with the
+        // bounds checked, in the same order
+        let g = GridSize {
+            nx: 9,
+            ny: 7,
+            dx: 0.1,
+        };
+        let mut phi = Field2::new(g.nx, g.ny, 0.0f32);
+        let mut t = 0.29_f32;
+        for j in 0..g.ny {
+            for i in 0..g.nx {
+                t = (t * 5.77 + 0.31) % 1.0;
+                phi.set(i, j, (t - 0.5) * 0.3);
+            }
+        }
+        phi.set(3, 3, -0.0);
+        let reference = |region: Region| {
+            let (w, h) = (region.i1 - region.i0, region.j1 - region.j0);
+            let mut out = vec![0.0f64; w * h];
+            let corner = |gi: isize, gj: isize| {
+                let (mut s, mut n) = (0.0f32, 0);
+                for (di, dj) in [(-1, -1), (0, -1), (-1, 0), (0, 0)] {
+                    let (ii, jj) = (gi + di, gj + dj);
+                    if ii >= 0 && jj >= 0 && (ii as usize) < g.nx && (jj as usize) < g.ny {
+                        s += phi.at(ii as usize, jj as usize);
+                        n += 1;
+                    }
+                }
+                s / n as f32
+            };
+            for j in 0..h {
+                for i in 0..w {
+                    let (gi, gj) = ((region.i0 + i) as isize, (region.j0 + j) as isize);
+                    let c = phi.at(gi as usize, gj as usize);
+                    let (c00, c10) = (corner(gi, gj), corner(gi + 1, gj));
+                    let (c01, c11) = (corner(gi, gj + 1), corner(gi + 1, gj + 1));
+                    out[j * w + i] = if c00.max(c10).max(c01).max(c11).max(c) <= 0.0 {
+                        1.0
+                    } else if c00.min(c10).min(c01).min(c11).min(c) >= 0.0 {
+                        0.0
+                    } else {
+                        0.25 * (triangle_negative_fraction(c, c00, c10)
+                            + triangle_negative_fraction(c, c10, c11)
+                            + triangle_negative_fraction(c, c11, c01)
+                            + triangle_negative_fraction(c, c01, c00))
+                    };
+                }
+            }
+            out
+        };
+        for region in [
+            Region::full(&g),
+            Region {
+                i0: 2,
+                i1: 6,
+                j0: 1,
+                j1: 4,
+            },
+            Region {
+                i0: 0,
+                i1: 3,
+                j0: 5,
+                j1: 7,
+            },
+        ] {
+            let got = liquid_fractions(&g, &phi, region);
+            let want = reference(region);
+            assert_eq!(
+                got.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                want.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                "{region:?}"
+            );
+        }
     }
 
     #[test]
