@@ -229,18 +229,24 @@ fn thin_cell(src: &Particles, range: std::ops::Range<usize>, keep: usize) -> Vec
 /// Additions are limited so the total never exceeds `target_count`; sparse cells are
 /// served emptiest first. `src` must be sorted by cell with `bins`; the result goes to
 /// `dst`. `frame` varies the jitter from call to call.
+///
+/// `dst` comes out sorted by cell, with `bins` describing it, and the flag `true`: each
+/// cell's kept particles in order, then its new ones — what the stable sort of the kept
+/// particles followed by the new ones gives, without the sort. Should a new particle's
+/// position round into a neighbouring cell, the new particles are appended instead, the
+/// bins left as they were, and the flag is `false`: the caller sorts.
 #[allow(clippy::too_many_arguments)]
 pub fn reseed_particles(
     g: &GridSize,
     src: &Particles,
-    bins: &Bins,
+    bins: &mut Bins,
     phi: &Field2<f32>,
     kinds: &Field2<CellKind>,
     vel: &MacVel,
     params: &MaintainParams,
     frame: u64,
     dst: &mut Particles,
-) -> ReseedStats {
+) -> (ReseedStats, bool) {
     let n0 = params.per_cell.max(1);
     let high = ((params.reseed_high * n0 as f32).round() as usize).max(n0);
     let low = (params.reseed_low * n0 as f32).round() as usize;
@@ -264,45 +270,23 @@ pub fn reseed_particles(
     }
     sparse.sort();
     let mut budget = (params.target_count + removed).saturating_sub(src.len());
+    // the new particles, cell by cell in the sparse cells' order
+    let mut fresh = Particles::default();
     let has_vel = src.has_velocity();
     let has_c = src.has_affine();
-    dst.x.clear();
-    dst.y.clear();
-    dst.vx.clear();
-    dst.vy.clear();
-    for c in dst.c.iter_mut() {
-        c.clear();
-    }
-    // the kept particles, in order: copied as runs between the dropped ones
-    let mut k = 0;
-    while k < src.len() {
-        if drop[k] {
-            k += 1;
-            continue;
-        }
-        let end = (k..src.len()).find(|&l| drop[l]).unwrap_or(src.len());
-        dst.x.extend_from_slice(&src.x[k..end]);
-        dst.y.extend_from_slice(&src.y[k..end]);
-        if has_vel {
-            dst.vx.extend_from_slice(&src.vx[k..end]);
-            dst.vy.extend_from_slice(&src.vy[k..end]);
-        }
-        if has_c {
-            for (d, s) in dst.c.iter_mut().zip(src.c.iter()) {
-                d.extend_from_slice(&s[k..end]);
-            }
-        }
-        k = end;
-    }
     let s = (n0 as f64).sqrt().ceil() as usize;
     let inv_dx = 1.0 / g.dx;
-    let mut added = 0usize;
+    // (region-local cell, first new particle, count), and whether every new particle lies
+    // in the cell it was made for (in f32, a jittered position can round onto the next)
+    let mut groups: Vec<(usize, usize, usize)> = vec![];
+    let mut in_their_cells = true;
     for &(n, i, j) in &sparse {
         let want = (n0 - n).min(budget);
         if want == 0 {
             break;
         }
         budget -= want;
+        groups.push(((j - r.j0) * (r.i1 - r.i0) + (i - r.i0), fresh.len(), want));
         for q in 0..want {
             let key = ((((frame << 20) ^ j as u64) << 20 ^ i as u64) << 8) ^ q as u64;
             let sub = q % (s * s);
@@ -311,25 +295,103 @@ pub fn reseed_particles(
             let jy = hash01(params.seed, 2 * key + 1);
             let x = (i as f32 + (a as f32 + jx) / s as f32) * g.dx;
             let y = (j as f32 + (b as f32 + jy) / s as f32) * g.dx;
-            dst.x.push(x);
-            dst.y.push(y);
+            in_their_cells &= cell_of(g, inv_dx, x, y) == (i, j);
+            fresh.x.push(x);
+            fresh.y.push(y);
             if has_vel {
                 let (u, v) = grid_velocity(vel, inv_dx, x, y);
-                dst.vx.push(u);
-                dst.vy.push(v);
+                fresh.vx.push(u);
+                fresh.vy.push(v);
             }
             if has_c {
                 let (_, gu) = sample_bilinear_grad(&vel.u, U_FACE, inv_dx, x, y);
                 let (_, gv) = sample_bilinear_grad(&vel.v, V_FACE, inv_dx, x, y);
-                dst.c[0].push(gu[0]);
-                dst.c[1].push(gu[1]);
-                dst.c[2].push(gv[0]);
-                dst.c[3].push(gv[1]);
+                fresh.c[0].push(gu[0]);
+                fresh.c[1].push(gu[1]);
+                fresh.c[2].push(gv[0]);
+                fresh.c[3].push(gv[1]);
             }
         }
-        added += want;
     }
-    ReseedStats { added, removed }
+    let added = fresh.len();
+    let stats = ReseedStats { added, removed };
+    dst.x.clear();
+    dst.y.clear();
+    dst.vx.clear();
+    dst.vy.clear();
+    for c in dst.c.iter_mut() {
+        c.clear();
+    }
+    let copy = |dst: &mut Particles, from: &Particles, range: std::ops::Range<usize>| {
+        dst.x.extend_from_slice(&from.x[range.clone()]);
+        dst.y.extend_from_slice(&from.y[range.clone()]);
+        if has_vel {
+            dst.vx.extend_from_slice(&from.vx[range.clone()]);
+            dst.vy.extend_from_slice(&from.vy[range.clone()]);
+        }
+        if has_c {
+            for (d, s) in dst.c.iter_mut().zip(from.c.iter()) {
+                d.extend_from_slice(&s[range.clone()]);
+            }
+        }
+    };
+    // The kept particles in order, as runs between the dropped ones, with each cell's new
+    // particles after its kept ones: the stable sort by cell of the kept particles
+    // followed by the new ones (the kept ones are sorted, and each cell's new ones come
+    // in order). Where a new particle rounded into another cell, the new ones go last
+    // and the caller sorts.
+    groups.sort_unstable();
+    let mut inserts = groups.iter().peekable();
+    let next_drop = |from: usize| (from..src.len()).find(|&l| drop[l]).unwrap_or(src.len());
+    let (mut k, mut dropped_at) = (0, next_drop(0));
+    loop {
+        // the next event: the end of a cell that gains particles (before a dropped
+        // particle at the same slot, which belongs to the next cell), or a dropped one
+        let insert_at = inserts
+            .peek()
+            .filter(|_| in_their_cells)
+            .map(|&&(cell, _, _)| bins.start[cell + 1] as usize);
+        match insert_at {
+            Some(at) if at <= dropped_at => {
+                copy(dst, src, k..at);
+                k = at;
+                let &(_, first, count) = inserts.next().unwrap();
+                copy(dst, &fresh, first..first + count);
+            }
+            _ if dropped_at == src.len() => {
+                copy(dst, src, k..src.len());
+                break;
+            }
+            _ => {
+                copy(dst, src, k..dropped_at);
+                k = dropped_at + 1;
+                dropped_at = next_drop(k);
+            }
+        }
+    }
+    if !in_their_cells {
+        copy(dst, &fresh, 0..added);
+        return (stats, false);
+    }
+    // the bins of the new order: each cell's count changes by what it gained or lost
+    let mut delta = vec![0i64; r.cells()];
+    for &(cell, _, count) in &groups {
+        delta[cell] += count as i64;
+    }
+    for (kk, _) in drop.iter().enumerate().filter(|(_, &d)| d) {
+        // the cell holding sorted slot kk
+        let cell = bins.start.partition_point(|&st| st as usize <= kk) - 1;
+        delta[cell] -= 1;
+    }
+    let mut acc = 0i64;
+    for c in 0..r.cells() {
+        let count = (bins.start[c + 1] - bins.start[c]) as i64 + delta[c];
+        bins.start[c] = acc as u32;
+        acc += count;
+    }
+    bins.start[r.cells()] = acc as u32;
+    debug_assert_eq!(acc as usize, dst.len());
+    (stats, true)
 }
 
 /// [`coincident_particles`] for particles sorted by cell with `bins`: the same count (the
@@ -777,11 +839,31 @@ mod tests {
             ..Default::default()
         };
         let mut out = Particles::default();
-        let st = reseed_particles(&g, &p, &bins, &phi, &kinds, &vel, &params, 1, &mut out);
+        let (old, mut bins) = (p.clone(), bins);
+        let (st, binned) =
+            reseed_particles(&g, &p, &mut bins, &phi, &kinds, &vel, &params, 1, &mut out);
         assert_eq!(st.removed, 12, "20 thinned to 8");
         assert_eq!(st.added, 4, "the empty cell topped up to 4");
         assert!(out.len() <= target);
-        let (out, bins) = sorted(&g, out);
+        // the output is in cell order and the bins describe it: what a sort gives
+        assert!(binned);
+        let (resorted, rebinned) = sorted(&g, out.clone());
+        assert_eq!((&resorted.x, &resorted.y), (&out.x, &out.y));
+        assert_eq!(
+            (bins.region, &bins.start),
+            (rebinned.region, &rebinned.start)
+        );
+        // each cell's kept particles in their old order, then its new ones
+        let kept: Vec<(f32, f32)> = old.x.iter().copied().zip(old.y.iter().copied()).collect();
+        let mut last = 0;
+        for k in bins.row_range(2, 2, 2) {
+            let at = kept
+                .iter()
+                .position(|&q| q == (out.x[k], out.y[k]))
+                .unwrap();
+            assert!(at >= last, "kept particles stay in order");
+            last = at;
+        }
         assert_eq!(bins.count(2, 2), 8);
         assert_eq!(bins.count(5, 5), 4);
         // new particles carry the grid velocity
@@ -799,15 +881,22 @@ mod tests {
         let mut p = Particles::default();
         p.x.push(0.05);
         p.y.push(0.05);
-        let (p, bins) = sorted(&g, p);
+        let (p, mut bins) = sorted(&g, p);
         let params = MaintainParams {
             target_count: 3,
             ..Default::default()
         };
         let mut out = Particles::default();
         let vel = MacVel::zeros(&g);
-        let st = reseed_particles(&g, &p, &bins, &phi, &kinds, &vel, &params, 0, &mut out);
+        let (st, binned) =
+            reseed_particles(&g, &p, &mut bins, &phi, &kinds, &vel, &params, 0, &mut out);
         assert_eq!(st.added, 2);
         assert_eq!(out.len(), 3);
+        assert!(binned);
+        let (_, rebinned) = sorted(&g, out.clone());
+        assert_eq!(
+            (bins.region, &bins.start),
+            (rebinned.region, &rebinned.start)
+        );
     }
 }

@@ -576,10 +576,11 @@ impl Backend for CpuBackend {
 
     fn reseed_particles(&mut self, params: &MaintainParams, frame: u64) -> ReseedStats {
         let g = self.st.grid;
-        let stats = maintain::reseed_particles(
+        self.bin_particles();
+        let (stats, binned) = maintain::reseed_particles(
             &g,
             &self.st.particles,
-            &self.bins,
+            &mut self.bins,
             &self.st.phi,
             &self.st.kinds,
             &self.st.vel,
@@ -588,7 +589,9 @@ impl Backend for CpuBackend {
             &mut self.scratch_particles,
         );
         std::mem::swap(&mut self.st.particles, &mut self.scratch_particles);
-        self.binned = false;
+        // the new order is the sorted one (and the bins describe it) unless a new
+        // particle rounded into another cell
+        self.binned = binned;
         self.bin_particles();
         stats
     }
