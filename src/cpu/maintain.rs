@@ -384,8 +384,10 @@ pub fn reseed_particles(
         delta[cell] -= 1;
     }
     let mut acc = 0i64;
-    for c in 0..r.cells() {
-        let count = (bins.start[c + 1] - bins.start[c]) as i64 + delta[c];
+    let mut next = bins.start[0];
+    for (c, d) in delta.iter().enumerate() {
+        let count = (bins.start[c + 1] - next) as i64 + d;
+        next = bins.start[c + 1];
         bins.start[c] = acc as u32;
         acc += count;
     }
