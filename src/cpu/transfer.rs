@@ -136,6 +136,32 @@ fn transfer_component(
                             ddxs[c] = fxs[c] - px;
                             wxs[c] = 1.0 - (ddxs[c] * inv_dx).abs();
                         }
+                        let finite = px.is_finite()
+                            && py.is_finite()
+                            && vel[k].is_finite()
+                            && (!affine || (cx[k].is_finite() && cy[k].is_finite()));
+                        if finite {
+                            // without branches: a face beyond the particle's reach gets
+                            // weight +0 and adds exactly +0 or −0 to sums that are never
+                            // −0, which leaves them as they were (the terms are finite)
+                            for c in 0..nc {
+                                wxs[c] = wxs[c].max(0.0);
+                            }
+                            for r in 0..nr {
+                                let ddy = fys[r] - py;
+                                let wy = (1.0 - (ddy * inv_dx).abs()).max(0.0);
+                                for c in 0..nc {
+                                    let wgt = wxs[c] * wy;
+                                    let mut val = vel[k];
+                                    if affine {
+                                        val += cx[k] * ddxs[c] + cy[k] * ddy;
+                                    }
+                                    bw[r][c] += wgt;
+                                    bu[r][c] += wgt * val;
+                                }
+                            }
+                            continue;
+                        }
                         for r in 0..nr {
                             let ddy = fys[r] - py;
                             let wy = 1.0 - (ddy * inv_dx).abs();
@@ -464,10 +490,20 @@ mod tests {
                     }
                 }
             }
+            // a few non-finite velocities (and matrices): their faces, and only theirs,
+            // turn non-finite, as in the gather
+            p.vx[17] = f32::NAN;
+            p.vy[33] = f32::INFINITY;
+            if affine {
+                p.c[0][50] = f32::NAN;
+                p.c[3][61] = f32::NEG_INFINITY;
+            }
             let mut tmp = Particles::default();
             let mut bins = Bins::default();
             sort_by_cell(&g, &mut p, &mut tmp, &mut bins);
             let (wu, wv) = gathered(&g, &p, &bins, affine);
+            let non_finite = wu.iter().chain(&wv).filter(|v| !v.is_finite()).count();
+            assert!(non_finite > 0 && non_finite < 40, "{non_finite}");
             let mut vel = MacVel::zeros(&g);
             let mut valid_u = vec![UNKNOWN; vel.u.data.len()];
             let mut valid_v = vec![UNKNOWN; vel.v.data.len()];
