@@ -144,8 +144,8 @@ fn transfer_component(
                             // without branches: a face beyond the particle's reach gets
                             // weight +0 and adds exactly +0 or −0 to sums that are never
                             // −0, which leaves them as they were (the terms are finite)
-                            for c in 0..nc {
-                                wxs[c] = wxs[c].max(0.0);
+                            for wx in wxs.iter_mut().take(nc) {
+                                *wx = wx.max(0.0);
                             }
                             for r in 0..nr {
                                 let ddy = fys[r] - py;
