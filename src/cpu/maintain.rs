@@ -16,7 +16,7 @@ use super::transfer::grid_velocity;
 use crate::grid::{CellKind, Field2, GridSize, MacVel, U_FACE, V_FACE};
 use crate::state::Particles;
 use rayon::prelude::*;
-use wide::{f32x8, CmpLt};
+use wide::{f32x8, CmpGt, CmpLt, CmpNe};
 
 /// Settings of the maintenance stages.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -95,9 +95,11 @@ pub fn pair_hash(a: u32, b: u32) -> f32 {
 /// Particle by particle: the cells its neighbours within `r` can lie in are those that
 /// `[x − r, x + r] × [y − r, y + r]` touches (2 × 2 cells at the default `r = 0.4 dx`),
 /// whose sorted particles are one contiguous range per cell row; each range is tested
-/// eight at a time for `d² < r²` straight from the sorted arrays. The neighbours within
-/// `r` are pushed in index order (rows upwards, cells left to right), so every particle's
-/// sum is that of a plain loop over its neighbours, for any thread count.
+/// eight at a time for `d² < r²` straight from the sorted arrays, and the eight lanes'
+/// pushes (+0 in the lanes out of reach) are added in lane order. So the neighbours within
+/// `r` are pushed in index order (rows upwards, cells left to right), and every particle's
+/// sum is that of a plain loop over its neighbours, for any thread count. A chunk holding
+/// a pair on one point takes its neighbours one by one.
 pub fn separate_particles(
     g: &GridSize,
     src: &Particles,
@@ -134,6 +136,13 @@ pub fn separate_particles(
         (rest_x, rest_y, at) = (tx, ty, end);
     }
     let vr2 = f32x8::splat(r2);
+    let (vr, vquarter, vtiny) = (
+        f32x8::splat(r),
+        f32x8::splat(0.25),
+        f32x8::splat(1e-6 * g.dx),
+    );
+    // each lane's offset from the chunk's first candidate
+    let lane_index = f32x8::from([0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]);
     outs.into_par_iter().for_each(|(first, ox, oy)| {
         for (o, (ox, oy)) in ox.iter_mut().zip(oy.iter_mut()).enumerate() {
             let k = first + o;
@@ -142,6 +151,27 @@ pub fn separate_particles(
             let (ia, ja) = cell_of(g, inv_dx, px - reach, py - reach);
             let (ib, jb) = cell_of(g, inv_dx, px + reach, py + reach);
             let (mut dx, mut dy) = (0.0f32, 0.0f32);
+            // the pushes of the neighbours flagged in `near` (candidates from `q`), one by
+            // one: for a chunk holding a pair on one point
+            let push_one_by_one = |mut near: i32, q: usize, dx: &mut f32, dy: &mut f32| {
+                while near != 0 {
+                    let l = q + near.trailing_zeros() as usize;
+                    near &= near - 1;
+                    let (ex, ey) = (px - xs[l], py - ys[l]);
+                    let d = (ex * ex + ey * ey).sqrt();
+                    let (nx, ny) = if d > 1e-6 * g.dx {
+                        (ex / d, ey / d)
+                    } else {
+                        // on one point: a direction from the pair, opposite for the two
+                        let (a, b) = if k < l { (k, l) } else { (l, k) };
+                        let ang = std::f32::consts::TAU * pair_hash(a as u32, b as u32);
+                        let s = if k < l { 1.0 } else { -1.0 };
+                        (s * ang.cos(), s * ang.sin())
+                    };
+                    *dx += 0.25 * (r - d) * nx;
+                    *dy += 0.25 * (r - d) * ny;
+                }
+            };
             for jj in ja..=jb {
                 let range = bins.row_range(ia as isize, ib as isize, jj as isize);
                 let mut q = range.start;
@@ -157,31 +187,25 @@ pub fn separate_particles(
                         (f32x8::from(tx), f32x8::from(ty))
                     };
                     let (ex, ey) = (vpx - cx, vpy - cy);
-                    let live = if range.end - q >= 8 {
-                        0xff
-                    } else {
-                        (1 << (range.end - q)) - 1
-                    };
-                    let mut near = (ex * ex + ey * ey).cmp_lt(vr2).move_mask() & live;
-                    while near != 0 {
-                        let l = q + near.trailing_zeros() as usize;
-                        near &= near - 1;
-                        if l == k {
-                            continue;
+                    // within r, inside the row's range (the lanes past it hold other cells'
+                    // particles) and not the particle itself
+                    let near_v = (ex * ex + ey * ey).cmp_lt(vr2)
+                        & lane_index.cmp_lt(f32x8::splat((range.end - q) as f32))
+                        & lane_index.cmp_ne(f32x8::splat(k.wrapping_sub(q) as f32));
+                    let near = near_v.move_mask();
+                    let d = (ex * ex + ey * ey).sqrt();
+                    if (near_v & d.cmp_gt(vtiny)).move_mask() == near {
+                        // every neighbour's push in lane order, without branches (the
+                        // lanes out of reach add exactly +0 to a sum that is never −0)
+                        let c = vquarter * (vr - d);
+                        let px8 = near_v.blend(c * (ex / d), f32x8::ZERO).to_array();
+                        let py8 = near_v.blend(c * (ey / d), f32x8::ZERO).to_array();
+                        for l in 0..8 {
+                            dx += px8[l];
+                            dy += py8[l];
                         }
-                        let (ex, ey) = (px - xs[l], py - ys[l]);
-                        let d = (ex * ex + ey * ey).sqrt();
-                        let (nx, ny) = if d > 1e-6 * g.dx {
-                            (ex / d, ey / d)
-                        } else {
-                            // on one point: a direction from the pair, opposite for the two
-                            let (a, b) = if k < l { (k, l) } else { (l, k) };
-                            let ang = std::f32::consts::TAU * pair_hash(a as u32, b as u32);
-                            let s = if k < l { 1.0 } else { -1.0 };
-                            (s * ang.cos(), s * ang.sin())
-                        };
-                        dx += 0.25 * (r - d) * nx;
-                        dy += 0.25 * (r - d) * ny;
+                    } else {
+                        push_one_by_one(near, q, &mut dx, &mut dy);
                     }
                     q += 8;
                 }
