@@ -136,6 +136,15 @@ fn transfer_component(
                             ddxs[c] = fxs[c] - px;
                             wxs[c] = 1.0 - (ddxs[c] * inv_dx).abs();
                         }
+                        // the particle's velocity (APIC: plus its affine part) at a face
+                        // `(ddx, ddy)` (m) away
+                        let value = |ddx: f32, ddy: f32| {
+                            if affine {
+                                vel[k] + (cx[k] * ddx + cy[k] * ddy)
+                            } else {
+                                vel[k]
+                            }
+                        };
                         let finite = px.is_finite()
                             && py.is_finite()
                             && vel[k].is_finite()
@@ -152,12 +161,8 @@ fn transfer_component(
                                 let wy = (1.0 - (ddy * inv_dx).abs()).max(0.0);
                                 for c in 0..nc {
                                     let wgt = wxs[c] * wy;
-                                    let mut val = vel[k];
-                                    if affine {
-                                        val += cx[k] * ddxs[c] + cy[k] * ddy;
-                                    }
                                     bw[r][c] += wgt;
-                                    bu[r][c] += wgt * val;
+                                    bu[r][c] += wgt * value(ddxs[c], ddy);
                                 }
                             }
                             continue;
@@ -172,12 +177,8 @@ fn transfer_component(
                             for c in 0..nc {
                                 if wxs[c] > 0.0 {
                                     let wgt = wxs[c] * wy;
-                                    let mut val = vel[k];
-                                    if affine {
-                                        val += cx[k] * ddxs[c] + cy[k] * ddy;
-                                    }
                                     bw[r][c] += wgt;
-                                    bu[r][c] += wgt * val;
+                                    bu[r][c] += wgt * value(ddxs[c], ddy);
                                 }
                             }
                         }
