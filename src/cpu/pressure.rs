@@ -369,7 +369,7 @@ impl Poisson {
         let (w, h) = (self.w, self.h);
         let mut pc = vec![0.0; self.diag.len()];
         let spans = row_spans(&self.diag, w);
-        let mut entry = |k: usize| {
+        let entry = |k: usize| {
             let d = self.diag[k];
             if d == 0.0 {
                 return;
@@ -385,15 +385,7 @@ impl Poisson {
             }
             pc[k] = 1.0 / e.sqrt();
         };
-        let mut j = 1;
-        while j + 1 < h {
-            let m = MIC_ROWS.min(h - 1 - j);
-            let (lo, hi) = union_span(&spans[j..j + m]);
-            // the padding ring holds no unknown
-            assert!(lo > hi || (lo >= 1 && hi + 1 < w));
-            skewed_sweep(lo, hi, m, |d, i| entry((j + d) * w + i));
-            j += m;
-        }
+        upward_sweep(&spans, w, h, entry);
         pc
     }
 
@@ -433,6 +425,22 @@ fn row_spans(v: &[f64], w: usize) -> Vec<(usize, usize)> {
             None => (1, 0),
         })
         .collect()
+}
+
+/// Visits every entry `k` of the rows' spans (`spans` per row of length `w`, `h` rows,
+/// the padding ring excluded) after its left and lower neighbours: `MIC_ROWS` rows at a
+/// time, upwards, each group over the columns of its rows' spans, skewed
+/// ([`skewed_sweep`]). The order of the MIC(0) factorisation and the forward substitution.
+fn upward_sweep(spans: &[(usize, usize)], w: usize, h: usize, mut f: impl FnMut(usize)) {
+    let mut j = 1;
+    while j + 1 < h {
+        let m = MIC_ROWS.min(h - 1 - j);
+        let (lo, hi) = union_span(&spans[j..j + m]);
+        // the padding ring holds no unknown
+        assert!(lo > hi || (lo >= 1 && hi + 1 < w));
+        skewed_sweep(lo, hi, m, |d, i| f((j + d) * w + i));
+        j += m;
+    }
 }
 
 /// Columns `lo..=hi` holding every row's span (`lo > hi`: none).
@@ -503,12 +511,6 @@ pub struct MicFactors {
 }
 
 impl MicFactors {
-    /// Columns `lo..=hi` holding every unknown of rows `j..j+m` (`lo > hi`: none).
-    #[inline]
-    fn union_span(&self, j: usize, m: usize) -> (usize, usize) {
-        union_span(&self.spans[j..j + m])
-    }
-
     /// `z = M⁻¹ r`: forward then backward substitution. `q` is scratch. Both sweeps run
     /// `MIC_ROWS` rows at a time, row `j + m` one entry behind row `j + m − 1`, so each
     /// entry still reads finished neighbours below/left (forward) or above/right
@@ -538,14 +540,7 @@ impl MicFactors {
                     - lx.get_unchecked(k) * q.get_unchecked(k - 1);
             }
         };
-        let mut j = 1;
-        while j + 1 < h {
-            let m = MIC_ROWS.min(h - 1 - j);
-            let (lo, hi) = self.union_span(j, m);
-            assert!(lo > hi || (lo >= 1 && hi + 1 < w));
-            skewed_sweep(lo, hi, m, |d, i| fwd(q, (j + d) * w + i));
-            j += m;
-        }
+        upward_sweep(&self.spans, w, h, |k| fwd(q, k));
         // backward: rows h-2..1 downwards, columns w-2..1 leftwards
         let bwd = |z: &mut [f64], k: usize| {
             debug_assert!(k + w < n);
@@ -559,7 +554,7 @@ impl MicFactors {
         let mut top = h - 1; // one past the highest row not yet done
         while top > 1 {
             let m = MIC_ROWS.min(top - 1);
-            let (lo, hi) = self.union_span(top - m, m);
+            let (lo, hi) = union_span(&self.spans[top - m..top]);
             assert!(lo > hi || (lo >= 1 && hi + 1 < w));
             // step s is column w-1-s
             let (first, last) = if lo <= hi {
