@@ -31,8 +31,13 @@ pub fn triangle_negative_fraction(a: f32, b: f32, c: f32) -> f64 {
 /// interface: cell corners take the mean of their neighbouring centres, and the cell is cut
 /// into four triangles around its centre, each integrated exactly for linear `phi`.
 pub fn liquid_fractions(g: &GridSize, phi: &Field2<f32>, region: Region) -> Vec<f64> {
+    fractions_from_corners(phi, region, &corner_means(g, phi, region))
+}
+
+/// `phi` at the corners `(i, j)`, `i` in `i0..=i1`, `j` in `j0..=j1` of `region` (row-major):
+/// the mean of the (up to four) cell centres around each.
+fn corner_means(g: &GridSize, phi: &Field2<f32>, region: Region) -> Vec<f32> {
     let (w, h) = (region.i1 - region.i0, region.j1 - region.j0);
-    // corners (i, j) for i in i0..=i1, j in j0..=j1
     let cw = w + 1;
     let mut corner = vec![0.0f32; cw * (h + 1)];
     // the mean of the (up to four) cells around corner (gi, gj), in a fixed order
@@ -72,6 +77,13 @@ pub fn liquid_fractions(g: &GridSize, phi: &Field2<f32>, region: Region) -> Vec<
             };
         }
     }
+    corner
+}
+
+/// [`liquid_fractions`] from `phi` and its [`corner_means`].
+fn fractions_from_corners(phi: &Field2<f32>, region: Region, corner: &[f32]) -> Vec<f64> {
+    let (w, h) = (region.i1 - region.i0, region.j1 - region.j0);
+    let cw = w + 1;
     let mut frac = vec![0.0; w * h];
     for j in 0..h {
         for i in 0..w {
@@ -237,46 +249,37 @@ pub fn frame_measures(
                 0.0
             }
         };
-        // the cells' sums, then the faces' (each its own sum; side by side on two threads
-        // they were no faster, measured)
-        let volume = || {
-            let (mut vol, mut pe) = (0.0f64, 0.0f64);
-            for j in a.j0..a.j1 {
-                for i in a.i0..a.i1 {
-                    let f = fr(i, j);
-                    if f > 0.0 {
-                        vol += f;
-                        pe += f * pot((i as f64 + 0.5) * dx, (j as f64 + 0.5) * dx);
-                    }
+        let (mut vol, mut pe) = (0.0f64, 0.0f64);
+        for j in a.j0..a.j1 {
+            for i in a.i0..a.i1 {
+                let f = fr(i, j);
+                if f > 0.0 {
+                    vol += f;
+                    pe += f * pot((i as f64 + 0.5) * dx, (j as f64 + 0.5) * dx);
                 }
             }
-            (vol, pe)
-        };
+        }
         // kinetic energy on faces, weighted by the liquid fraction beside each face
-        let kinetic = || {
-            let mut ke = 0.0f64;
-            let (wu, wv) = (u_window(&g, a), v_window(&g, a));
-            for j in wu.2..wu.3 {
-                for i in wu.0..wu.1 {
-                    let f = 0.5
-                        * (if i > 0 { fr(i - 1, j) } else { 0.0 }
-                            + if i < g.nx { fr(i, j) } else { 0.0 });
-                    let u = st.vel.u.at(i, j) as f64;
-                    ke += f * u * u;
-                }
+        let mut ke = 0.0f64;
+        let (wu, wv) = (u_window(&g, a), v_window(&g, a));
+        for j in wu.2..wu.3 {
+            for i in wu.0..wu.1 {
+                let f = 0.5
+                    * (if i > 0 { fr(i - 1, j) } else { 0.0 }
+                        + if i < g.nx { fr(i, j) } else { 0.0 });
+                let u = st.vel.u.at(i, j) as f64;
+                ke += f * u * u;
             }
-            for j in wv.2..wv.3 {
-                for i in wv.0..wv.1 {
-                    let f = 0.5
-                        * (if j > 0 { fr(i, j - 1) } else { 0.0 }
-                            + if j < g.ny { fr(i, j) } else { 0.0 });
-                    let v = st.vel.v.at(i, j) as f64;
-                    ke += f * v * v;
-                }
+        }
+        for j in wv.2..wv.3 {
+            for i in wv.0..wv.1 {
+                let f = 0.5
+                    * (if j > 0 { fr(i, j - 1) } else { 0.0 }
+                        + if j < g.ny { fr(i, j) } else { 0.0 });
+                let v = st.vel.v.at(i, j) as f64;
+                ke += f * v * v;
             }
-            ke
-        };
-        let ((vol, pe), ke) = (volume(), kinetic());
+        }
         (vol, pe, ke)
     };
     // the particles' energy
@@ -313,7 +316,8 @@ pub fn frame_measures(
         );
         (mean_s, max_s, mean_p, n_liq)
     };
-    // particles sharing a position (a hash of every particle)
+    // particles sharing a position (within each cell when the particles are binned, else a
+    // hash of every particle)
     let eps = 1e-3 * g.dx;
     let coincident = || match bins {
         Some(b) => maintain::coincident_particles_binned(&g, &st.particles, b, eps),
@@ -405,37 +409,22 @@ mod tests {
         phi.set(3, 3, -0.0);
         let reference = |region: Region| {
             let (w, h) = (region.i1 - region.i0, region.j1 - region.j0);
-            let mut out = vec![0.0f64; w * h];
-            let corner = |gi: isize, gj: isize| {
-                let (mut s, mut n) = (0.0f32, 0);
-                for (di, dj) in [(-1, -1), (0, -1), (-1, 0), (0, 0)] {
-                    let (ii, jj) = (gi + di, gj + dj);
-                    if ii >= 0 && jj >= 0 && (ii as usize) < g.nx && (jj as usize) < g.ny {
-                        s += phi.at(ii as usize, jj as usize);
-                        n += 1;
+            let mut corners = Vec::with_capacity((w + 1) * (h + 1));
+            for cj in 0..=h {
+                for ci in 0..=w {
+                    let (gi, gj) = ((region.i0 + ci) as isize, (region.j0 + cj) as isize);
+                    let (mut s, mut n) = (0.0f32, 0);
+                    for (di, dj) in [(-1, -1), (0, -1), (-1, 0), (0, 0)] {
+                        let (ii, jj) = (gi + di, gj + dj);
+                        if ii >= 0 && jj >= 0 && (ii as usize) < g.nx && (jj as usize) < g.ny {
+                            s += phi.at(ii as usize, jj as usize);
+                            n += 1;
+                        }
                     }
-                }
-                s / n as f32
-            };
-            for j in 0..h {
-                for i in 0..w {
-                    let (gi, gj) = ((region.i0 + i) as isize, (region.j0 + j) as isize);
-                    let c = phi.at(gi as usize, gj as usize);
-                    let (c00, c10) = (corner(gi, gj), corner(gi + 1, gj));
-                    let (c01, c11) = (corner(gi, gj + 1), corner(gi + 1, gj + 1));
-                    out[j * w + i] = if c00.max(c10).max(c01).max(c11).max(c) <= 0.0 {
-                        1.0
-                    } else if c00.min(c10).min(c01).min(c11).min(c) >= 0.0 {
-                        0.0
-                    } else {
-                        0.25 * (triangle_negative_fraction(c, c00, c10)
-                            + triangle_negative_fraction(c, c10, c11)
-                            + triangle_negative_fraction(c, c11, c01)
-                            + triangle_negative_fraction(c, c01, c00))
-                    };
+                    corners.push(s / n as f32);
                 }
             }
-            out
+            fractions_from_corners(&phi, region, &corners)
         };
         for region in [
             Region::full(&g),
