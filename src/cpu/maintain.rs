@@ -86,6 +86,15 @@ pub fn pair_hash(a: u32, b: u32) -> f32 {
     (h >> 8) as f32 / (1u32 << 24) as f32
 }
 
+/// The direction particle `k` leaves particle `l` in when the two sit on one point: a
+/// unit vector hashed from the pair, opposite for the two.
+fn pair_direction(k: usize, l: usize) -> (f32, f32) {
+    let (a, b) = if k < l { (k, l) } else { (l, k) };
+    let ang = std::f32::consts::TAU * pair_hash(a as u32, b as u32);
+    let s = if k < l { 1.0 } else { -1.0 };
+    (s * ang.cos(), s * ang.sin())
+}
+
 /// Pushes apart particles closer than `r = separation · dx/√n₀`: each particle moves by
 /// `¼ (r − d)` away from every neighbour at distance `d < r` (so a pair closes half its
 /// overlap per call), then back inside the walls and out of solids. Particles on one point
@@ -162,11 +171,7 @@ pub fn separate_particles(
                     let (nx, ny) = if d > 1e-6 * g.dx {
                         (ex / d, ey / d)
                     } else {
-                        // on one point: a direction from the pair, opposite for the two
-                        let (a, b) = if k < l { (k, l) } else { (l, k) };
-                        let ang = std::f32::consts::TAU * pair_hash(a as u32, b as u32);
-                        let s = if k < l { 1.0 } else { -1.0 };
-                        (s * ang.cos(), s * ang.sin())
+                        pair_direction(k, l)
                     };
                     *dx += 0.25 * (r - d) * nx;
                     *dy += 0.25 * (r - d) * ny;
@@ -748,10 +753,7 @@ mod tests {
                         let (nx, ny) = if d > 1e-6 * g.dx {
                             (ex / d, ey / d)
                         } else {
-                            let (a, b) = if k < l { (k, l) } else { (l, k) };
-                            let ang = std::f32::consts::TAU * pair_hash(a as u32, b as u32);
-                            let s = if k < l { 1.0 } else { -1.0 };
-                            (s * ang.cos(), s * ang.sin())
+                            pair_direction(k, l)
                         };
                         dx += 0.25 * (r - d) * nx;
                         dy += 0.25 * (r - d) * ny;
