@@ -198,6 +198,11 @@ pub fn separate_particles(
                         & lane_index.cmp_lt(f32x8::splat((range.end - q) as f32))
                         & lane_index.cmp_ne(f32x8::splat(k.wrapping_sub(q) as f32));
                     let near = near_v.move_mask();
+                    if near == 0 {
+                        // no neighbour among the eight: their pushes would all be +0
+                        q += 8;
+                        continue;
+                    }
                     let d = (ex * ex + ey * ey).sqrt();
                     if (near_v & d.cmp_gt(vtiny)).move_mask() == near {
                         // every neighbour's push in lane order, without branches (the

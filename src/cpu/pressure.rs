@@ -389,29 +389,17 @@ impl Poisson {
         pc
     }
 
-    /// The substitution coefficients of the MIC(0) factors `pc` ([`MicFactors`]).
-    pub fn mic_factors(&self, pc: Vec<f64>) -> MicFactors {
-        let w = self.w;
-        let n = pc.len();
-        let mut f = MicFactors {
-            lx: vec![0.0; n],
-            ly: vec![0.0; n],
-            ux: vec![0.0; n],
-            uy: vec![0.0; n],
-            spans: row_spans(&pc, w),
-            w,
-            h: self.h,
+    /// The MIC(0) factors `pc` with the couplings the substitutions scale by them
+    /// ([`MicFactors`]).
+    pub fn mic_factors(&self, pc: Vec<f64>) -> MicFactors<'_> {
+        MicFactors {
+            spans: row_spans(&pc, self.w),
             pc,
-        };
-        let pc = &f.pc;
-        for k in w + 1..n - w - 1 {
-            let d = pc[k];
-            f.lx[k] = self.ax[k - 1] * pc[k - 1] * d;
-            f.ly[k] = self.ay[k - w] * pc[k - w] * d;
-            f.ux[k] = self.ax[k] * d * d;
-            f.uy[k] = self.ay[k] * d * d;
+            ax: &self.ax,
+            ay: &self.ay,
+            w: self.w,
+            h: self.h,
         }
-        f
     }
 }
 
@@ -490,27 +478,26 @@ fn skewed_sweep(first: usize, last: usize, m: usize, mut f: impl FnMut(usize, us
 /// MIC(0) preconditioner `M = (F + E) E⁻¹ (F + E)ᵀ` (Bridson 2nd ed., §5.3, Figure 5.7)
 /// in the form the substitutions use: with `pc = 1/√e` per entry, the forward solve is
 /// `q_k = pc_k r_k − ly_k q_{k−w} − lx_k q_{k−1}` and the backward one
-/// `z_k = pc_k q_k − uy_k z_{k+w} − ux_k z_{k+1}`. Entries that are not unknowns (and the
-/// padding ring) have every coefficient 0, so the sweeps need no branch.
-#[derive(Clone, Debug, Default)]
-pub struct MicFactors {
+/// `z_k = pc_k q_k − uy_k z_{k+w} − ux_k z_{k+1}`, where `lx_k = (A_{k−1,k} pc_{k−1}) pc_k`,
+/// `ly_k = (A_{k−w,k} pc_{k−w}) pc_k`, `ux_k = (A_{k,k+1} pc_k) pc_k` and
+/// `uy_k = (A_{k,k+w} pc_k) pc_k` are formed as the sweeps reach them, from the matrix's
+/// couplings: not stored, the solve's arrays fit a 512 KiB L2 cache at the paper's 128²
+/// (the multiplies are off the substitutions' critical path). Entries that are not
+/// unknowns (and the padding ring) have `pc = 0`, so the sweeps need no branch.
+#[derive(Clone, Debug)]
+pub struct MicFactors<'a> {
     /// `1/√e` per entry (0 off the unknowns).
     pub pc: Vec<f64>,
-    /// `A_{k−1,k} pc_{k−1} pc_k`.
-    pub lx: Vec<f64>,
-    /// `A_{k−w,k} pc_{k−w} pc_k`.
-    pub ly: Vec<f64>,
-    /// `A_{k,k+1} pc_k²`.
-    pub ux: Vec<f64>,
-    /// `A_{k,k+w} pc_k²`.
-    pub uy: Vec<f64>,
+    /// The matrix's couplings `A_{k,k+1}` and `A_{k,k+w}` ([`Poisson::ax`], [`Poisson::ay`]).
+    ax: &'a [f64],
+    ay: &'a [f64],
     /// Per padded row, the first and last column holding an unknown (`lo > hi`: none).
     spans: Vec<(usize, usize)>,
     w: usize,
     h: usize,
 }
 
-impl MicFactors {
+impl MicFactors<'_> {
     /// `z = M⁻¹ r`: forward then backward substitution. `q` is scratch. Both sweeps run
     /// `MIC_ROWS` rows at a time, row `j + m` one entry behind row `j + m − 1`, so each
     /// entry still reads finished neighbours below/left (forward) or above/right
@@ -520,10 +507,10 @@ impl MicFactors {
     /// already be (fresh buffers, or ones only this function wrote).
     pub fn apply(&self, r: &[f64], q: &mut [f64], z: &mut [f64]) {
         let (w, h) = (self.w, self.h);
-        let (pc, lx, ly, ux, uy) = (&self.pc, &self.lx, &self.ly, &self.ux, &self.uy);
+        let (pc, ax, ay) = (&self.pc[..], self.ax, self.ay);
         let n = w * h;
         assert!(
-            [pc, lx, ly, ux, uy].iter().all(|v| v.len() == n)
+            [pc, ax, ay].iter().all(|v| v.len() == n)
                 && r.len() == n
                 && q.len() == n
                 && z.len() == n
@@ -535,9 +522,11 @@ impl MicFactors {
             // 1..w-1 (`spans` never includes the padding ring), so k, k − 1 and k − w are
             // inside the n-entry arrays (all of length n, asserted above)
             unsafe {
-                *q.get_unchecked_mut(k) = (pc.get_unchecked(k) * r.get_unchecked(k)
-                    - ly.get_unchecked(k) * q.get_unchecked(k - w))
-                    - lx.get_unchecked(k) * q.get_unchecked(k - 1);
+                let d = *pc.get_unchecked(k);
+                let lx = ax.get_unchecked(k - 1) * pc.get_unchecked(k - 1) * d;
+                let ly = ay.get_unchecked(k - w) * pc.get_unchecked(k - w) * d;
+                *q.get_unchecked_mut(k) = (d * r.get_unchecked(k) - ly * q.get_unchecked(k - w))
+                    - lx * q.get_unchecked(k - 1);
             }
         };
         upward_sweep(&self.spans, w, h, |k| fwd(q, k));
@@ -546,9 +535,11 @@ impl MicFactors {
             debug_assert!(k + w < n);
             // SAFETY: as for `fwd`: k + 1 and k + w are inside the arrays
             unsafe {
-                *z.get_unchecked_mut(k) = (pc.get_unchecked(k) * q.get_unchecked(k)
-                    - uy.get_unchecked(k) * z.get_unchecked(k + w))
-                    - ux.get_unchecked(k) * z.get_unchecked(k + 1);
+                let d = *pc.get_unchecked(k);
+                let ux = ax.get_unchecked(k) * d * d;
+                let uy = ay.get_unchecked(k) * d * d;
+                *z.get_unchecked_mut(k) = (d * q.get_unchecked(k) - uy * z.get_unchecked(k + w))
+                    - ux * z.get_unchecked(k + 1);
             }
         };
         let mut top = h - 1; // one past the highest row not yet done
