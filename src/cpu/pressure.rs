@@ -11,6 +11,9 @@
 //! * Solver: conjugate gradients preconditioned with modified incomplete Cholesky MIC(0)
 //!   (Bridson 2nd ed., §5.4 and Figure 5.7; tuning τ = 0.97, safety σ = 0.25). The
 //!   factorisation and the triangular solves are sequential recurrences and stay serial.
+//!   (So does the whole solve: a two-thread version — vector kernels by halves, the
+//!   substitutions split at a column — was bit for bit but slower, 5.7 → 7.0 ms at 128²;
+//!   see the README, session 12.)
 //!
 //! * `--pressure mgpcg`: CG preconditioned by one multigrid V-cycle ([`super::multigrid`],
 //!   the GPU's cycle); `jpcg`: CG preconditioned by the diagonal; `jacobi:N`: N plain
