@@ -484,8 +484,9 @@ fn skewed_sweep(first: usize, last: usize, m: usize, mut f: impl FnMut(usize, us
 /// `z_k = pc_k q_k − uy_k z_{k+w} − ux_k z_{k+1}`, where `lx_k = (A_{k−1,k} pc_{k−1}) pc_k`,
 /// `ly_k = (A_{k−w,k} pc_{k−w}) pc_k`, `ux_k = (A_{k,k+1} pc_k) pc_k` and
 /// `uy_k = (A_{k,k+w} pc_k) pc_k` are formed as the sweeps reach them, from the matrix's
-/// couplings: not stored, the solve's arrays fit a 512 KiB L2 cache at the paper's 128²
-/// (the multiplies are off the substitutions' critical path). Entries that are not
+/// couplings, not stored: four arrays fewer in the solve's working set (at the paper's
+/// 128², about 370 instead of 520 KiB over the unknowns' rows, against a 512 KiB L2; the
+/// multiplies are off the substitutions' critical path). Entries that are not
 /// unknowns (and the padding ring) have `pc = 0`, so the sweeps need no branch.
 #[derive(Clone, Debug)]
 pub struct MicFactors<'a> {
