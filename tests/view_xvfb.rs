@@ -6,8 +6,43 @@
 //! Skips with a printed reason when `xvfb-run` is missing or no wgpu adapter can draw
 //! (fails instead under `WAVETANK_REQUIRE_GPU=1`, as `.ci/run` sets, if xvfb-run exists).
 
-use std::process::Command;
+use std::process::{Command, Output};
+use std::sync::Mutex;
 use wavetank::{Scene, SimConfig, Simulation};
+
+/// Held around every `xvfb-run`: two `xvfb-run -a` started at once can pick the same
+/// display number (each sees it free before either server has created its lock file), and
+/// one of the clients then finds no X server — what failed CI on 2026-12-20.
+static XVFB: Mutex<()> = Mutex::new(());
+
+/// The message winit gives when it reaches no X server at all.
+const NO_X_SERVER: &str = "Failed to open connection to X server";
+
+/// Runs `cmd` (an `xvfb-run` command) under the [`XVFB`] lock; when the view inside could
+/// not reach the virtual X server (`no_server(&output)`), it is a failed Xvfb start, not a
+/// failure of the view, and the command is tried once more, after a pause, with a note.
+///
+/// The commands pass `-e xvfb.log` (Xvfb's and xauth's own output, in the working
+/// directory) so a failure message can show why the server was not there.
+fn run_xvfb(cmd: &mut Command, no_server: impl Fn(&Output) -> bool) -> Output {
+    let _held = XVFB.lock().unwrap_or_else(|e| e.into_inner());
+    let out = cmd.output().expect("run xvfb-run");
+    if !no_server(&out) {
+        return out;
+    }
+    eprintln!(
+        "the view reached no X server under xvfb-run; starting Xvfb once more (xvfb.log: {})",
+        xvfb_log(cmd)
+    );
+    std::thread::sleep(std::time::Duration::from_secs(2));
+    cmd.output().expect("run xvfb-run")
+}
+
+/// The `xvfb.log` of a command from [`run_xvfb`] (empty when there is none).
+fn xvfb_log(cmd: &Command) -> String {
+    let dir = cmd.get_current_dir().unwrap_or(std::path::Path::new("."));
+    std::fs::read_to_string(dir.join("xvfb.log")).unwrap_or_default()
+}
 
 fn have(cmd: &str) -> bool {
     std::env::var_os("PATH")
@@ -36,16 +71,17 @@ fn view_opens_a_window_runs_60_frames_and_saves_a_screenshot() {
     }
     let dir = tempfile::tempdir().unwrap();
     let shot = dir.path().join("out.png");
-    let out = Command::new("xvfb-run")
-        .args(["-a", "-s", "-screen 0 1280x800x24"])
+    let mut cmd = Command::new("xvfb-run");
+    cmd.args(["-a", "-e", "xvfb.log", "-s", "-screen 0 1280x800x24"])
         .arg(assert_cmd::cargo::cargo_bin("wavetank"))
         .current_dir(dir.path())
         .args(["view", "tilted", "--frames", "60", "--screenshot"])
         .arg(&shot)
         .args(["--backend", "cpu", "--threads", "2", "--size", "900x560"])
-        .env_remove("WAYLAND_DISPLAY")
-        .output()
-        .expect("run xvfb-run");
+        .env_remove("WAYLAND_DISPLAY");
+    let out = run_xvfb(&mut cmd, |o| {
+        String::from_utf8_lossy(&o.stderr).contains(NO_X_SERVER)
+    });
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
     if !out.status.success() && stderr.contains("no wgpu adapter") {
@@ -57,8 +93,9 @@ fn view_opens_a_window_runs_60_frames_and_saves_a_screenshot() {
     }
     assert!(
         out.status.success(),
-        "wavetank view failed ({:?}):\nstdout: {stdout}\nstderr: {stderr}",
-        out.status
+        "wavetank view failed ({:?}):\nstdout: {stdout}\nstderr: {stderr}\nxvfb.log: {}",
+        out.status,
+        xvfb_log(&cmd)
     );
     assert!(stdout.contains("60 frames"), "{stdout}");
     let img = image::open(&shot)
@@ -216,14 +253,22 @@ xdotool key --window $W f; sleep 1
 xdotool key --window $W q
 wait $P
 "#;
-    let out = Command::new("xvfb-run")
-        .args(["-a", "-s", "-screen 0 1280x800x24", "bash", "-c", script])
-        .env("WAVETANK", assert_cmd::cargo::cargo_bin("wavetank"))
-        .env_remove("WAYLAND_DISPLAY")
-        .current_dir(dir.path())
-        .output()
-        .expect("run xvfb-run");
+    let mut cmd = Command::new("xvfb-run");
+    cmd.args([
+        "-a",
+        "-e",
+        "xvfb.log",
+        "-s",
+        "-screen 0 1280x800x24",
+        "bash",
+        "-c",
+        script,
+    ])
+    .env("WAVETANK", assert_cmd::cargo::cargo_bin("wavetank"))
+    .env_remove("WAYLAND_DISPLAY")
+    .current_dir(dir.path());
     let read = |f: &str| std::fs::read_to_string(dir.path().join(f)).unwrap_or_default();
+    let out = run_xvfb(&mut cmd, |_| read("err.txt").contains(NO_X_SERVER));
     let (stdout, stderr) = (read("out.txt"), read("err.txt"));
     if stderr.contains("no wgpu adapter") {
         eprintln!("skipping the Xvfb input test: no wgpu adapter can draw ({stderr})");
@@ -231,9 +276,10 @@ wait $P
     }
     assert!(
         out.status.success(),
-        "view under input failed ({:?}):\n{stdout}\n{stderr}\n{}",
+        "view under input failed ({:?}):\n{stdout}\n{stderr}\n{}\nxvfb.log: {}",
         out.status,
-        String::from_utf8_lossy(&out.stderr)
+        String::from_utf8_lossy(&out.stderr),
+        xvfb_log(&cmd)
     );
     assert!(!stderr.contains("panicked"), "{stderr}");
     let shots = stdout.lines().filter(|l| l.starts_with("wrote ")).count();
