@@ -205,12 +205,16 @@ pub fn separate_particles(
                     }
                     let d = (ex * ex + ey * ey).sqrt();
                     if (near_v & d.cmp_gt(vtiny)).move_mask() == near {
-                        // every neighbour's push in lane order, without branches (the
-                        // lanes out of reach add exactly +0 to a sum that is never −0)
+                        // every neighbour's push in lane order; the lanes out of reach
+                        // are skipped (they would add exactly +0 to a sum that starts at
+                        // +0 and so is never −0, which leaves it as it is)
                         let c = vquarter * (vr - d);
-                        let px8 = near_v.blend(c * (ex / d), f32x8::ZERO).to_array();
-                        let py8 = near_v.blend(c * (ey / d), f32x8::ZERO).to_array();
-                        for l in 0..8 {
+                        let px8 = (c * (ex / d)).to_array();
+                        let py8 = (c * (ey / d)).to_array();
+                        let mut lanes = near;
+                        while lanes != 0 {
+                            let l = lanes.trailing_zeros() as usize;
+                            lanes &= lanes - 1;
                             dx += px8[l];
                             dy += py8[l];
                         }
