@@ -190,16 +190,18 @@ fn transfer_component(
                     }
                 }
             }
-            for (f, ((out, v), (&w, &u))) in frows
-                .iter_mut()
-                .zip(vrows.iter_mut())
-                .zip(sw.iter().zip(&su))
-                .enumerate()
-            {
-                let fi = f % field.w;
-                if fi < ia || fi >= ib {
-                    continue;
-                }
+            // the band's faces row by row, over the window's columns `ia..ib`
+            let faces = frows
+                .chunks_mut(w)
+                .zip(vrows.chunks_mut(w))
+                .zip(sw.chunks(w).zip(su.chunks(w)))
+                .flat_map(|((fr, vr), (swr, sur))| {
+                    fr[ia..ib]
+                        .iter_mut()
+                        .zip(&mut vr[ia..ib])
+                        .zip(swr[ia..ib].iter().zip(&sur[ia..ib]))
+                });
+            for ((out, v), (&w, &u)) in faces {
                 if *v == FIXED {
                     *out = 0.0;
                 } else if w > 1e-6 {
