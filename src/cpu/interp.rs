@@ -126,15 +126,14 @@ impl Stencil4x8 {
     /// Each lane's four corner values of `f`.
     #[inline(always)]
     fn corners(&self, f: &[f32]) -> [f32x8; 4] {
-        let (mut a, mut b, mut c, mut e) = ([0.0f32; 8], [0.0f32; 8], [0.0f32; 8], [0.0f32; 8]);
-        for l in 0..8 {
-            let k = self.base[l] as usize;
-            a[l] = f[k];
-            b[l] = f[k + 1];
-            c[l] = f[k + self.w];
-            e[l] = f[k + self.w + 1];
-        }
-        [a.into(), b.into(), c.into(), e.into()]
+        // one bounds test for the 32 loads: the highest corner of the highest base
+        let top = self.base.iter().fold(0i32, |m, &b| m.max(b)) as usize + self.w + 1;
+        assert!(top < f.len() && self.base.iter().all(|&b| b >= 0));
+        let w = self.w;
+        // SAFETY: every index is within `0..=top`, inside `f` (asserted above)
+        let at = |l: usize, o: usize| unsafe { *f.get_unchecked(self.base[l] as usize + o) };
+        let lanes = |o: usize| f32x8::from(std::array::from_fn::<f32, 8, _>(|l| at(l, o)));
+        [lanes(0), lanes(1), lanes(w), lanes(w + 1)]
     }
 
     /// The weighted sum of `f` over each lane's stencil (the scalar `Σ w·f` order).
