@@ -267,19 +267,29 @@ pub fn sample_cubic_clamped(f: &Field2<f32>, s: Stagger, inv_dx: f32, x: f32, y:
     let (i0, j0) = (i0 as isize, j0 as isize);
     let interior = i0 >= 1 && j0 >= 1 && i0 + 2 < f.w as isize && j0 + 2 < f.h as isize;
     let mut acc = 0.0f32;
-    for (b, wyb) in wy.iter().enumerate() {
-        let jj = j0 - 1 + b as isize;
-        let mut rowv = 0.0f32;
-        for (a, wxa) in wx.iter().enumerate() {
-            let ii = i0 - 1 + a as isize;
-            let val = if interior {
-                f.data[(jj * f.w as isize + ii) as usize]
-            } else {
-                extended(f, ii, jj)
-            };
-            rowv += wxa * val;
+    if interior {
+        // the 4 × 4 stencil lies inside the field: one bounds test for its 16 loads
+        let w = f.w;
+        let k0 = (j0 as usize - 1) * w + (i0 as usize - 1);
+        assert!(k0 + 3 * w + 3 < f.data.len());
+        for (b, wyb) in wy.iter().enumerate() {
+            let mut rowv = 0.0f32;
+            for (a, wxa) in wx.iter().enumerate() {
+                // SAFETY: k0 + b·w + a ≤ k0 + 3w + 3, inside `f.data` (asserted above)
+                let val = unsafe { *f.data.get_unchecked(k0 + b * w + a) };
+                rowv += wxa * val;
+            }
+            acc += wyb * rowv;
         }
-        acc += wyb * rowv;
+    } else {
+        for (b, wyb) in wy.iter().enumerate() {
+            let jj = j0 - 1 + b as isize;
+            let mut rowv = 0.0f32;
+            for (a, wxa) in wx.iter().enumerate() {
+                rowv += wxa * extended(f, i0 - 1 + a as isize, jj);
+            }
+            acc += wyb * rowv;
+        }
     }
     let (iu, ju) = (i0 as usize, j0 as usize);
     let c = [
