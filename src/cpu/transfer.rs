@@ -128,60 +128,23 @@ fn transfer_component(
                         bw[r][..nc].copy_from_slice(&sw[row..row + nc]);
                         bu[r][..nc].copy_from_slice(&su[row..row + nc]);
                     }
-                    for k in range {
-                        let (px, py) = (p.x[k], p.y[k]);
-                        let mut ddxs = [0.0f32; 3];
-                        let mut wxs = [0.0f32; 3];
-                        for c in 0..nc {
-                            ddxs[c] = fxs[c] - px;
-                            wxs[c] = 1.0 - (ddxs[c] * inv_dx).abs();
-                        }
-                        // the particle's velocity (APIC: plus its affine part) at a face
-                        // `(ddx, ddy)` (m) away
-                        let value = |ddx: f32, ddy: f32| {
-                            if affine {
-                                vel[k] + (cx[k] * ddx + cy[k] * ddy)
-                            } else {
-                                vel[k]
-                            }
-                        };
-                        let finite = px.is_finite()
-                            && py.is_finite()
-                            && vel[k].is_finite()
-                            && (!affine || (cx[k].is_finite() && cy[k].is_finite()));
-                        if finite {
-                            // without branches: a face beyond the particle's reach gets
-                            // weight +0 and adds exactly +0 or −0 to sums that are never
-                            // −0, which leaves them as they were (the terms are finite)
-                            for wx in wxs.iter_mut().take(nc) {
-                                *wx = wx.max(0.0);
-                            }
-                            for r in 0..nr {
-                                let ddy = fys[r] - py;
-                                let wy = (1.0 - (ddy * inv_dx).abs()).max(0.0);
-                                for c in 0..nc {
-                                    let wgt = wxs[c] * wy;
-                                    bw[r][c] += wgt;
-                                    bu[r][c] += wgt * value(ddxs[c], ddy);
-                                }
-                            }
-                            continue;
-                        }
-                        for r in 0..nr {
-                            let ddy = fys[r] - py;
-                            let wy = 1.0 - (ddy * inv_dx).abs();
-                            // (NaN is skipped too, as the gather's `wy > 0` test does)
-                            if wy.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
-                                continue;
-                            }
-                            for c in 0..nc {
-                                if wxs[c] > 0.0 {
-                                    let wgt = wxs[c] * wy;
-                                    bw[r][c] += wgt;
-                                    bu[r][c] += wgt * value(ddxs[c], ddy);
-                                }
-                            }
-                        }
+                    let block = BinBlock {
+                        p,
+                        vel,
+                        cx,
+                        cy,
+                        affine,
+                        inv_dx,
+                        fxs,
+                        fys,
+                    };
+                    // the usual shapes (2 × 3 for u, 3 × 2 for v) with their sizes known, so
+                    // the loops unroll and the sums stay in registers; the same terms in the
+                    // same order as the general form, which takes the clipped blocks
+                    match (nc, nr) {
+                        (2, 3) => block.scatter::<2, 3>(range, nc, nr, &mut bw, &mut bu),
+                        (3, 2) => block.scatter::<3, 2>(range, nc, nr, &mut bw, &mut bu),
+                        _ => block.scatter::<0, 0>(range, nc, nr, &mut bw, &mut bu),
                     }
                     for r in 0..nr {
                         let row = ((fj0 + r as isize) as usize - fa) * w + fi0 as usize;
@@ -213,6 +176,96 @@ fn transfer_component(
                 }
             }
         });
+}
+
+/// One bin's particles and the face block (≤ 3 × 3) of a component they scatter to.
+struct BinBlock<'a> {
+    p: &'a Particles,
+    /// The component's particle velocities and (APIC) the matrix rows' two entries.
+    vel: &'a [f32],
+    cx: &'a [f32],
+    cy: &'a [f32],
+    affine: bool,
+    inv_dx: f32,
+    /// The block's face coordinates (m): columns `fxs[..nc]`, rows `fys[..nr]`.
+    fxs: [f32; 3],
+    fys: [f32; 3],
+}
+
+impl BinBlock<'_> {
+    /// Adds the particles of `range`, in order, to the block's sums `bw` (Σw) and `bu`
+    /// (Σw·u) over `nr` rows × `nc` columns. `NC`, `NR` > 0 fix the shape at compile time
+    /// (they must equal `nc`, `nr`); `0, 0` takes the run-time shape. Every face gets the
+    /// same terms in the same order either way.
+    #[inline(always)]
+    fn scatter<const NC: usize, const NR: usize>(
+        &self,
+        range: std::ops::Range<usize>,
+        nc: usize,
+        nr: usize,
+        bw: &mut [[f32; 3]; 3],
+        bu: &mut [[f32; 3]; 3],
+    ) {
+        let (nc, nr) = if NC > 0 { (NC, NR) } else { (nc, nr) };
+        let (p, vel, cx, cy, affine, inv_dx) =
+            (self.p, self.vel, self.cx, self.cy, self.affine, self.inv_dx);
+        let (fxs, fys) = (&self.fxs, &self.fys);
+        for k in range {
+            let (px, py) = (p.x[k], p.y[k]);
+            let mut ddxs = [0.0f32; 3];
+            let mut wxs = [0.0f32; 3];
+            for c in 0..nc {
+                ddxs[c] = fxs[c] - px;
+                wxs[c] = 1.0 - (ddxs[c] * inv_dx).abs();
+            }
+            // the particle's velocity (APIC: plus its affine part) at a face
+            // `(ddx, ddy)` (m) away
+            let value = |ddx: f32, ddy: f32| {
+                if affine {
+                    vel[k] + (cx[k] * ddx + cy[k] * ddy)
+                } else {
+                    vel[k]
+                }
+            };
+            let finite = px.is_finite()
+                && py.is_finite()
+                && vel[k].is_finite()
+                && (!affine || (cx[k].is_finite() && cy[k].is_finite()));
+            if finite {
+                // without branches: a face beyond the particle's reach gets
+                // weight +0 and adds exactly +0 or −0 to sums that are never
+                // −0, which leaves them as they were (the terms are finite)
+                for wx in wxs.iter_mut().take(nc) {
+                    *wx = wx.max(0.0);
+                }
+                for r in 0..nr {
+                    let ddy = fys[r] - py;
+                    let wy = (1.0 - (ddy * inv_dx).abs()).max(0.0);
+                    for c in 0..nc {
+                        let wgt = wxs[c] * wy;
+                        bw[r][c] += wgt;
+                        bu[r][c] += wgt * value(ddxs[c], ddy);
+                    }
+                }
+                continue;
+            }
+            for r in 0..nr {
+                let ddy = fys[r] - py;
+                let wy = 1.0 - (ddy * inv_dx).abs();
+                // (NaN is skipped too, as the gather's `wy > 0` test does)
+                if wy.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
+                    continue;
+                }
+                for c in 0..nc {
+                    if wxs[c] > 0.0 {
+                        let wgt = wxs[c] * wy;
+                        bw[r][c] += wgt;
+                        bu[r][c] += wgt * value(ddxs[c], ddy);
+                    }
+                }
+            }
+        }
+    }
 }
 
 /// Particle → grid on every face of `region` (PIC/FLIP average, or APIC with `affine`).
