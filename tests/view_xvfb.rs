@@ -10,9 +10,10 @@ use std::process::{Command, Output};
 use std::sync::Mutex;
 use wavetank::{Scene, SimConfig, Simulation};
 
-/// Held around every `xvfb-run`: two `xvfb-run -a` started at once can pick the same
-/// display number (each sees it free before either server has created its lock file), and
-/// one of the clients then finds no X server — what failed CI on 2026-12-20.
+/// Held around every `xvfb-run`: two `xvfb-run -a` started at once choose their display
+/// numbers side by side, and a client can then find no X server — the likely cause (not
+/// reproduced here) of the CI failure of 2026-12-20, where the view under input reached no
+/// X server while the screenshot test ran beside it.
 static XVFB: Mutex<()> = Mutex::new(());
 
 /// The message winit gives when it reaches no X server at all.

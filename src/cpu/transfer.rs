@@ -206,6 +206,7 @@ impl BinBlock<'_> {
         bw: &mut [[f32; 3]; 3],
         bu: &mut [[f32; 3]; 3],
     ) {
+        debug_assert!(NC == 0 || (NC, NR) == (nc, nr));
         let (nc, nr) = if NC > 0 { (NC, NR) } else { (nc, nr) };
         let (p, vel, cx, cy, affine, inv_dx) =
             (self.p, self.vel, self.cx, self.cy, self.affine, self.inv_dx);
