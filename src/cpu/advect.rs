@@ -12,6 +12,9 @@ use crate::grid::{Field2, MacVel, U_FACE, V_FACE};
 use rayon::prelude::*;
 use wide::f32x8;
 
+/// Grid rows per rayon job in the velocity advection (see `cpu`'s module doc, "Threads").
+const ROWS_PER_JOB: usize = 4;
+
 /// Backtraced departure point of `(x, y)` over `dt` (s) through `vel` (RK3, Ralston).
 #[inline]
 pub fn backtrace(vel: &MacVel, inv_dx: f32, dt: f32, x: f32, y: f32) -> (f32, f32) {
@@ -91,6 +94,7 @@ fn advect_component(
     let w = src.w;
     dst.data[ja * w..jb * w]
         .par_chunks_mut(w)
+        .with_max_len(ROWS_PER_JOB)
         .enumerate()
         .for_each(|(jr, row)| {
             let j = ja + jr;

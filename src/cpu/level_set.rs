@@ -227,6 +227,8 @@ pub fn phi_from_particles(
     let br = bins.region;
     phi.data[region.j0 * nx..region.j1 * nx]
         .par_chunks_mut(BAND_ROWS * nx)
+        // one band per job (see `cpu`'s module doc, "Threads")
+        .with_max_len(1)
         .enumerate()
         .for_each(|(b, rows)| {
             let ja = region.j0 + b * BAND_ROWS;

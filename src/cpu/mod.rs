@@ -4,6 +4,13 @@
 //!
 //! Work is restricted to the *active region*: the bounding box of the particles grown by
 //! a band wide enough for the velocity extrapolation, so cost follows the water, not the box.
+//!
+//! Threads: the parallel loops hand rayon small jobs (`with_max_len`: one band of rows or
+//! one particle chunk per job). Left to itself, rayon splits a loop into about four pieces
+//! per two threads and steals from there, so a loop over a few dozen bands of very unequal
+//! cost (a sloped water body puts most particles in the bottom bands) ran mostly on one
+//! thread; small jobs let the idle thread take the next band. Each job writes only its own
+//! rows or particles, so the split changes no result.
 
 pub mod advect;
 pub mod bins;
@@ -423,6 +430,8 @@ impl Backend for CpuBackend {
                 let w = targets.w;
                 targets.data[lr.j0 * w..lr.j1 * w]
                     .par_chunks_mut(w)
+                    // four rows per job (see the module doc, "Threads")
+                    .with_max_len(4)
                     .enumerate()
                     .for_each(|(r, row)| {
                         for (i, t) in row.iter_mut().enumerate().take(lr.i1).skip(lr.i0) {

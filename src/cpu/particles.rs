@@ -93,6 +93,8 @@ pub fn advect_particles(
     };
     p.x.par_chunks_mut(ADVECT_CHUNK)
         .zip(p.y.par_chunks_mut(ADVECT_CHUNK))
+        // one chunk per job (see `cpu`'s module doc, "Threads")
+        .with_max_len(1)
         .for_each(|(xs, ys)| {
             let mut xs8 = xs.chunks_exact_mut(8);
             let mut ys8 = ys.chunks_exact_mut(8);

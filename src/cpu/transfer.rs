@@ -87,6 +87,8 @@ fn transfer_component(
     field.data[ja * w..jb * w]
         .par_chunks_mut(BAND_ROWS * w)
         .zip(valid[ja * w..jb * w].par_chunks_mut(BAND_ROWS * w))
+        // one band per job (see `cpu`'s module doc, "Threads")
+        .with_max_len(1)
         .enumerate()
         .for_each(|(band, (frows, vrows))| {
             let fa = ja + band * BAND_ROWS;
@@ -371,6 +373,8 @@ pub fn grid_to_particles(
                     vx.par_chunks_mut(G2P_CHUNK)
                         .zip(vy.par_chunks_mut(G2P_CHUNK)),
                 )
+                // one chunk per job (see `cpu`'s module doc, "Threads")
+                .with_max_len(1)
                 .for_each(|((xs, ys), (us, vs))| {
                     let n8 = xs.len() / 8 * 8;
                     let mut done = 0;
@@ -403,6 +407,8 @@ pub fn grid_to_particles(
                 .zip(y.par_chunks(G2P_CHUNK))
                 .zip(us.zip(vs))
                 .zip(cuxs.zip(cuys).zip(cvxs.zip(cvys)))
+                // one chunk per job (see `cpu`'s module doc, "Threads")
+                .with_max_len(1)
                 .for_each(|(((xs, ys), (us, vs)), ((cux, cuy), (cvx, cvy)))| {
                     let n8 = xs.len() / 8 * 8;
                     let mut done = 0;
