@@ -153,88 +153,87 @@ pub fn separate_particles(
     // each lane's offset from the chunk's first candidate
     let lane_index = f32x8::from([0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]);
     // one band per job (see `cpu`'s module doc, "Threads")
-    outs.into_par_iter()
-        .with_max_len(1)
-        .for_each(|(first, ox, oy)| {
-            for (o, (ox, oy)) in ox.iter_mut().zip(oy.iter_mut()).enumerate() {
-                let k = first + o;
-                let (px, py) = (xs[k], ys[k]);
-                let (vpx, vpy) = (f32x8::splat(px), f32x8::splat(py));
-                let (ia, ja) = cell_of(g, inv_dx, px - reach, py - reach);
-                let (ib, jb) = cell_of(g, inv_dx, px + reach, py + reach);
-                let (mut dx, mut dy) = (0.0f32, 0.0f32);
-                // the pushes of the neighbours flagged in `near` (candidates from `q`), one by
-                // one: for a chunk holding a pair on one point
-                let push_one_by_one = |mut near: i32, q: usize, dx: &mut f32, dy: &mut f32| {
-                    while near != 0 {
-                        let l = q + near.trailing_zeros() as usize;
-                        near &= near - 1;
-                        let (ex, ey) = (px - xs[l], py - ys[l]);
-                        let d = (ex * ex + ey * ey).sqrt();
-                        let (nx, ny) = if d > 1e-6 * g.dx {
-                            (ex / d, ey / d)
-                        } else {
-                            pair_direction(k, l)
-                        };
-                        *dx += 0.25 * (r - d) * nx;
-                        *dy += 0.25 * (r - d) * ny;
-                    }
-                };
-                for jj in ja..=jb {
-                    let range = bins.row_range(ia as isize, ib as isize, jj as isize);
-                    let mut q = range.start;
-                    while q < range.end {
-                        // eight candidates from q (past the range's end: masked off; past the
-                        // arrays' end: padded with +∞, which fails d² < r²)
-                        let (cx, cy) = if q + 8 <= n {
-                            (lanes8(&xs[q..]), lanes8(&ys[q..]))
-                        } else {
-                            let (mut tx, mut ty) = ([f32::INFINITY; 8], [f32::INFINITY; 8]);
-                            tx[..n - q].copy_from_slice(&xs[q..]);
-                            ty[..n - q].copy_from_slice(&ys[q..]);
-                            (f32x8::from(tx), f32x8::from(ty))
-                        };
-                        let (ex, ey) = (vpx - cx, vpy - cy);
-                        // within r, inside the row's range (the lanes past it hold other cells'
-                        // particles) and not the particle itself
-                        let near_v = (ex * ex + ey * ey).cmp_lt(vr2)
-                            & lane_index.cmp_lt(f32x8::splat((range.end - q) as f32))
-                            & lane_index.cmp_ne(f32x8::splat(k.wrapping_sub(q) as f32));
-                        let near = near_v.move_mask();
-                        if near == 0 {
-                            // no neighbour among the eight: their pushes would all be +0
-                            q += 8;
-                            continue;
-                        }
-                        let d = (ex * ex + ey * ey).sqrt();
-                        if (near_v & d.cmp_gt(vtiny)).move_mask() == near {
-                            // every neighbour's push in lane order; the lanes out of reach
-                            // are skipped (they would add exactly +0 to a sum that starts at
-                            // +0 and so is never −0, which leaves it as it is)
-                            let c = vquarter * (vr - d);
-                            let px8 = (c * (ex / d)).to_array();
-                            let py8 = (c * (ey / d)).to_array();
-                            let mut lanes = near;
-                            while lanes != 0 {
-                                let l = lanes.trailing_zeros() as usize;
-                                lanes &= lanes - 1;
-                                dx += px8[l];
-                                dy += py8[l];
-                            }
-                        } else {
-                            push_one_by_one(near, q, &mut dx, &mut dy);
-                        }
+    let jobs = outs.into_par_iter().with_max_len(1);
+    jobs.for_each(|(first, ox, oy)| {
+        for (o, (ox, oy)) in ox.iter_mut().zip(oy.iter_mut()).enumerate() {
+            let k = first + o;
+            let (px, py) = (xs[k], ys[k]);
+            let (vpx, vpy) = (f32x8::splat(px), f32x8::splat(py));
+            let (ia, ja) = cell_of(g, inv_dx, px - reach, py - reach);
+            let (ib, jb) = cell_of(g, inv_dx, px + reach, py + reach);
+            let (mut dx, mut dy) = (0.0f32, 0.0f32);
+            // the pushes of the neighbours flagged in `near` (candidates from `q`), one by
+            // one: for a chunk holding a pair on one point
+            let push_one_by_one = |mut near: i32, q: usize, dx: &mut f32, dy: &mut f32| {
+                while near != 0 {
+                    let l = q + near.trailing_zeros() as usize;
+                    near &= near - 1;
+                    let (ex, ey) = (px - xs[l], py - ys[l]);
+                    let d = (ex * ex + ey * ey).sqrt();
+                    let (nx, ny) = if d > 1e-6 * g.dx {
+                        (ex / d, ey / d)
+                    } else {
+                        pair_direction(k, l)
+                    };
+                    *dx += 0.25 * (r - d) * nx;
+                    *dy += 0.25 * (r - d) * ny;
+                }
+            };
+            for jj in ja..=jb {
+                let range = bins.row_range(ia as isize, ib as isize, jj as isize);
+                let mut q = range.start;
+                while q < range.end {
+                    // eight candidates from q (past the range's end: masked off; past the
+                    // arrays' end: padded with +∞, which fails d² < r²)
+                    let (cx, cy) = if q + 8 <= n {
+                        (lanes8(&xs[q..]), lanes8(&ys[q..]))
+                    } else {
+                        let (mut tx, mut ty) = ([f32::INFINITY; 8], [f32::INFINITY; 8]);
+                        tx[..n - q].copy_from_slice(&xs[q..]);
+                        ty[..n - q].copy_from_slice(&ys[q..]);
+                        (f32x8::from(tx), f32x8::from(ty))
+                    };
+                    let (ex, ey) = (vpx - cx, vpy - cy);
+                    // within r, inside the row's range (the lanes past it hold other cells'
+                    // particles) and not the particle itself
+                    let near_v = (ex * ex + ey * ey).cmp_lt(vr2)
+                        & lane_index.cmp_lt(f32x8::splat((range.end - q) as f32))
+                        & lane_index.cmp_ne(f32x8::splat(k.wrapping_sub(q) as f32));
+                    let near = near_v.move_mask();
+                    if near == 0 {
+                        // no neighbour among the eight: their pushes would all be +0
                         q += 8;
+                        continue;
                     }
+                    let d = (ex * ex + ey * ey).sqrt();
+                    if (near_v & d.cmp_gt(vtiny)).move_mask() == near {
+                        // every neighbour's push in lane order; the lanes out of reach
+                        // are skipped (they would add exactly +0 to a sum that starts at
+                        // +0 and so is never −0, which leaves it as it is)
+                        let c = vquarter * (vr - d);
+                        let px8 = (c * (ex / d)).to_array();
+                        let py8 = (c * (ey / d)).to_array();
+                        let mut lanes = near;
+                        while lanes != 0 {
+                            let l = lanes.trailing_zeros() as usize;
+                            lanes &= lanes - 1;
+                            dx += px8[l];
+                            dy += py8[l];
+                        }
+                    } else {
+                        push_one_by_one(near, q, &mut dx, &mut dy);
+                    }
+                    q += 8;
                 }
-                let (mut nx, mut ny) = push_inside_box(g, px + dx, py + dy);
-                if let Some(s) = solid_phi {
-                    (nx, ny) = push_out_of_solid(g, s, nx, ny);
-                }
-                *ox = nx;
-                *oy = ny;
             }
-        });
+            let (mut nx, mut ny) = push_inside_box(g, px + dx, py + dy);
+            if let Some(s) = solid_phi {
+                (nx, ny) = push_out_of_solid(g, s, nx, ny);
+            }
+            *ox = nx;
+            *oy = ny;
+        }
+    });
 }
 
 /// Cell rows per parallel work item of [`separate_particles`] (fixed, so the split does
