@@ -463,8 +463,9 @@ pub fn coincident_particles_binned(g: &GridSize, p: &Particles, bins: &Bins, eps
     let bw = br.i1 - br.i0;
     let row = |j: usize| -> Option<usize> {
         let mut count = 0;
-        // the keys of the cell's particles
+        // the keys of the cell's particles (and, in a crowded cell, sorted)
         let mut keys = Vec::new();
+        let mut sorted = Vec::new();
         let starts = &bins.start[(j - br.j0) * bw..=(j - br.j0 + 1) * bw];
         for (c, s) in starts.windows(2).enumerate() {
             let own = s[0] as usize..s[1] as usize;
@@ -480,12 +481,25 @@ pub fn coincident_particles_binned(g: &GridSize, p: &Particles, bins: &Bins, eps
                 }
                 keys.push(lattice_key(x, y, inv));
             }
+            // a crowded cell (a collapse piles thousands into one) looks its keys up in a
+            // sorted copy instead of comparing every pair
+            sorted.clear();
+            if keys.len() > SORT_KEYS_ABOVE {
+                sorted.extend_from_slice(&keys);
+                sorted.sort_unstable();
+            }
             for (a, k) in own.enumerate() {
                 let key = keys[a];
                 let (fx, fy) = (p.x[k] * inv_dx - i as f32, p.y[k] * inv_dx - j as f32);
                 let shared = if fx > margin && fx < 1.0 - margin && fy > margin && fy < 1.0 - margin
                 {
-                    keys.iter().enumerate().any(|(b, &kb)| b != a && kb == key)
+                    if sorted.is_empty() {
+                        keys.iter().enumerate().any(|(b, &kb)| b != a && kb == key)
+                    } else {
+                        // `key` is in `sorted`: shared when it is there twice
+                        let first = sorted.partition_point(|&kb| kb < key);
+                        sorted.get(first + 1) == Some(&key)
+                    }
                 } else {
                     let (i, j) = (i as isize, j as isize);
                     (j - 1..=j + 1).any(|jj| {
@@ -510,6 +524,10 @@ pub fn coincident_particles_binned(g: &GridSize, p: &Particles, bins: &Bins, eps
         None => coincident_particles(p, eps),
     }
 }
+
+/// Particles in one cell above which [`coincident_particles_binned`] sorts the cell's keys
+/// (below it, comparing every pair is cheaper).
+const SORT_KEYS_ABOVE: usize = 32;
 
 /// The lattice point of spacing `1/inv` (m) nearest `(x, y)` as one `u64` (32 bits per
 /// axis: positions inside the box are far below 2³¹ lattice steps); only equality matters.
@@ -728,7 +746,29 @@ mod tests {
         edges.y.extend([0.0, 0.0, 2.56, 2.56, 1.0, 1.0]);
         let n_edges = reference(&edges, eps);
         assert!(n_edges > 1000 && n_edges < edges.len(), "{n_edges}");
-        for (q, want) in [(p, n), (all, 3000), (edges, n_edges)] {
+        // crowded cells (more than `SORT_KEYS_ABOVE`, looked up in sorted keys): 400
+        // particles inside cell (10, 10), every fifth on the lattice point of an earlier
+        // one, and 40 inside cell (20, 5) at two points
+        let mut crowded = Particles::default();
+        for k in 0..400usize {
+            let (x, y) = if k % 5 == 4 {
+                (crowded.x[k / 3], crowded.y[k / 3] + 0.2 * eps)
+            } else {
+                ((10.1 + 0.8 * next()) * g.dx, (10.1 + 0.8 * next()) * g.dx)
+            };
+            crowded.x.push(x);
+            crowded.y.push(y);
+        }
+        for k in 0..40 {
+            crowded.x.push((20.3 + 0.4 * (k % 2) as f32) * g.dx);
+            crowded.y.push(5.5 * g.dx);
+        }
+        let n_crowded = reference(&crowded, eps);
+        assert!(
+            n_crowded >= 40 + 80 && n_crowded < crowded.len(),
+            "{n_crowded}"
+        );
+        for (q, want) in [(p, n), (all, 3000), (edges, n_edges), (crowded, n_crowded)] {
             let (q, bins) = sorted(&g, q);
             assert_eq!(coincident_particles_binned(&g, &q, &bins, eps), want);
         }
