@@ -26,6 +26,12 @@ fn hash01(x: f32, y: f32) -> f32 {
 #[inline]
 pub fn push_inside_box(g: &GridSize, x: f32, y: f32) -> (f32, f32) {
     let (w, h) = (g.width(), g.height());
+    // every margin below is under 0.05 dx, so a position this far from the walls keeps its
+    // place (the same result, without the hash: nearly every particle, every step)
+    let far = g.dx * 0.0625;
+    if x >= far && x <= w - far && y >= far && y <= h - far {
+        return (x, y);
+    }
     let m = g.dx * (0.01 + 0.04 * hash01(x, y));
     (
         if x < m {
@@ -148,5 +154,52 @@ mod tests {
             assert!(p.y[k] > 0.0 && p.y[k] <= 0.005 + 1e-7);
         }
         assert!(p.x[0] != p.x[1] || p.y[0] != p.y[1]);
+    }
+
+    #[test]
+    fn push_inside_box_fast_path_is_the_full_rule() {
+        // the rule without the early return for positions far from the walls
+        let full = |g: &GridSize, x: f32, y: f32| {
+            let (w, h) = (g.width(), g.height());
+            let m = g.dx * (0.01 + 0.04 * hash01(x, y));
+            let c = |v: f32, hi: f32| {
+                if v < m {
+                    m
+                } else if v > hi - m {
+                    hi - m
+                } else {
+                    v
+                }
+            };
+            (c(x, w), c(y, h))
+        };
+        let g = GridSize {
+            nx: 64,
+            ny: 32,
+            dx: 0.05,
+        };
+        let mut moved = 0;
+        // positions from a tenth of a cell outside each wall to a tenth inside, in steps
+        // of 1/2000 of a cell, along every wall and into the corners, plus NaN
+        for s in -200..=200 {
+            let d = s as f32 * g.dx / 2000.0;
+            for (x, y) in [
+                (d, 0.7),
+                (g.width() - d, 0.7),
+                (1.1, d),
+                (1.1, g.height() - d),
+                (d, d),
+                (g.width() - d, g.height() - d),
+                (f32::NAN, d),
+            ] {
+                let (a, b) = (push_inside_box(&g, x, y), full(&g, x, y));
+                assert!(
+                    a.0.to_bits() == b.0.to_bits() && a.1.to_bits() == b.1.to_bits(),
+                    "({x}, {y}): {a:?} against {b:?}"
+                );
+                moved += (b != (x, y)) as usize;
+            }
+        }
+        assert!(moved > 1000, "{moved}");
     }
 }
