@@ -58,35 +58,41 @@ impl Level {
     fn at(&self, i: usize, j: usize) -> usize {
         (j + 1 - self.j0) * self.w + (i + 1 - self.i0)
     }
-
-    /// `(A x)_k` for an interior entry.
-    #[inline]
-    fn ax_at(&self, x: &[f64], k: usize) -> f64 {
-        let w = self.w;
-        self.diag[k] * x[k]
-            + self.ax[k] * x[k + 1]
-            + self.ax[k - 1] * x[k - 1]
-            + self.ay[k] * x[k + w]
-            + self.ay[k - w] * x[k - w]
-    }
 }
 
 /// Damped Jacobi sweep `out = x + ω (b − A x)/diag` (or `ω b/diag` from a zero guess when
 /// `x` is `None`) over the interior rows of `lv`.
 fn sweep(lv: &Level, x: Option<&[f64]>, out: &mut [f64]) {
     let w = lv.w;
+    // one row's interior entries `a..b` as slices, so the loop has no bounds checks and no
+    // branch (an inactive entry computes a throwaway value and selects 0) and vectorises;
+    // `(A x)_k` summed in the stencil's fixed order (centre, right, left, up, down)
     let row = |j: usize, o: &mut [f64]| {
-        for (i, oi) in o.iter_mut().enumerate().take(w - 1).skip(1) {
-            let k = j * w + i;
-            let d = lv.diag[k];
-            *oi = if d > 0.0 {
-                match x {
-                    Some(x) => x[k] + MG_OMEGA * (lv.b[k] - lv.ax_at(x, k)) / d,
-                    None => MG_OMEGA * lv.b[k] / d,
+        let (a, b) = (j * w + 1, j * w + w - 1);
+        let o = &mut o[1..w - 1];
+        let (d, rhs) = (&lv.diag[a..b], &lv.b[a..b]);
+        match x {
+            Some(x) => {
+                let (xc, xr, xl) = (&x[a..b], &x[a + 1..b + 1], &x[a - 1..b - 1]);
+                let (xu, xd) = (&x[a + w..b + w], &x[a - w..b - w]);
+                let (axc, axl) = (&lv.ax[a..b], &lv.ax[a - 1..b - 1]);
+                let (ayc, ayd) = (&lv.ay[a..b], &lv.ay[a - w..b - w]);
+                for (k, ok) in o.iter_mut().enumerate() {
+                    let ax = d[k] * xc[k]
+                        + axc[k] * xr[k]
+                        + axl[k] * xl[k]
+                        + ayc[k] * xu[k]
+                        + ayd[k] * xd[k];
+                    let v = xc[k] + MG_OMEGA * (rhs[k] - ax) / d[k];
+                    *ok = if d[k] > 0.0 { v } else { 0.0 };
                 }
-            } else {
-                0.0
-            };
+            }
+            None => {
+                for (k, ok) in o.iter_mut().enumerate() {
+                    let v = MG_OMEGA * rhs[k] / d[k];
+                    *ok = if d[k] > 0.0 { v } else { 0.0 };
+                }
+            }
         }
     };
     if lv.w * lv.h >= PAR_CELLS {
@@ -259,9 +265,35 @@ fn smooth(lv: &mut Level, n: usize) {
     lv.xt = xt;
 }
 
+/// `out = b − A x` on the interior entries of `lv` (0 where inactive; the ring is left as
+/// it is), row by row over slices with `(A x)_k` summed in [`sweep`]'s order.
+fn residual(lv: &Level, out: &mut [f64]) {
+    let w = lv.w;
+    let x = &lv.x[..];
+    for j in 1..lv.h - 1 {
+        let (a, b) = (j * w + 1, j * w + w - 1);
+        let (d, rhs) = (&lv.diag[a..b], &lv.b[a..b]);
+        let (xc, xr, xl) = (&x[a..b], &x[a + 1..b + 1], &x[a - 1..b - 1]);
+        let (xu, xd) = (&x[a + w..b + w], &x[a - w..b - w]);
+        let (axc, axl) = (&lv.ax[a..b], &lv.ax[a - 1..b - 1]);
+        let (ayc, ayd) = (&lv.ay[a..b], &lv.ay[a - w..b - w]);
+        for (k, ok) in out[a..b].iter_mut().enumerate() {
+            let ax =
+                d[k] * xc[k] + axc[k] * xr[k] + axl[k] * xl[k] + ayc[k] * xu[k] + ayd[k] * xd[k];
+            let v = rhs[k] - ax;
+            *ok = if d[k] > 0.0 { v } else { 0.0 };
+        }
+    }
+}
+
 /// Coarse `b` = the sum over each coarse cell's children of the fine residual `b − A x`
-/// (children in the order (0,0), (1,0), (0,1), (1,1), as the GPU sums them).
-fn restrict_residual(f: &Level, c: &mut Level) {
+/// (children in the order (0,0), (1,0), (0,1), (1,1), as the GPU sums them). The residual
+/// goes through `f.xt` (free between the pre-smoothing and the post-smoothing, whose first
+/// sweep rewrites every interior entry; its ring stays 0); an inactive child adds +0, which
+/// leaves the sum as it is (a sum from +0 is never −0).
+fn restrict_residual(f: &mut Level, c: &mut Level) {
+    let mut r = std::mem::take(&mut f.xt);
+    residual(f, &mut r);
     for b in 1..c.h - 1 {
         for a in 1..c.w - 1 {
             let (ci, cj) = (c.i0 + a - 1, c.j0 + b - 1);
@@ -272,25 +304,26 @@ fn restrict_residual(f: &Level, c: &mut Level) {
                     if fi < f.i0 || fj < f.j0 || fi + 2 >= f.i0 + f.w || fj + 2 >= f.j0 + f.h {
                         continue; // outside the fine interior: inactive
                     }
-                    let k = f.at(fi, fj);
-                    if f.diag[k] > 0.0 {
-                        s += f.b[k] - f.ax_at(&f.x, k);
-                    }
+                    s += r[f.at(fi, fj)];
                 }
             }
             c.b[b * c.w + a] = s;
         }
     }
+    f.xt = r;
 }
 
 /// Fine `x += P x_coarse` on the active fine cells (piecewise constant).
 fn prolong_add(c: &Level, f: &mut Level) {
     for b in 1..f.h - 1 {
+        let fj = f.j0 + b - 1;
+        // `c.at(fi / 2, fj / 2)`: this coarse row's start + the column's offset
+        let crow = (fj / 2 + 1 - c.j0) * c.w;
         for a in 1..f.w - 1 {
             let k = b * f.w + a;
             if f.diag[k] > 0.0 {
-                let (fi, fj) = (f.i0 + a - 1, f.j0 + b - 1);
-                f.x[k] += c.x[c.at(fi / 2, fj / 2)];
+                let fi = f.i0 + a - 1;
+                f.x[k] += c.x[crow + (fi / 2 + 1 - c.i0)];
             }
         }
     }
