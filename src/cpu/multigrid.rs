@@ -21,7 +21,7 @@
 //! Jacobi sweeps are order independent, so the sweeps run row-parallel on large levels
 //! and the result does not depend on the thread count.
 
-use super::pressure::Poisson;
+use super::pressure::{row_spans, Poisson};
 use crate::grid::{CellKind, Field2, GridSize};
 use rayon::prelude::*;
 
@@ -52,6 +52,10 @@ struct Level {
     b: Vec<f64>,
     x: Vec<f64>,
     xt: Vec<f64>,
+    /// Per padded row, the first and last column with an active entry (`lo > hi`: none):
+    /// the sweeps visit only these; every entry outside them is 0 in `x` and `xt` (fresh
+    /// buffers, and whatever a sweep writes at an inactive entry is 0).
+    spans: Vec<(usize, usize)>,
 }
 
 impl Level {
@@ -61,15 +65,19 @@ impl Level {
 }
 
 /// Damped Jacobi sweep `out = x + ω (b − A x)/diag` (or `ω b/diag` from a zero guess when
-/// `x` is `None`) over the interior rows of `lv`.
+/// `x` is `None`) over the active spans ([`Level::spans`]) of the interior rows of `lv`.
 fn sweep(lv: &Level, x: Option<&[f64]>, out: &mut [f64]) {
     let w = lv.w;
     // one row's interior entries `a..b` as slices, so the loop has no bounds checks and no
     // branch (an inactive entry computes a throwaway value and selects 0) and vectorises;
     // `(A x)_k` summed in the stencil's fixed order (centre, right, left, up, down)
     let row = |j: usize, o: &mut [f64]| {
-        let (a, b) = (j * w + 1, j * w + w - 1);
-        let o = &mut o[1..w - 1];
+        let (lo, hi) = lv.spans[j];
+        if lo > hi {
+            return;
+        }
+        let (a, b) = (j * w + lo, j * w + hi + 1);
+        let o = &mut o[lo..=hi];
         let (d, rhs) = (&lv.diag[a..b], &lv.b[a..b]);
         match x {
             Some(x) => {
@@ -154,6 +162,7 @@ impl Multigrid {
             b: vec![0.0; n0],
             x: vec![0.0; n0],
             xt: vec![0.0; n0],
+            spans: row_spans(&sys.diag, sys.w),
         }];
         // interior extent of the current level: [i0, i1) × [j0, j1)
         let (mut i0, mut i1, mut j0, mut j1) = (r.i0, r.i1, r.j0, r.j1);
@@ -194,12 +203,13 @@ impl Multigrid {
                 j0,
                 w,
                 h,
-                diag,
                 ax,
                 ay,
                 b: vec![0.0; n],
                 x: vec![0.0; n],
                 xt: vec![0.0; n],
+                spans: row_spans(&diag, w),
+                diag,
             });
         }
         Multigrid { levels }
@@ -265,13 +275,18 @@ fn smooth(lv: &mut Level, n: usize) {
     lv.xt = xt;
 }
 
-/// `out = b − A x` on the interior entries of `lv` (0 where inactive; the ring is left as
-/// it is), row by row over slices with `(A x)_k` summed in [`sweep`]'s order.
+/// `out = b − A x` on the active spans of `lv` (0 at inactive entries inside them; the
+/// rest is left as it is), row by row over slices with `(A x)_k` summed in [`sweep`]'s
+/// order.
 fn residual(lv: &Level, out: &mut [f64]) {
     let w = lv.w;
     let x = &lv.x[..];
     for j in 1..lv.h - 1 {
-        let (a, b) = (j * w + 1, j * w + w - 1);
+        let (lo, hi) = lv.spans[j];
+        if lo > hi {
+            continue;
+        }
+        let (a, b) = (j * w + lo, j * w + hi + 1);
         let (d, rhs) = (&lv.diag[a..b], &lv.b[a..b]);
         let (xc, xr, xl) = (&x[a..b], &x[a + 1..b + 1], &x[a - 1..b - 1]);
         let (xu, xd) = (&x[a + w..b + w], &x[a - w..b - w]);

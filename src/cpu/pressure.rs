@@ -409,7 +409,7 @@ impl Poisson {
 /// Per row of a padded vector of row length `w`, the first and last column holding a
 /// nonzero entry (an unknown, for the diagonal or the preconditioner); `(1, 0)` (`lo > hi`)
 /// for a row without one.
-fn row_spans(v: &[f64], w: usize) -> Vec<(usize, usize)> {
+pub(super) fn row_spans(v: &[f64], w: usize) -> Vec<(usize, usize)> {
     v.chunks(w)
         .map(|row| match row.iter().position(|&x| x != 0.0) {
             Some(lo) => (lo, row.iter().rposition(|&x| x != 0.0).unwrap_or(lo)),
