@@ -68,9 +68,8 @@ impl Level {
 /// `x` is `None`) over the active spans ([`Level::spans`]) of the interior rows of `lv`.
 fn sweep(lv: &Level, x: Option<&[f64]>, out: &mut [f64]) {
     let w = lv.w;
-    // one row's interior entries `a..b` as slices, so the loop has no bounds checks and no
-    // branch (an inactive entry computes a throwaway value and selects 0) and vectorises;
-    // `(A x)_k` summed in the stencil's fixed order (centre, right, left, up, down)
+    // an inactive entry computes a throwaway value and selects 0: no branch, so the loop
+    // over the span vectorises
     let row = |j: usize, o: &mut [f64]| {
         let (lo, hi) = lv.spans[j];
         if lo > hi {
@@ -81,17 +80,9 @@ fn sweep(lv: &Level, x: Option<&[f64]>, out: &mut [f64]) {
         let (d, rhs) = (&lv.diag[a..b], &lv.b[a..b]);
         match x {
             Some(x) => {
-                let (xc, xr, xl) = (&x[a..b], &x[a + 1..b + 1], &x[a - 1..b - 1]);
-                let (xu, xd) = (&x[a + w..b + w], &x[a - w..b - w]);
-                let (axc, axl) = (&lv.ax[a..b], &lv.ax[a - 1..b - 1]);
-                let (ayc, ayd) = (&lv.ay[a..b], &lv.ay[a - w..b - w]);
+                let st = RowStencil::new(lv, x, a, b);
                 for (k, ok) in o.iter_mut().enumerate() {
-                    let ax = d[k] * xc[k]
-                        + axc[k] * xr[k]
-                        + axl[k] * xl[k]
-                        + ayc[k] * xu[k]
-                        + ayd[k] * xd[k];
-                    let v = xc[k] + MG_OMEGA * (rhs[k] - ax) / d[k];
+                    let v = st.xc[k] + MG_OMEGA * (rhs[k] - st.ax(k)) / d[k];
                     *ok = if d[k] > 0.0 { v } else { 0.0 };
                 }
             }
@@ -275,12 +266,55 @@ fn smooth(lv: &mut Level, n: usize) {
     lv.xt = xt;
 }
 
+/// The slices of `x` and of the operator that `(A x)_k` reads for the entries `a..b` of one
+/// padded row, all of length `b − a`, so loops over them have no bounds checks and
+/// vectorise.
+struct RowStencil<'a> {
+    d: &'a [f64],
+    axc: &'a [f64],
+    axl: &'a [f64],
+    ayc: &'a [f64],
+    ayd: &'a [f64],
+    xc: &'a [f64],
+    xr: &'a [f64],
+    xl: &'a [f64],
+    xu: &'a [f64],
+    xd: &'a [f64],
+}
+
+impl<'a> RowStencil<'a> {
+    #[inline(always)]
+    fn new(lv: &'a Level, x: &'a [f64], a: usize, b: usize) -> Self {
+        let w = lv.w;
+        RowStencil {
+            d: &lv.diag[a..b],
+            axc: &lv.ax[a..b],
+            axl: &lv.ax[a - 1..b - 1],
+            ayc: &lv.ay[a..b],
+            ayd: &lv.ay[a - w..b - w],
+            xc: &x[a..b],
+            xr: &x[a + 1..b + 1],
+            xl: &x[a - 1..b - 1],
+            xu: &x[a + w..b + w],
+            xd: &x[a - w..b - w],
+        }
+    }
+
+    /// `(A x)` at entry `a + k`, summed in a fixed order (centre, right, left, up, down).
+    #[inline(always)]
+    fn ax(&self, k: usize) -> f64 {
+        self.d[k] * self.xc[k]
+            + self.axc[k] * self.xr[k]
+            + self.axl[k] * self.xl[k]
+            + self.ayc[k] * self.xu[k]
+            + self.ayd[k] * self.xd[k]
+    }
+}
+
 /// `out = b − A x` on the active spans of `lv` (0 at inactive entries inside them; the
-/// rest is left as it is), row by row over slices with `(A x)_k` summed in [`sweep`]'s
-/// order.
+/// rest is left as it is), `(A x)_k` summed as in [`sweep`].
 fn residual(lv: &Level, out: &mut [f64]) {
     let w = lv.w;
-    let x = &lv.x[..];
     for j in 1..lv.h - 1 {
         let (lo, hi) = lv.spans[j];
         if lo > hi {
@@ -288,14 +322,9 @@ fn residual(lv: &Level, out: &mut [f64]) {
         }
         let (a, b) = (j * w + lo, j * w + hi + 1);
         let (d, rhs) = (&lv.diag[a..b], &lv.b[a..b]);
-        let (xc, xr, xl) = (&x[a..b], &x[a + 1..b + 1], &x[a - 1..b - 1]);
-        let (xu, xd) = (&x[a + w..b + w], &x[a - w..b - w]);
-        let (axc, axl) = (&lv.ax[a..b], &lv.ax[a - 1..b - 1]);
-        let (ayc, ayd) = (&lv.ay[a..b], &lv.ay[a - w..b - w]);
+        let st = RowStencil::new(lv, &lv.x, a, b);
         for (k, ok) in out[a..b].iter_mut().enumerate() {
-            let ax =
-                d[k] * xc[k] + axc[k] * xr[k] + axl[k] * xl[k] + ayc[k] * xu[k] + ayd[k] * xd[k];
-            let v = rhs[k] - ax;
+            let v = rhs[k] - st.ax(k);
             *ok = if d[k] > 0.0 { v } else { 0.0 };
         }
     }
@@ -304,7 +333,7 @@ fn residual(lv: &Level, out: &mut [f64]) {
 /// Coarse `b` = the sum over each coarse cell's children of the fine residual `b − A x`
 /// (children in the order (0,0), (1,0), (0,1), (1,1), as the GPU sums them). The residual
 /// goes through `f.xt` (free between the pre-smoothing and the post-smoothing, whose first
-/// sweep rewrites every interior entry; its ring stays 0); an inactive child adds +0, which
+/// sweep rewrites every entry of the spans; the rest stays 0); an inactive child adds +0, which
 /// leaves the sum as it is (a sum from +0 is never −0).
 fn restrict_residual(f: &mut Level, c: &mut Level) {
     let mut r = std::mem::take(&mut f.xt);
