@@ -8,11 +8,18 @@
 //!   copy. Stages below 0.05 ms a frame (forces, classification, …) are left out: their
 //!   bench would need tens of thousands of frames.
 //!
+//! * `pressure_kernels_128/<kernel>`: the MICCG solve's kernels alone on `tilted`'s
+//!   starting system at 128² (the liquid triangle `i + j < 96`, 4 465 unknowns): the MIC(0)
+//!   factorisation, one preconditioner application (both substitutions) and one
+//!   matrix-vector product.
+//!
 //! Run with `cargo bench --bench stages`; numbers go in the README with the machine they
 //! came from.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::time::Duration;
+use wavetank::cpu::pressure::Poisson;
+use wavetank::grid::{CellKind, Field2, GridSize, MacVel, Region};
 use wavetank::sim::STAGES;
 use wavetank::{Method, Scene, SimConfig, Simulation};
 
@@ -78,5 +85,60 @@ fn stage_per_method(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, frame_per_method, stage_per_method);
+/// `tilted`'s starting system at 128² (dx 0.02 m, dt 0.033 s, at rest): the box walls
+/// solid, liquid where `i + j < 96` (the seed's cells).
+fn tilted_system() -> Poisson {
+    let n = 128;
+    let g = GridSize {
+        nx: n,
+        ny: n,
+        dx: 0.02,
+    };
+    let (mut kinds, mut phi) = (Field2::new(n, n, CellKind::Air), Field2::new(n, n, 1.0f32));
+    for j in 0..n {
+        for i in 0..n {
+            if i == 0 || j == 0 || i == n - 1 || j == n - 1 {
+                kinds.set(i, j, CellKind::Solid);
+            } else if i + j < 3 * n / 4 {
+                kinds.set(i, j, CellKind::Liquid);
+                phi.set(i, j, -0.01);
+            }
+        }
+    }
+    let region = Region {
+        i0: 1,
+        i1: 97,
+        j0: 1,
+        j1: 97,
+    };
+    Poisson::assemble(&g, &kinds, &phi, &MacVel::zeros(&g), 0.033, 997.0, region)
+}
+
+fn pressure_kernels(c: &mut Criterion) {
+    let sys = tilted_system();
+    let pc = sys.mic0(0.97, 0.25);
+    let mut mic = sys.mic_factors(&pc);
+    let r: Vec<f64> = (0..pc.len())
+        .map(|k| {
+            if pc[k] != 0.0 {
+                (k % 17) as f64 - 8.0
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let (mut z, sup) = (vec![0.0; r.len()], sys.support());
+    let mut g = c.benchmark_group("pressure_kernels_128");
+    g.bench_function("mic_factorise", |b| b.iter(|| sys.mic0(0.97, 0.25)));
+    g.bench_function("mic_apply", |b| b.iter(|| mic.apply(&r, &mut z)));
+    g.bench_function("matvec", |b| b.iter(|| sys.apply_on(&r, &mut z, &sup)));
+    g.finish();
+}
+
+criterion_group!(
+    benches,
+    frame_per_method,
+    stage_per_method,
+    pressure_kernels
+);
 criterion_main!(benches);

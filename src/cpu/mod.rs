@@ -19,6 +19,7 @@ pub mod interp;
 pub mod level_set;
 pub mod maintain;
 pub mod measure;
+pub mod mic;
 pub mod multigrid;
 pub mod particles;
 pub mod pressure;

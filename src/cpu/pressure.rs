@@ -9,8 +9,10 @@
 //! * Units: `A p = b` with `A` dimensionless (1, −1, 1/θ) and `b = −ρ·dx/dt·(Σ outward
 //!   face velocities)`, so `p` is in pascals.
 //! * Solver: conjugate gradients preconditioned with modified incomplete Cholesky MIC(0)
-//!   (Bridson 2nd ed., §5.4 and Figure 5.7; tuning τ = 0.97, safety σ = 0.25). The
-//!   factorisation and the triangular solves are sequential recurrences and stay serial.
+//!   (Bridson 2nd ed., §5.4 and Figure 5.7; tuning τ = 0.97, safety σ = 0.25), in
+//!   [`super::mic`]. The factorisation and the triangular solves are sequential recurrences
+//!   and stay on one thread; they advance four rows at a time along a wavefront, the
+//!   substitutions as 4-lane vectors.
 //!   (So does the whole solve: a two-thread version — vector kernels by halves, the
 //!   substitutions split at a column — was bit for bit but slower, 5.7 → 7.0 ms at 128²;
 //!   see the README, session 12.)
@@ -22,6 +24,7 @@
 //! The system lives on a padded copy of the liquid's bounding region (a ring of zero
 //! coefficients), so stencil offsets never leave the arrays and non-liquid entries stay 0.
 
+use super::mic::MicFactors;
 use super::vecops::{cg_update_on, dot_on, for_each_range, max_abs, xpby_on, Support};
 use crate::grid::{CellKind, Field2, GridSize, MacVel, Region};
 
@@ -360,50 +363,6 @@ impl Poisson {
             }
         });
     }
-
-    /// The MIC(0) preconditioner: `1/sqrt(e)` per entry (Bridson Figure 5.7).
-    ///
-    /// Each entry depends on its left and lower neighbours only, so the rows are factored
-    /// `MIC_ROWS` at a time, skewed as the substitutions are ([`skewed_sweep`]), over the
-    /// columns between the group's first and last unknown: the same expression per entry in
-    /// an order that keeps four recurrences (each a square root and a division long) in
-    /// flight instead of one. Entries that are not unknowns stay 0.
-    pub fn mic0(&self, tau: f64, sigma: f64) -> Vec<f64> {
-        let (w, h) = (self.w, self.h);
-        let mut pc = vec![0.0; self.diag.len()];
-        let spans = row_spans(&self.diag, w);
-        let entry = |k: usize| {
-            let d = self.diag[k];
-            if d == 0.0 {
-                return;
-            }
-            let (axl, ayl, pl) = (self.ax[k - 1], self.ay[k - 1], pc[k - 1]);
-            let (ayd, axd, pd) = (self.ay[k - w], self.ax[k - w], pc[k - w]);
-            let mut e = d
-                - (axl * pl).powi(2)
-                - (ayd * pd).powi(2)
-                - tau * (axl * ayl * pl * pl + ayd * axd * pd * pd);
-            if e < sigma * d {
-                e = d;
-            }
-            pc[k] = 1.0 / e.sqrt();
-        };
-        upward_sweep(&spans, w, h, entry);
-        pc
-    }
-
-    /// The MIC(0) factors `pc` with the couplings the substitutions scale by them
-    /// ([`MicFactors`]).
-    pub fn mic_factors(&self, pc: Vec<f64>) -> MicFactors<'_> {
-        MicFactors {
-            spans: row_spans(&pc, self.w),
-            pc,
-            ax: &self.ax,
-            ay: &self.ay,
-            w: self.w,
-            h: self.h,
-        }
-    }
 }
 
 /// Per row of a padded vector of row length `w`, the first and last column holding a
@@ -418,160 +377,12 @@ pub(super) fn row_spans(v: &[f64], w: usize) -> Vec<(usize, usize)> {
         .collect()
 }
 
-/// Visits every entry `k` of the rows' spans (`spans` per row of length `w`, `h` rows,
-/// the padding ring excluded) after its left and lower neighbours: `MIC_ROWS` rows at a
-/// time, upwards, each group over the columns of its rows' spans, skewed
-/// ([`skewed_sweep`]). The order of the MIC(0) factorisation and the forward substitution.
-fn upward_sweep(spans: &[(usize, usize)], w: usize, h: usize, mut f: impl FnMut(usize)) {
-    let mut j = 1;
-    while j + 1 < h {
-        let m = MIC_ROWS.min(h - 1 - j);
-        let (lo, hi) = union_span(&spans[j..j + m]);
-        // the padding ring holds no unknown
-        assert!(lo > hi || (lo >= 1 && hi + 1 < w));
-        skewed_sweep(lo, hi, m, |d, i| f((j + d) * w + i));
-        j += m;
-    }
-}
-
-/// Columns `lo..=hi` holding every row's span (`lo > hi`: none).
-#[inline]
-fn union_span(spans: &[(usize, usize)]) -> (usize, usize) {
-    spans.iter().fold((usize::MAX, 0), |(a, b), &(lo, hi)| {
-        if lo <= hi {
-            (a.min(lo), b.max(hi))
-        } else {
-            (a, b)
-        }
-    })
-}
-
-/// Rows the MIC(0) substitutions advance together (skewed by one entry per row, so the
-/// rows' recurrences are independent and overlap in the pipeline).
-const MIC_ROWS: usize = 4;
-
-/// Visits `(d, s)` for rows `d < m` and steps `s` in `first..=last`, row `d` trailing row
-/// `d − 1` by one step: at time `t` row `d` does step `t − d`. The steady state (all `m`
-/// rows inside) runs without bounds tests.
-#[inline(always)]
-fn skewed_sweep(first: usize, last: usize, m: usize, mut f: impl FnMut(usize, usize)) {
-    if first > last {
-        return;
-    }
-    let t_end = last + m - 1;
-    let mut t = first;
-    while t <= t_end {
-        if m == MIC_ROWS && t >= first + m - 1 && t <= last {
-            // steady state
-            f(0, t);
-            f(1, t - 1);
-            f(2, t - 2);
-            f(3, t - 3);
-        } else {
-            for d in 0..m {
-                if t >= first + d && t - d <= last {
-                    f(d, t - d);
-                }
-            }
-        }
-        t += 1;
-    }
-}
-
-/// MIC(0) preconditioner `M = (F + E) E⁻¹ (F + E)ᵀ` (Bridson 2nd ed., §5.3, Figure 5.7)
-/// in the form the substitutions use: with `pc = 1/√e` per entry, the forward solve is
-/// `q_k = pc_k r_k − ly_k q_{k−w} − lx_k q_{k−1}` and the backward one
-/// `z_k = pc_k q_k − uy_k z_{k+w} − ux_k z_{k+1}`, where `lx_k = (A_{k−1,k} pc_{k−1}) pc_k`,
-/// `ly_k = (A_{k−w,k} pc_{k−w}) pc_k`, `ux_k = (A_{k,k+1} pc_k) pc_k` and
-/// `uy_k = (A_{k,k+w} pc_k) pc_k` are formed as the sweeps reach them, from the matrix's
-/// couplings, not stored: four arrays fewer in the solve's working set (at the paper's
-/// 128², about 370 instead of 520 KiB over the unknowns' rows, against a 512 KiB L2; the
-/// multiplies are off the substitutions' critical path). Entries that are not
-/// unknowns (and the padding ring) have `pc = 0`, so the sweeps need no branch.
-#[derive(Clone, Debug)]
-pub struct MicFactors<'a> {
-    /// `1/√e` per entry (0 off the unknowns).
-    pub pc: Vec<f64>,
-    /// The matrix's couplings `A_{k,k+1}` and `A_{k,k+w}` ([`Poisson::ax`], [`Poisson::ay`]).
-    ax: &'a [f64],
-    ay: &'a [f64],
-    /// Per padded row, the first and last column holding an unknown (`lo > hi`: none).
-    spans: Vec<(usize, usize)>,
-    w: usize,
-    h: usize,
-}
-
-impl MicFactors<'_> {
-    /// `z = M⁻¹ r`: forward then backward substitution. `q` is scratch. Both sweeps run
-    /// `MIC_ROWS` rows at a time, row `j + m` one entry behind row `j + m − 1`, so each
-    /// entry still reads finished neighbours below/left (forward) or above/right
-    /// (backward); every entry uses the same expression, so the result does not depend on
-    /// the grouping. Only the columns between a row group's first and last unknown are
-    /// visited: every other entry of `q` and `z` (the padding ring included) is 0 and must
-    /// already be (fresh buffers, or ones only this function wrote).
-    pub fn apply(&self, r: &[f64], q: &mut [f64], z: &mut [f64]) {
-        let (w, h) = (self.w, self.h);
-        let (pc, ax, ay) = (&self.pc[..], self.ax, self.ay);
-        let n = w * h;
-        assert!(
-            [pc, ax, ay].iter().all(|v| v.len() == n)
-                && r.len() == n
-                && q.len() == n
-                && z.len() == n
-        );
-        // forward: rows 1..h-1 upwards, columns 1..w-1 rightwards
-        let fwd = |q: &mut [f64], k: usize| {
-            debug_assert!(k >= w && k < n);
-            // SAFETY: the sweeps visit rows 1..h-1 and the spans' columns, which lie in
-            // 1..w-1 (`spans` never includes the padding ring), so k, k − 1 and k − w are
-            // inside the n-entry arrays (all of length n, asserted above)
-            unsafe {
-                let d = *pc.get_unchecked(k);
-                let lx = ax.get_unchecked(k - 1) * pc.get_unchecked(k - 1) * d;
-                let ly = ay.get_unchecked(k - w) * pc.get_unchecked(k - w) * d;
-                *q.get_unchecked_mut(k) = (d * r.get_unchecked(k) - ly * q.get_unchecked(k - w))
-                    - lx * q.get_unchecked(k - 1);
-            }
-        };
-        upward_sweep(&self.spans, w, h, |k| fwd(q, k));
-        // backward: rows h-2..1 downwards, columns w-2..1 leftwards
-        let bwd = |z: &mut [f64], k: usize| {
-            debug_assert!(k + w < n);
-            // SAFETY: as for `fwd`: k + 1 and k + w are inside the arrays
-            unsafe {
-                let d = *pc.get_unchecked(k);
-                let ux = ax.get_unchecked(k) * d * d;
-                let uy = ay.get_unchecked(k) * d * d;
-                *z.get_unchecked_mut(k) = (d * q.get_unchecked(k) - uy * z.get_unchecked(k + w))
-                    - ux * z.get_unchecked(k + 1);
-            }
-        };
-        let mut top = h - 1; // one past the highest row not yet done
-        while top > 1 {
-            let m = MIC_ROWS.min(top - 1);
-            let (lo, hi) = union_span(&self.spans[top - m..top]);
-            assert!(lo > hi || (lo >= 1 && hi + 1 < w));
-            // step s is column w-1-s
-            let (first, last) = if lo <= hi {
-                (w - 1 - hi, w - 1 - lo)
-            } else {
-                (1, 0)
-            };
-            skewed_sweep(first, last, m, |d, s| {
-                bwd(z, (top - 1 - d) * w + (w - 1 - s))
-            });
-            top -= m;
-        }
-    }
-}
-
 /// Solves `A p = b` by MICCG(0), starting from `p` (warm start).
 pub fn solve_miccg(sys: &Poisson, p: &mut [f64], params: &PressureParams) -> SolveStats {
     let mut mic: Option<MicFactors> = None;
-    let mut q = vec![0.0; sys.diag.len()];
     solve_pcg(sys, p, params, |r, z| {
-        mic.get_or_insert_with(|| sys.mic_factors(sys.mic0(params.tau, params.sigma)))
-            .apply(r, &mut q, z);
+        mic.get_or_insert_with(|| sys.mic_factors(&sys.mic0(params.tau, params.sigma)))
+            .apply(r, z);
     })
 }
 
@@ -914,50 +725,6 @@ pub(crate) mod tests {
         assert!((0..n).all(|k| sys.diag[k] == 0.0 || covered[k]));
         let visited = covered.iter().filter(|&&c| c).count();
         assert!(visited < n * 3 / 4, "{visited} of {n} entries visited");
-    }
-
-    #[test]
-    fn skewed_factorisation_is_the_row_major_one_bit_for_bit() {
-        // the wavy pool (a solid block, ragged surface rows) plus drops of spray scattered
-        // over the air, so row spans are wide and full of gaps
-        let (g, mut kinds, mut phi) = wavy_pool(40, 32);
-        let mut seed = 5u64;
-        for j in 0..g.ny {
-            for i in 0..g.nx {
-                if kinds.at(i, j) == CellKind::Air && lcg(&mut seed) > 0.42 {
-                    kinds.set(i, j, CellKind::Liquid);
-                    phi.set(i, j, -0.3 * g.dx);
-                }
-            }
-        }
-        let vel = MacVel::zeros(&g);
-        let sys = Poisson::assemble(&g, &kinds, &phi, &vel, 0.01, 1000.0, Region::full(&g));
-        // reference: Bridson's Figure 5.7 loop in row-major order
-        let (tau, sigma) = (0.97, 0.25);
-        let w = sys.w;
-        let mut want = vec![0.0f64; sys.diag.len()];
-        for k in w + 1..sys.diag.len() - w - 1 {
-            let d = sys.diag[k];
-            if d == 0.0 {
-                continue;
-            }
-            let (axl, ayl, pl) = (sys.ax[k - 1], sys.ay[k - 1], want[k - 1]);
-            let (ayd, axd, pd) = (sys.ay[k - w], sys.ax[k - w], want[k - w]);
-            let mut e = d
-                - (axl * pl).powi(2)
-                - (ayd * pd).powi(2)
-                - tau * (axl * ayl * pl * pl + ayd * axd * pd * pd);
-            if e < sigma * d {
-                e = d;
-            }
-            want[k] = 1.0 / e.sqrt();
-        }
-        let got = sys.mic0(tau, sigma);
-        assert!(sys.unknowns > 600);
-        assert!(got
-            .iter()
-            .zip(&want)
-            .all(|(a, b)| a.to_bits() == b.to_bits()));
     }
 
     #[test]
