@@ -20,7 +20,7 @@
 //! row-major loops of Bridson's Figure 5.7 (tested bit for bit), so the grouping does not
 //! change a single bit of the result.
 
-use super::pressure::{row_spans, Poisson};
+use super::pressure::Poisson;
 
 /// Rows a sweep advances together (skewed by one entry per row): the lanes of one step.
 pub const MIC_ROWS: usize = 4;
@@ -37,7 +37,7 @@ impl Poisson {
     pub fn mic0(&self, tau: f64, sigma: f64) -> Vec<f64> {
         let (w, h) = (self.w, self.h);
         let mut pc = vec![0.0; self.diag.len()];
-        let spans = row_spans(&self.diag, w);
+        let spans = &self.spans;
         let entry = |k: usize| {
             let d = self.diag[k];
             if d == 0.0 {
@@ -54,7 +54,7 @@ impl Poisson {
             }
             pc[k] = 1.0 / e.sqrt();
         };
-        upward_sweep(&spans, w, h, entry);
+        upward_sweep(spans, w, h, entry);
         pc
     }
 
@@ -143,15 +143,6 @@ impl SkewGroup {
         } else {
             self.hi - self.lo + MIC_ROWS
         }
-    }
-
-    /// `(padded index, skewed vector, lane)` of every entry of the group's rows in
-    /// `lo..=hi`.
-    fn entries(&self, w: usize) -> impl Iterator<Item = (usize, usize, usize)> + '_ {
-        (0..self.m).flat_map(move |e| {
-            let base = (self.j + e) * w;
-            (self.lo..=self.hi).map(move |c| (base + c, self.off + c + e - self.lo, e))
-        })
     }
 }
 
@@ -264,7 +255,8 @@ impl MicFactors {
     pub fn new(sys: &Poisson, pc: &[f64]) -> MicFactors {
         let (w, h) = (sys.w, sys.h);
         assert_eq!(pc.len(), w * h);
-        let spans = row_spans(pc, w);
+        // the unknowns' spans: `pc` > 0 exactly where `diag` > 0
+        let spans = &sys.spans;
         // groups in pairs over the columns of both groups' rows (see `apply`)
         let mut groups = vec![];
         let (mut j, mut off) = (1, 0);
@@ -286,15 +278,19 @@ impl MicFactors {
         let zero = [0.0; MIC_ROWS];
         let (mut fwd, mut bwd) = (vec![[zero; 3]; off], vec![[zero; 3]; off]);
         let (ax, ay) = (&sys.ax, &sys.ay);
-        for g in &groups {
-            for (k, s, e) in g.entries(w) {
-                let d = pc[k];
-                fwd[s][0][e] = d;
-                fwd[s][1][e] = ay[k - w] * pc[k - w] * d;
-                fwd[s][2][e] = ax[k - 1] * pc[k - 1] * d;
-                bwd[s][0][e] = d;
-                bwd[s][1][e] = ay[k] * d * d;
-                bwd[s][2][e] = ax[k] * d * d;
+        for g in groups.iter().filter(|g| g.lo <= g.hi) {
+            for e in 0..g.m {
+                let k0 = (g.j + e) * w + g.lo;
+                let steps = g.off + e..g.off + e + g.hi - g.lo + 1;
+                for ((k, f), b) in (k0..).zip(&mut fwd[steps.clone()]).zip(&mut bwd[steps]) {
+                    let d = pc[k];
+                    f[0][e] = d;
+                    f[1][e] = ay[k - w] * pc[k - w] * d;
+                    f[2][e] = ax[k - 1] * pc[k - 1] * d;
+                    b[0][e] = d;
+                    b[1][e] = ay[k] * d * d;
+                    b[2][e] = ax[k] * d * d;
+                }
             }
         }
         MicFactors {

@@ -153,7 +153,7 @@ impl Multigrid {
             b: vec![0.0; n0],
             x: vec![0.0; n0],
             xt: vec![0.0; n0],
-            spans: row_spans(&sys.diag, sys.w),
+            spans: sys.spans.clone(),
         }];
         // interior extent of the current level: [i0, i1) × [j0, j1)
         let (mut i0, mut i1, mut j0, mut j1) = (r.i0, r.i1, r.j0, r.j1);

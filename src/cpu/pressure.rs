@@ -153,6 +153,9 @@ pub struct Poisson {
     pub rhs: Vec<f64>,
     /// Number of liquid cells.
     pub unknowns: usize,
+    /// Per padded row, the first and last column holding an unknown (`(1, 0)`, `lo > hi`:
+    /// none) — [`row_spans`] of `diag`, found once at assembly for the solver's kernels.
+    pub spans: Vec<(usize, usize)>,
 }
 
 /// Whether the u face `(i, j)` is solid (box wall or touching a solid cell).
@@ -213,6 +216,7 @@ impl Poisson {
             ay: vec![0.0; n],
             rhs: vec![0.0; n],
             unknowns: 0,
+            spans: vec![],
         };
         let liquid = |i: usize, j: usize| kinds.at(i, j) == CellKind::Liquid;
         let scale = -(rho as f64) * g.dx as f64 / dt as f64;
@@ -239,6 +243,7 @@ impl Poisson {
             }
         }
         s.unknowns = s.diag.iter().filter(|&&d| d > 0.0).count();
+        s.spans = row_spans(&s.diag, w);
         s
     }
 
@@ -330,8 +335,9 @@ impl Poisson {
         let w = self.w;
         Support::new(
             self.diag.len(),
-            row_spans(&self.diag, w)
-                .into_iter()
+            self.spans
+                .iter()
+                .copied()
                 .enumerate()
                 .filter(|&(_, (lo, hi))| lo <= hi)
                 .map(|(j, (lo, hi))| (j * w + lo, j * w + hi + 1)),
@@ -485,11 +491,18 @@ pub fn solve_pcg(
         Ok(v) => v,
         Err(done) => return done,
     };
+    // the vector kernels visit the rows' unknowns only (bit for bit the dense kernels:
+    // every other entry of p, r, z, s and t is 0 — b and A p are 0 there), not the whole
+    // padded region, which a splash can stretch to the whole grid around a few thousand
+    // unknowns
+    let sup = sys.support();
     let mut r = vec![0.0; n];
-    sys.apply(p, &mut r);
-    for (rk, &b) in r.iter_mut().zip(&sys.rhs) {
-        *rk = b - *rk;
-    }
+    sys.apply_on(p, &mut r, &sup);
+    for_each_range(&sup, |k| {
+        for (rk, &b) in r[k.clone()].iter_mut().zip(&sys.rhs[k]) {
+            *rk = b - *rk;
+        }
+    });
     let target = params.tolerance * bnorm;
     let mut rnorm = max_abs(&r);
     if rnorm <= target {
@@ -497,10 +510,6 @@ pub fn solve_pcg(
         stats.converged = true;
         return stats;
     }
-    // the vector kernels visit the rows' unknowns only (bit for bit the dense kernels:
-    // every other entry of p, r, z, s and t is 0), not the whole padded region, which a
-    // splash can stretch to the whole grid around a few thousand unknowns
-    let sup = sys.support();
     let mut z = vec![0.0; n];
     precond(&r, &mut z);
     let mut s = z.clone();
