@@ -220,11 +220,13 @@ impl Poisson {
         };
         let liquid = |i: usize, j: usize| kinds.at(i, j) == CellKind::Liquid;
         let scale = -(rho as f64) * g.dx as f64 / dt as f64;
-        // u faces between cells (i-1, j) and (i, j)
+        // Faces with no liquid on either side add nothing (most of a region a splash has
+        // stretched), so they are passed over before the solid test.
+        // u faces between cells (i-1, j) and (i, j), the box walls excluded
         for j in region.j0..region.j1 {
-            for i in region.i0..=region.i1.min(g.nx) {
-                if !u_face_solid(g, kinds, i, j) {
-                    let (la, lb) = (liquid(i - 1, j), liquid(i, j));
+            for i in region.i0.max(1)..=region.i1.min(g.nx - 1) {
+                let (la, lb) = (liquid(i - 1, j), liquid(i, j));
+                if (la || lb) && !u_face_solid(g, kinds, i, j) {
                     let (ka, kb) = (s.at_opt(i - 1, j, la), s.at_opt(i, j, lb));
                     let flux = scale * vel.u.at(i, j) as f64;
                     s.add_face(la, lb, ka, kb, 1, phi.at(i - 1, j), phi.at(i, j), flux);
@@ -232,10 +234,10 @@ impl Poisson {
             }
         }
         // v faces between cells (i, j-1) and (i, j)
-        for j in region.j0..=region.j1.min(g.ny) {
+        for j in region.j0.max(1)..=region.j1.min(g.ny - 1) {
             for i in region.i0..region.i1 {
-                if !v_face_solid(g, kinds, i, j) {
-                    let (la, lb) = (liquid(i, j - 1), liquid(i, j));
+                let (la, lb) = (liquid(i, j - 1), liquid(i, j));
+                if (la || lb) && !v_face_solid(g, kinds, i, j) {
                     let (ka, kb) = (s.at_opt(i, j - 1, la), s.at_opt(i, j, lb));
                     let flux = scale * vel.v.at(i, j) as f64;
                     s.add_face(la, lb, ka, kb, w, phi.at(i, j - 1), phi.at(i, j), flux);
