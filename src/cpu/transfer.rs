@@ -17,7 +17,7 @@ use super::interp::{bilinear_stencil, bilinear_stencil_x8, lanes8, sample_biline
 use crate::grid::{Field2, GridSize, MacVel, Region, Stagger, U_FACE, V_FACE};
 use crate::state::Particles;
 use rayon::prelude::*;
-use wide::f32x8;
+use wide::{f32x8, CmpGt};
 
 /// A face whose velocity is known this step (source for extrapolation).
 pub const VALID: u8 = 1;
@@ -77,11 +77,12 @@ fn transfer_component(
         Comp::U => (U_FACE, &p.vx, &p.c[0], &p.c[1]),
         Comp::V => (V_FACE, &p.vy, &p.c[2], &p.c[3]),
     };
-    // Faces of bin cell (ci, cj) that a gather would visit: u faces ci..=ci+1 in rows
-    // cj-1..=cj+1; v faces ci-1..=ci+1 in rows cj..=cj+1.
-    let (di0, di1, dj0, dj1): (isize, isize, isize, isize) = match comp {
-        Comp::U => (0, 1, -1, 1),
-        Comp::V => (-1, 1, 0, 1),
+    let src = BinSource {
+        p,
+        vel,
+        cx,
+        cy,
+        inv_dx,
     };
     let br = bins.region;
     field.data[ja * w..jb * w]
@@ -93,66 +94,30 @@ fn transfer_component(
         .for_each(|(band, (frows, vrows))| {
             let fa = ja + band * BAND_ROWS;
             let fb = (fa + BAND_ROWS).min(jb);
+            let faces = FaceWindow {
+                i: ia..ib,
+                j: fa..fb,
+                w,
+                s,
+                dx,
+            };
             // Σw and Σw·u per face of the band
             let mut sw = vec![0.0f32; (fb - fa) * w];
             let mut su = vec![0.0f32; (fb - fa) * w];
-            let cj0 = (fa as isize - dj1).max(br.j0 as isize);
-            let cj1 = (fb as isize - 1 - dj0).min(br.j1 as isize - 1);
-            for cj in cj0..=cj1 {
-                let fj0 = (cj + dj0).max(fa as isize);
-                let fj1 = (cj + dj1).min(fb as isize - 1);
-                for ci in br.i0 as isize..br.i1 as isize {
-                    let fi0 = (ci + di0).max(ia as isize);
-                    let fi1 = (ci + di1).min(ib as isize - 1);
-                    let range = bins.row_range(ci, ci, cj);
-                    if range.is_empty() {
-                        continue;
-                    }
-                    // the bin's faces (at most 3 × 3: `di`, `dj` span two or three) summed
-                    // in registers, each face's terms added in particle order (the gather's
-                    // order); the x weights computed once per particle and column
-                    debug_assert!(fi1 - fi0 < 3 && fj1 - fj0 < 3);
-                    let (nc, nr) = (
-                        (fi1 - fi0 + 1).max(0) as usize,
-                        (fj1 - fj0 + 1).max(0) as usize,
-                    );
-                    let mut bw = [[0.0f32; 3]; 3];
-                    let mut bu = [[0.0f32; 3]; 3];
-                    let mut fys = [0.0f32; 3];
-                    let mut fxs = [0.0f32; 3];
-                    for (c, fx) in fxs.iter_mut().enumerate().take(nc) {
-                        *fx = ((fi0 + c as isize) as f32 + s.ox) * dx;
-                    }
-                    for r in 0..nr {
-                        let fj = fj0 + r as isize;
-                        fys[r] = (fj as f32 + s.oy) * dx;
-                        let row = (fj as usize - fa) * w + fi0 as usize;
-                        bw[r][..nc].copy_from_slice(&sw[row..row + nc]);
-                        bu[r][..nc].copy_from_slice(&su[row..row + nc]);
-                    }
-                    let block = BinBlock {
-                        p,
-                        vel,
-                        cx,
-                        cy,
-                        affine,
-                        inv_dx,
-                        fxs,
-                        fys,
-                    };
-                    // the usual shapes (2 × 3 for u, 3 × 2 for v) with their sizes known, so
-                    // the loops unroll and the sums stay in registers; the same terms in the
-                    // same order as the general form, which takes the clipped blocks
-                    match (nc, nr) {
-                        (2, 3) => block.scatter::<2, 3>(range, nc, nr, &mut bw, &mut bu),
-                        (3, 2) => block.scatter::<3, 2>(range, nc, nr, &mut bw, &mut bu),
-                        _ => block.scatter::<0, 0>(range, nc, nr, &mut bw, &mut bu),
-                    }
-                    for r in 0..nr {
-                        let row = ((fj0 + r as isize) as usize - fa) * w + fi0 as usize;
-                        sw[row..row + nc].copy_from_slice(&bw[r][..nc]);
-                        su[row..row + nc].copy_from_slice(&bu[r][..nc]);
-                    }
+            // Faces of bin cell (ci, cj) that a gather would visit: u faces ci..=ci+1 in
+            // rows cj-1..=cj+1 (2 × 3); v faces ci-1..=ci+1 in rows cj..=cj+1 (3 × 2).
+            match (comp, affine) {
+                (Comp::U, false) => {
+                    scatter_band::<2, 3, false>(&src, bins, br, &faces, &mut sw, &mut su)
+                }
+                (Comp::U, true) => {
+                    scatter_band::<2, 3, true>(&src, bins, br, &faces, &mut sw, &mut su)
+                }
+                (Comp::V, false) => {
+                    scatter_band::<3, 2, false>(&src, bins, br, &faces, &mut sw, &mut su)
+                }
+                (Comp::V, true) => {
+                    scatter_band::<3, 2, true>(&src, bins, br, &faces, &mut sw, &mut su)
                 }
             }
             // the band's faces row by row, over the window's columns `ia..ib`
@@ -180,93 +145,186 @@ fn transfer_component(
         });
 }
 
-/// One bin's particles and the face block (≤ 3 × 3) of a component they scatter to.
-struct BinBlock<'a> {
+/// What a bin's particles bring to the faces of one component: positions, the
+/// component's velocities and (APIC) the matrix row's two entries.
+struct BinSource<'a> {
     p: &'a Particles,
-    /// The component's particle velocities and (APIC) the matrix rows' two entries.
     vel: &'a [f32],
     cx: &'a [f32],
     cy: &'a [f32],
-    affine: bool,
     inv_dx: f32,
-    /// The block's face coordinates (m): columns `fxs[..nc]`, rows `fys[..nr]`.
-    fxs: [f32; 3],
-    fys: [f32; 3],
 }
 
-impl BinBlock<'_> {
-    /// Adds the particles of `range`, in order, to the block's sums `bw` (Σw) and `bu`
-    /// (Σw·u) over `nr` rows × `nc` columns. `NC`, `NR` > 0 fix the shape at compile time
-    /// (they must equal `nc`, `nr`); `0, 0` takes the run-time shape. Every face gets the
-    /// same terms in the same order either way.
-    #[inline(always)]
-    fn scatter<const NC: usize, const NR: usize>(
-        &self,
-        range: std::ops::Range<usize>,
-        nc: usize,
-        nr: usize,
-        bw: &mut [[f32; 3]; 3],
-        bu: &mut [[f32; 3]; 3],
-    ) {
-        debug_assert!(NC == 0 || (NC, NR) == (nc, nr));
-        let (nc, nr) = if NC > 0 { (NC, NR) } else { (nc, nr) };
-        let (p, vel, cx, cy, affine, inv_dx) =
-            (self.p, self.vel, self.cx, self.cy, self.affine, self.inv_dx);
-        let (fxs, fys) = (&self.fxs, &self.fys);
-        for k in range {
-            let (px, py) = (p.x[k], p.y[k]);
-            let mut ddxs = [0.0f32; 3];
-            let mut wxs = [0.0f32; 3];
-            for c in 0..nc {
-                ddxs[c] = fxs[c] - px;
-                wxs[c] = 1.0 - (ddxs[c] * inv_dx).abs();
+/// The faces one band of the scatter writes: columns `i`, rows `j` (face indices), in
+/// band-local arrays of row length `w`; the component's stagger and the cell size (m).
+struct FaceWindow {
+    i: std::ops::Range<usize>,
+    j: std::ops::Range<usize>,
+    w: usize,
+    s: Stagger,
+    dx: f32,
+}
+
+/// The band's sums `sw` (Σw) and `su` (Σw·u): every bin whose `NC × NR` face block
+/// (columns `ci + 1 − NC + 1 ..`, see below) meets the band, in bin order, each adding its
+/// particles in index order — the order of a gather over the 2 × 3 bins around a face.
+///
+/// A bin's block is held as the lanes `r·NC + c` of one vector (`NC · NR = 6` of its
+/// eight lanes): each particle's weights and terms for all six faces are one lane-wise
+/// expression, the same IEEE operations per lane as the scalar formula of each face. Faces
+/// outside the band or the window are computed and not stored, so the blocks that a band's
+/// edge clips take the same code.
+fn scatter_band<const NC: usize, const NR: usize, const AFFINE: bool>(
+    src: &BinSource,
+    bins: &Bins,
+    br: Region,
+    faces: &FaceWindow,
+    sw: &mut [f32],
+    su: &mut [f32],
+) {
+    debug_assert!(NC * NR <= 8);
+    // the block's first face relative to the bin: u (NC 2) columns ci.., rows cj−1..;
+    // v (NC 3) columns ci−1.., rows cj..
+    let (di0, dj0) = if NC == 2 { (0isize, -1isize) } else { (-1, 0) };
+    let (fa, fb) = (faces.j.start as isize, faces.j.end as isize);
+    let (s, dx, w) = (faces.s, faces.dx, faces.w);
+    let cj0 = (fa - dj0 - (NR as isize - 1)).max(br.j0 as isize);
+    let cj1 = (fb - 1 - dj0).min(br.j1 as isize - 1);
+    // each lane's column within the block
+    let mut cols = [0.0f32; 8];
+    for (l, c) in cols.iter_mut().enumerate().take(NC * NR) {
+        *c = (l % NC) as f32;
+    }
+    let (cols, ox, vdx) = (f32x8::from(cols), f32x8::splat(s.ox), f32x8::splat(dx));
+    let (ia, ib) = (faces.i.start as isize, faces.i.end as isize);
+    for cj in cj0..=cj1 {
+        let fj0 = cj + dj0;
+        // each lane's face row, its y (m), and whether the row is the band's
+        let mut fy = [0.0f32; 8];
+        let mut row_in = [false; 8];
+        for l in 0..NC * NR {
+            let fj = fj0 + (l / NC) as isize;
+            fy[l] = (fj as f32 + s.oy) * dx;
+            row_in[l] = fj >= fa && fj < fb;
+        }
+        let fy = f32x8::from(fy);
+        let rows_in = fj0 >= fa && fj0 + NR as isize <= fb;
+        for ci in br.i0 as isize..br.i1 as isize {
+            let range = bins.row_range(ci, ci, cj);
+            if range.is_empty() {
+                continue;
             }
-            // the particle's velocity (APIC: plus its affine part) at a face
-            // `(ddx, ddy)` (m) away
-            let value = |ddx: f32, ddy: f32| {
-                if affine {
-                    vel[k] + (cx[k] * ddx + cy[k] * ddy)
-                } else {
-                    vel[k]
-                }
-            };
-            let finite = px.is_finite()
-                && py.is_finite()
-                && vel[k].is_finite()
-                && (!affine || (cx[k].is_finite() && cy[k].is_finite()));
-            if finite {
-                // without branches: a face beyond the particle's reach gets
-                // weight +0 and adds exactly +0 or −0 to sums that are never
-                // −0, which leaves them as they were (the terms are finite)
-                for wx in wxs.iter_mut().take(nc) {
-                    *wx = wx.max(0.0);
-                }
-                for r in 0..nr {
-                    let ddy = fys[r] - py;
-                    let wy = (1.0 - (ddy * inv_dx).abs()).max(0.0);
-                    for c in 0..nc {
-                        let wgt = wxs[c] * wy;
-                        bw[r][c] += wgt;
-                        bu[r][c] += wgt * value(ddxs[c], ddy);
+            let fi0 = ci + di0;
+            // the lanes' face x (m): `((fi0 + c) as f32 + ox) · dx`, the integer sum exact
+            // in f32 as it is in the scalar form
+            let fx = (f32x8::splat(fi0 as f32) + cols + ox) * vdx;
+            if rows_in && fi0 >= ia && fi0 + NC as isize <= ib {
+                // the whole block is the band's: `NR` runs of `NC` faces from `at`
+                let at = (fj0 - fa) as usize * w + fi0 as usize;
+                let load = |a: &[f32]| {
+                    let mut v = [0.0f32; 8];
+                    for r in 0..NR {
+                        v[r * NC..(r + 1) * NC].copy_from_slice(&a[at + r * w..][..NC]);
                     }
+                    f32x8::from(v)
+                };
+                let (mut bw, mut bu) = (load(sw), load(su));
+                scatter_bin::<AFFINE>(src, range, fx, fy, &mut bw, &mut bu);
+                let (bw, bu) = (bw.to_array(), bu.to_array());
+                for r in 0..NR {
+                    sw[at + r * w..][..NC].copy_from_slice(&bw[r * NC..(r + 1) * NC]);
+                    su[at + r * w..][..NC].copy_from_slice(&bu[r * NC..(r + 1) * NC]);
                 }
                 continue;
             }
-            for r in 0..nr {
-                let ddy = fys[r] - py;
-                let wy = 1.0 - (ddy * inv_dx).abs();
-                // (NaN is skipped too, as the gather's `wy > 0` test does)
-                if wy.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
-                    continue;
-                }
-                for c in 0..nc {
-                    if wxs[c] > 0.0 {
-                        let wgt = wxs[c] * wy;
-                        bw[r][c] += wgt;
-                        bu[r][c] += wgt * value(ddxs[c], ddy);
-                    }
+            // a block the band's edge or the window clips: each lane's slot in the band's
+            // arrays (`None`: not stored)
+            let mut slot = [None; 8];
+            for l in 0..NC * NR {
+                let fi = fi0 + (l % NC) as isize;
+                if row_in[l] && fi >= ia && fi < ib {
+                    slot[l] = Some((fj0 + (l / NC) as isize - fa) as usize * w + fi as usize);
                 }
             }
+            let load = |a: &[f32]| {
+                let mut v = [0.0f32; 8];
+                for (x, k) in v.iter_mut().zip(&slot) {
+                    if let Some(k) = *k {
+                        *x = a[k];
+                    }
+                }
+                f32x8::from(v)
+            };
+            let (mut bw, mut bu) = (load(sw), load(su));
+            scatter_bin::<AFFINE>(src, range, fx, fy, &mut bw, &mut bu);
+            let (bw, bu) = (bw.to_array(), bu.to_array());
+            for (l, k) in slot.iter().enumerate() {
+                if let Some(k) = *k {
+                    sw[k] = bw[l];
+                    su[k] = bu[l];
+                }
+            }
+        }
+    }
+}
+
+/// Adds the particles of `range`, in order, to a face block's sums `bw` (Σw) and `bu`
+/// (Σw·u), one face per lane at `(fx, fy)` (m). Per lane, bit for bit the scalar
+/// transfer: `w = max(0, 1 − |fx − x|/dx) · max(0, 1 − |fy − y|/dx)`, `bw += w`,
+/// `bu += w · u` with `u = u_p` (APIC: `u_p + (c_x (fx − x) + c_y (fy − y))`). A particle
+/// with a non-finite value adds only to the faces whose two factors are `> 0` (NaN
+/// factors skip the face), as the gather's `w > 0` tests do.
+#[inline(always)]
+fn scatter_bin<const AFFINE: bool>(
+    src: &BinSource,
+    range: std::ops::Range<usize>,
+    fx: f32x8,
+    fy: f32x8,
+    bw: &mut f32x8,
+    bu: &mut f32x8,
+) {
+    let (xs, ys, vel) = (
+        &src.p.x[range.clone()],
+        &src.p.y[range.clone()],
+        &src.vel[range.clone()],
+    );
+    let (cxs, cys) = if AFFINE {
+        (&src.cx[range.clone()], &src.cy[range])
+    } else {
+        (&[][..], &[][..])
+    };
+    let (one, zero, inv) = (
+        f32x8::splat(1.0),
+        f32x8::splat(0.0),
+        f32x8::splat(src.inv_dx),
+    );
+    for k in 0..xs.len() {
+        let (px, py, u) = (xs[k], ys[k], vel[k]);
+        let (cx, cy) = if AFFINE { (cxs[k], cys[k]) } else { (0.0, 0.0) };
+        let ddx = fx - f32x8::splat(px);
+        let ddy = fy - f32x8::splat(py);
+        let wx = one - (ddx * inv).abs();
+        let wy = one - (ddy * inv).abs();
+        let value = if AFFINE {
+            f32x8::splat(u) + (f32x8::splat(cx) * ddx + f32x8::splat(cy) * ddy)
+        } else {
+            f32x8::splat(u)
+        };
+        let finite = px.is_finite()
+            && py.is_finite()
+            && u.is_finite()
+            && (!AFFINE || (cx.is_finite() && cy.is_finite()));
+        if finite {
+            // a face beyond the particle's reach gets weight +0 and adds exactly +0 or −0
+            // to sums that are never −0, which leaves them as they were
+            let wgt = wx.fast_max(zero) * wy.fast_max(zero);
+            *bw += wgt;
+            *bu += wgt * value;
+        } else {
+            let reach = wx.cmp_gt(zero) & wy.cmp_gt(zero);
+            let wgt = wx * wy;
+            *bw += reach.blend(wgt, zero);
+            *bu += reach.blend(wgt * value, zero);
         }
     }
 }
@@ -557,6 +615,9 @@ mod tests {
             // turn non-finite, as in the gather
             p.vx[17] = f32::NAN;
             p.vy[33] = f32::INFINITY;
+            // and positions: such a particle reaches no face
+            p.x[70] = f32::NAN;
+            p.y[71] = f32::INFINITY;
             if affine {
                 p.c[0][50] = f32::NAN;
                 p.c[3][61] = f32::NEG_INFINITY;
