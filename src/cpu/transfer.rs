@@ -209,12 +209,15 @@ fn scatter_band<const NC: usize, const NR: usize, const AFFINE: bool>(
         }
         let fy = f32x8::from(fy);
         let rows_in = fj0 >= fa && fj0 + NR as isize <= fb;
-        for ci in br.i0 as isize..br.i1 as isize {
-            let range = bins.row_range(ci, ci, cj);
-            if range.is_empty() {
+        // the bins of row cj (inside the bins' region by the range of cj)
+        let bw = br.i1 - br.i0;
+        let row0 = (cj as usize - br.j0) * bw;
+        for (c, st) in bins.start[row0..=row0 + bw].windows(2).enumerate() {
+            if st[0] == st[1] {
                 continue;
             }
-            let fi0 = ci + di0;
+            let range = st[0] as usize..st[1] as usize;
+            let fi0 = (br.i0 + c) as isize + di0;
             // the lanes' face x (m): `((fi0 + c) as f32 + ox) · dx`, the integer sum exact
             // in f32 as it is in the scalar form
             let fx = (f32x8::splat(fi0 as f32) + cols + ox) * vdx;
