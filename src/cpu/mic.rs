@@ -241,7 +241,8 @@ impl<'a> Sweep<'a> {
     }
 }
 
-/// Zeroes `edge[a..=b]` outside `keep` (the entries a group left from the one before).
+/// Zeroes `edge[a..=b]` outside `keep` (the entries a group left from the one before);
+/// nothing for an empty `a > b`.
 fn clear_stale(edge: &mut [f64], (a, b): (usize, usize), keep: (usize, usize)) {
     for (i, x) in edge.iter_mut().enumerate().take(b + 1).skip(a) {
         if i < keep.0 || i > keep.1 {
@@ -369,9 +370,7 @@ impl MicFactors {
                 }
             }
             let wrote = if n == 0 { (1, 0) } else { (lo, lo + n - 1) };
-            if held.0 <= held.1 {
-                clear_stale(edge, held, wrote);
-            }
+            clear_stale(edge, held, wrote);
             held = wrote;
         }
         // backward, groups downwards, steps leftwards; `edge` holds the bottom row of the
@@ -409,9 +408,7 @@ impl MicFactors {
                 }
             }
             let wrote = if n == 0 { (1, 0) } else { (lo + 3, lo + n + 2) };
-            if held.0 <= held.1 {
-                clear_stale(edge, held, wrote);
-            }
+            clear_stale(edge, held, wrote);
             held = wrote;
         }
         for g in groups.iter().filter(|g| g.lo <= g.hi) {
