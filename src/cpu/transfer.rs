@@ -165,9 +165,10 @@ struct FaceWindow {
     dx: f32,
 }
 
-/// The band's sums `sw` (Σw) and `su` (Σw·u): every bin whose `NC × NR` face block
-/// (columns `ci + 1 − NC + 1 ..`, see below) meets the band, in bin order, each adding its
-/// particles in index order — the order of a gather over the 2 × 3 bins around a face.
+/// The band's sums `sw` (Σw) and `su` (Σw·u): every bin whose `NC × NR` face block (u:
+/// 2 × 3 from face `(ci, cj − 1)`; v: 3 × 2 from `(ci − 1, cj)`) meets the band, in bin
+/// order, each adding its particles in index order — the order of a gather over the 2 × 3
+/// (u) or 3 × 2 (v) bins around a face.
 ///
 /// A bin's block is held as the lanes `r·NC + c` of one vector (`NC · NR = 6` of its
 /// eight lanes): each particle's weights and terms for all six faces are one lane-wise
