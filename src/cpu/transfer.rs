@@ -198,6 +198,8 @@ fn scatter_band<const NC: usize, const NR: usize, const AFFINE: bool>(
     }
     let (cols, ox, vdx) = (f32x8::from(cols), f32x8::splat(s.ox), f32x8::splat(dx));
     let (ia, ib) = (faces.i.start as isize, faces.i.end as isize);
+    // cells per row of the bins' region
+    let bins_w = br.i1 - br.i0;
     for cj in cj0..=cj1 {
         let fj0 = cj + dj0;
         // each lane's face row, its y (m), and whether the row is the band's
@@ -211,9 +213,8 @@ fn scatter_band<const NC: usize, const NR: usize, const AFFINE: bool>(
         let fy = f32x8::from(fy);
         let rows_in = fj0 >= fa && fj0 + NR as isize <= fb;
         // the bins of row cj (inside the bins' region by the range of cj)
-        let bw = br.i1 - br.i0;
-        let row0 = (cj as usize - br.j0) * bw;
-        for (c, st) in bins.start[row0..=row0 + bw].windows(2).enumerate() {
+        let row0 = (cj as usize - br.j0) * bins_w;
+        for (c, st) in bins.start[row0..=row0 + bins_w].windows(2).enumerate() {
             if st[0] == st[1] {
                 continue;
             }
