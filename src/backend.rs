@@ -73,6 +73,12 @@ pub struct DeferredChecks {
 pub trait Backend: Send {
     /// Human-readable backend name (e.g. `cpu (2 threads)`).
     fn name(&self) -> String;
+    /// Whether the stages are parallel loops on the simulation's thread pool (the CPU
+    /// backend), whose workers are then kept awake through a frame
+    /// ([`crate::pool::FramePool::run_frame`]); a GPU backend's host threads mostly wait.
+    fn runs_on_host_threads(&self) -> bool {
+        false
+    }
     /// Replaces the backend's state.
     fn upload(&mut self, state: &State);
     /// A host copy of the backend's state.

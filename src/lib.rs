@@ -28,6 +28,7 @@ pub mod failure;
 pub mod gpu;
 pub mod grid;
 pub mod metrics;
+pub mod pool;
 pub mod render;
 pub mod run;
 pub mod scene;

@@ -330,7 +330,7 @@ pub struct Simulation {
     scene: Scene,
     cfg: SimConfig,
     backend: Box<dyn Backend>,
-    pool: rayon::ThreadPool,
+    pool: std::sync::Arc<crate::pool::FramePool>,
     grid: GridSize,
     time: f64,
     frame: u64,
@@ -460,9 +460,8 @@ impl Simulation {
         backend: Option<Box<dyn Backend>>,
     ) -> Result<Simulation, SimError> {
         let threads = cfg.threads.max(1);
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
+        let pool = crate::pool::FramePool::new(threads)
+            .map(std::sync::Arc::new)
             .map_err(|e| SimError::Threads {
                 threads,
                 msg: e.to_string(),
@@ -823,6 +822,15 @@ impl Simulation {
     /// deferred checks failed (a level set short of its fixed point, a solve out of its
     /// iteration budget) is run again with the host checking every substep.
     pub fn step_frame(&mut self) -> FrameMetrics {
+        // the whole frame on one pool thread, the other workers kept awake while the
+        // backend's stages are parallel loops on them (see `pool`)
+        let pool = self.pool.clone();
+        let keep_awake = self.backend.runs_on_host_threads();
+        pool.run_frame(keep_awake, || self.step_frame_in_pool())
+    }
+
+    /// [`Self::step_frame`]'s work, on a thread of the pool.
+    fn step_frame_in_pool(&mut self) -> FrameMetrics {
         let t_frame = Instant::now();
         let volume_divergence = self.volume_divergence();
         let mut times = StageTimes::default();

@@ -247,6 +247,9 @@ impl CpuBackend {
 }
 
 impl Backend for CpuBackend {
+    fn runs_on_host_threads(&self) -> bool {
+        true
+    }
     fn name(&self) -> String {
         format!(
             "cpu ({} thread{})",

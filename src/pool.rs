@@ -1,0 +1,173 @@
+//! The simulation's worker threads: a rayon pool, run so that a frame's parallel loops do
+//! not wait for a sleeping thread to wake.
+//!
+//! A CPU frame runs a few dozen parallel loops between serial stretches (the pressure solve
+//! is one thread for milliseconds), and it used to enter the pool from the caller's thread
+//! once per stage. Left alone, rayon's idle workers go to sleep after a few dozen rounds of
+//! looking for work, and each loop (and each entry into the pool and return from it) then
+//! wakes a thread with a futex call. On a virtual machine that wake-up is the hypervisor
+//! restarting a halted vCPU: on this project's 2-core KVM VM (session 18) a `rayon::join`
+//! of two 25 µs halves took 50–66 µs right after the other worker's last job and 350 µs
+//! (p90 470 µs) after 2 ms of idling, against 26 µs when the other thread spins and 52 µs
+//! serially; two threads ran `tilted` pic (128², one step per frame) at 21 ms/frame
+//! against one thread's 18.5 in one such hour.
+//!
+//! So [`FramePool::run_frame`] runs a whole frame as one job on a pool thread (the stages'
+//! own [`FramePool::install`] calls then run in place), and for the frame's duration every
+//! other worker runs a keeper job that looks for work with [`rayon::yield_now`] instead of
+//! sleeping, so a loop's jobs are taken within a spin, not after a wake-up. Every 32 idle
+//! polls a keeper yields its core to the OS ([`std::thread::yield_now`]), which costs
+//! nothing on an idle machine and lets other runnable threads (other simulations, the test
+//! harness) in on a busy one. The loops keep their fixed job split, so no result changes.
+
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Arc;
+
+/// A rayon pool with [`Self::run_frame`] (see the module docs).
+pub struct FramePool {
+    pool: rayon::ThreadPool,
+    keep: Arc<Keep>,
+}
+
+/// What a [`FramePool`]'s keepers share.
+struct Keep {
+    /// A frame is running: the keepers look for work.
+    active: AtomicBool,
+    /// Keepers running now.
+    live: AtomicUsize,
+    /// The pool thread running the frame (it must not spin in a keeper: the frame could
+    /// not go on to stop it).
+    caller: AtomicUsize,
+}
+
+/// Idle polls between two [`std::thread::yield_now`] of a keeper.
+const POLLS_PER_YIELD: u32 = 32;
+
+impl FramePool {
+    /// A pool of `threads` workers (at least 1).
+    pub fn new(threads: usize) -> Result<Self, rayon::ThreadPoolBuildError> {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads.max(1))
+            .build()?;
+        let keep = Arc::new(Keep {
+            active: AtomicBool::new(false),
+            live: AtomicUsize::new(0),
+            caller: AtomicUsize::new(usize::MAX),
+        });
+        Ok(Self { pool, keep })
+    }
+
+    /// Runs `op` on one of the pool's threads (in place when called from one).
+    pub fn install<R: Send>(&self, op: impl FnOnce() -> R + Send) -> R {
+        self.pool.install(op)
+    }
+
+    /// Runs `op` (one frame) as one job on a pool thread; with `keep_awake`, every other
+    /// worker runs a keeper until `op` returns (see the module docs).
+    pub fn run_frame<R: Send>(&self, keep_awake: bool, op: impl FnOnce() -> R + Send) -> R {
+        self.pool.install(|| {
+            if !keep_awake || self.pool.current_num_threads() < 2 {
+                return op();
+            }
+            /// Stops the keepers when the frame ends, by a return or a panic.
+            struct Stop<'a>(&'a Keep);
+            impl Drop for Stop<'_> {
+                fn drop(&mut self) {
+                    self.0.active.store(false, Ordering::Release);
+                }
+            }
+            let me = rayon::current_thread_index().unwrap_or(usize::MAX);
+            self.keep.caller.store(me, Ordering::Relaxed);
+            self.keep.active.store(true, Ordering::Release);
+            let _stop = Stop(&self.keep);
+            self.start_keepers();
+            op()
+        })
+    }
+
+    /// Starts keepers until every worker but the caller can have one (keepers of an
+    /// earlier frame that have not yet seen it end count).
+    fn start_keepers(&self) {
+        let want = self.pool.current_num_threads() - 1;
+        while self.keep.live.load(Ordering::Acquire) < want {
+            self.keep.live.fetch_add(1, Ordering::AcqRel);
+            let keep = self.keep.clone();
+            self.pool.spawn(move || {
+                if rayon::current_thread_index() != Some(keep.caller.load(Ordering::Relaxed)) {
+                    let mut idle = 0u32;
+                    while keep.active.load(Ordering::Acquire) {
+                        if rayon::yield_now() == Some(rayon::Yield::Executed) {
+                            idle = 0;
+                            continue;
+                        }
+                        idle += 1;
+                        if idle.is_multiple_of(POLLS_PER_YIELD) {
+                            std::thread::yield_now();
+                        } else {
+                            std::hint::spin_loop();
+                        }
+                    }
+                }
+                keep.live.fetch_sub(1, Ordering::AcqRel);
+            });
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rayon::prelude::*;
+
+    #[test]
+    fn loops_give_the_same_sums_with_keepers_and_the_keepers_end() {
+        for threads in [1, 2, 3] {
+            let pool = FramePool::new(threads).unwrap();
+            for round in 0..20u64 {
+                let sum = pool.run_frame(true, || {
+                    // nested installs run in place, parallel loops complete
+                    let a: u64 = pool.install(|| (0..10_000u64).into_par_iter().sum());
+                    let b: u64 = (0..1000u32)
+                        .into_par_iter()
+                        .with_max_len(1)
+                        .map(|k| k as u64 * round)
+                        .sum();
+                    a + b
+                });
+                assert_eq!(sum, 49_995_000 + 499_500 * round);
+                // every keeper returns once its frame is over
+                let t0 = std::time::Instant::now();
+                while pool.keep.live.load(Ordering::SeqCst) != 0 {
+                    assert!(t0.elapsed().as_secs() < 5, "a keeper still spins");
+                    std::thread::yield_now();
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_frame_that_panics_stops_its_keepers() {
+        let pool = FramePool::new(2).unwrap();
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            pool.run_frame(true, || -> u64 {
+                let s: u64 = (0..1000u64).into_par_iter().sum();
+                assert_eq!(s, 0, "a deliberate panic");
+                s
+            })
+        }));
+        assert!(r.is_err());
+        let t0 = std::time::Instant::now();
+        while pool.keep.live.load(Ordering::SeqCst) != 0 {
+            assert!(
+                t0.elapsed().as_secs() < 5,
+                "a keeper still spins after the panic"
+            );
+            std::thread::yield_now();
+        }
+        // and the pool still runs frames
+        assert_eq!(
+            pool.run_frame(true, || (0..10u64).into_par_iter().sum::<u64>()),
+            45
+        );
+    }
+}
