@@ -5,9 +5,11 @@
 use crate::metrics::{CsvWriter, Summary};
 use crate::render::{self, FrameView, GifWriter, RenderOptions};
 use crate::sim::{FrameMetrics, Simulation};
+use crate::state::State;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{sync_channel, SyncSender};
 use std::time::Instant;
 
 /// What to write and how long to run.
@@ -89,15 +91,16 @@ struct FrameOutput {
 }
 
 impl FrameOutput {
+    /// Writes frame `frame` (state `st`): its PNG, its GIF frame and, if asked, its fields.
     fn write(
         &mut self,
-        sim: &Simulation,
+        st: &State,
+        frame: u64,
         label: &str,
         draw_particles: bool,
     ) -> Result<(), RunError> {
-        let st = sim.state();
         let g = st.grid;
-        let speed = Simulation::speed_field(&st);
+        let speed = Simulation::speed_field(st);
         let particles =
             draw_particles.then_some((st.particles.x.as_slice(), st.particles.y.as_slice()));
         let view = FrameView {
@@ -113,16 +116,14 @@ impl FrameOutput {
         };
         let img = render::try_render_frame(&view, &RenderOptions::default())
             .map_err(|e| out_err(&self.frames_dir, e))?;
-        let path = self
-            .frames_dir
-            .join(format!("frame_{:05}.png", sim.frame()));
+        let path = self.frames_dir.join(format!("frame_{frame:05}.png"));
         render::save_png(&img, &path).map_err(|e| out_err(&path, e))?;
         if let Some(gif) = &mut self.gif {
             gif.add_frame(&img)
                 .map_err(|e| out_err(&self.gif_path, e))?;
         }
         if let Some(dir) = &self.fields_dir {
-            let f = sim.frame();
+            let f = frame;
             let npy =
                 |name: &str, data: &[f32], rows: usize, cols: usize| -> Result<(), RunError> {
                     let p = dir.join(format!("{name}_{f:05}.npy"));
@@ -150,6 +151,81 @@ impl FrameOutput {
     }
 }
 
+/// One frame for the [`FrameWriter`]: the state (a host copy) and what to call it.
+struct FrameJob {
+    state: State,
+    frame: u64,
+    label: String,
+}
+
+/// [`FrameOutput`] on a thread of its own, so that drawing, PNG and GIF encoding (about 40 %
+/// of the default run's wall time when they shared the simulation's thread) overlap the
+/// next frames' steps. Frames queue in a channel of [`FRAME_QUEUE`] slots (the simulation
+/// waits when the writer is that far behind). A write error stops the writer; the run
+/// learns of it at its next frame and ends with that error.
+struct FrameWriter {
+    tx: Option<SyncSender<FrameJob>>,
+    handle: Option<std::thread::JoinHandle<Result<(), RunError>>>,
+    frames_dir: PathBuf,
+}
+
+/// Frames that may wait for the [`FrameWriter`].
+const FRAME_QUEUE: usize = 2;
+
+impl FrameWriter {
+    fn start(mut out: FrameOutput, draw_particles: bool) -> Result<Self, RunError> {
+        let frames_dir = out.frames_dir.clone();
+        let (tx, rx) = sync_channel::<FrameJob>(FRAME_QUEUE);
+        let handle = std::thread::Builder::new()
+            .name("wavetank-frames".into())
+            .spawn(move || {
+                for job in rx {
+                    out.write(&job.state, job.frame, &job.label, draw_particles)?;
+                }
+                if let Some(gif) = out.gif.take() {
+                    gif.finish().map_err(|e| out_err(&out.gif_path, e))?;
+                }
+                Ok(())
+            })
+            .map_err(|e| out_err(&frames_dir, format!("cannot start the frame writer: {e}")))?;
+        Ok(Self {
+            tx: Some(tx),
+            handle: Some(handle),
+            frames_dir,
+        })
+    }
+
+    /// Queues a frame; `Err` when the writer has stopped on an error (that error).
+    fn send(&mut self, job: FrameJob) -> Result<(), RunError> {
+        let sent = match &self.tx {
+            Some(tx) => tx.send(job).is_ok(),
+            None => false,
+        };
+        if sent {
+            Ok(())
+        } else {
+            self.finish()
+        }
+    }
+
+    /// Waits for every queued frame and the GIF's trailer; the writer's error, if any.
+    fn finish(&mut self) -> Result<(), RunError> {
+        drop(self.tx.take());
+        match self.handle.take().map(|h| h.join()) {
+            None | Some(Ok(Ok(()))) => Ok(()),
+            Some(Ok(Err(e))) => Err(e),
+            Some(Err(_)) => Err(out_err(&self.frames_dir, "the frame writer panicked")),
+        }
+    }
+}
+
+impl Drop for FrameWriter {
+    /// A run that ends early on an error still gets the frames it queued and a GIF trailer.
+    fn drop(&mut self) {
+        let _ = self.finish();
+    }
+}
+
 /// Runs `opts.frames` frames of `sim`, writing into `opts.out_dir`. Stops early (and still
 /// writes everything, with `interrupted = true`) when `interrupt` becomes true.
 pub fn run(
@@ -162,7 +238,7 @@ pub fn run(
     let csv_path = opts.out_dir.join("metrics.csv");
     let mut csv = CsvWriter::create(&csv_path).map_err(|e| out_err(&csv_path, e))?;
     let mut files = vec!["metrics.csv".to_string(), "summary.json".to_string()];
-    let mut images = if opts.frames_every > 0 {
+    let frame_output = if opts.frames_every > 0 {
         let frames_dir = opts.out_dir.join("frames");
         std::fs::create_dir_all(&frames_dir).map_err(|e| out_err(&frames_dir, e))?;
         let fields_dir = if opts.save_fields {
@@ -231,8 +307,17 @@ pub fn run(
     csv.write(&f0, 0.0).map_err(|e| out_err(&csv_path, e))?;
     summary.add(&f0);
     frames.push(f0);
-    if let Some(img) = &mut images {
-        img.write(sim, &label(sim), opts.draw_particles)?;
+    let frame_job = |sim: &Simulation| FrameJob {
+        state: sim.state(),
+        frame: sim.frame(),
+        label: label(sim),
+    };
+    let mut images = match frame_output {
+        Some(out) => Some(FrameWriter::start(out, opts.draw_particles)?),
+        None => None,
+    };
+    if let Some(w) = &mut images {
+        w.send(frame_job(sim))?;
     }
     let bar = progress_bar(opts);
     let mut interrupted = false;
@@ -262,9 +347,9 @@ pub fn run(
         }
         .map_err(|e| out_err(&csv_path, e))?;
         summary.add(&f);
-        if let Some(img) = &mut images {
+        if let Some(w) = &mut images {
             if k % opts.frames_every == 0 || k == opts.frames {
-                img.write(sim, &label(sim), opts.draw_particles)?;
+                w.send(frame_job(sim))?;
             }
         }
         report_progress(&bar, opts, k, &f);
@@ -286,10 +371,8 @@ pub fn run(
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
-    if let Some(mut img) = images.take() {
-        if let Some(gif) = img.gif.take() {
-            gif.finish().map_err(|e| out_err(&img.gif_path, e))?;
-        }
+    if let Some(mut w) = images.take() {
+        w.finish()?;
     }
     summary.interrupted = interrupted;
     summary.wall_time_s = start.elapsed().as_secs_f64();

@@ -329,6 +329,41 @@ fn unwritable_output_directory_is_reported() {
     assert!(err.contains("cannot write"), "{err}");
 }
 
+/// A frame image that cannot be written (its path is taken by a directory) ends the run
+/// with exit code 1 (a failure, not bad input) and that path, as when images were written
+/// on the simulation's own thread; the frames before it are on disk.
+#[test]
+fn a_frame_that_cannot_be_written_ends_the_run_with_its_path() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o");
+    std::fs::create_dir_all(out.join("frames/frame_00004.png")).unwrap();
+    let a = wavetank()
+        .args([
+            "run",
+            "block",
+            "--grid",
+            "16",
+            "--steps",
+            "12",
+            "--frames-every",
+            "2",
+            "-q",
+            "--out",
+        ])
+        .arg(&out)
+        .assert()
+        .code(1);
+    let err = String::from_utf8(a.get_output().stderr.clone()).unwrap();
+    assert!(
+        err.contains("cannot write") && err.contains("frame_00004.png"),
+        "{err}"
+    );
+    for f in ["frames/frame_00000.png", "frames/frame_00002.png"] {
+        assert!(out.join(f).is_file(), "missing {f}");
+    }
+    assert!(!out.join("frames/frame_00012.png").exists());
+}
+
 /// The frame redo from the command line: `block` at 48² with `--cfl 2` redoes frame 8
 /// (its jets outrun the substep plan), counted in the `redos` column and in
 /// `summary.json`; `--no-frame-redo` turns it off, and then the detector reports the
