@@ -86,7 +86,6 @@ struct FrameOutput {
     fields_dir: Option<PathBuf>,
     gif: Option<GifWriter>,
     gif_path: PathBuf,
-    written: usize,
     colour_max: f32,
 }
 
@@ -123,10 +122,9 @@ impl FrameOutput {
                 .map_err(|e| out_err(&self.gif_path, e))?;
         }
         if let Some(dir) = &self.fields_dir {
-            let f = frame;
             let npy =
                 |name: &str, data: &[f32], rows: usize, cols: usize| -> Result<(), RunError> {
-                    let p = dir.join(format!("{name}_{f:05}.npy"));
+                    let p = dir.join(format!("{name}_{frame:05}.npy"));
                     render::write_npy_f32_2d(&p, data, rows, cols).map_err(|e| out_err(&p, e))
                 };
             npy("phi", &st.phi.data, g.ny, g.nx)?;
@@ -146,7 +144,6 @@ impl FrameOutput {
             }
             npy("particles", &rows, pa.len(), cols)?;
         }
-        self.written += 1;
         Ok(())
     }
 }
@@ -265,7 +262,6 @@ pub fn run(
             fields_dir,
             gif: Some(gif),
             gif_path,
-            written: 0,
             colour_max,
         })
     } else {
@@ -312,10 +308,9 @@ pub fn run(
         frame: sim.frame(),
         label: label(sim),
     };
-    let mut images = match frame_output {
-        Some(out) => Some(FrameWriter::start(out, opts.draw_particles)?),
-        None => None,
-    };
+    let mut images = frame_output
+        .map(|out| FrameWriter::start(out, opts.draw_particles))
+        .transpose()?;
     if let Some(w) = &mut images {
         w.send(frame_job(sim))?;
     }
