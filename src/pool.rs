@@ -19,6 +19,13 @@
 //! polls a keeper yields its core to the OS ([`std::thread::yield_now`]), which costs
 //! nothing on an idle machine and lets other runnable threads (other simulations, the test
 //! harness) in on a busy one. The loops keep their fixed job split, so no result changes.
+//!
+//! Keepers only help a frame that has the machine's cores to itself. When another frame
+//! runs in the same process at the same time (the test harness runs simulations side by
+//! side; a program may step several), a keeper would spin on a core that the other
+//! frame's threads need. So every frame counts itself in [`FRAMES_RUNNING`] while it
+//! runs, a frame starts keepers only while it is the only one, and running keepers return
+//! as soon as a second frame starts; the workers then sleep between loops as rayon's do.
 
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Arc;
@@ -39,6 +46,11 @@ struct Keep {
     /// not go on to stop it).
     caller: AtomicUsize,
 }
+
+/// Frames running in this process now, in every [`FramePool`], with keepers or without (a
+/// GPU frame on lavapipe needs the cores too): keepers run only while it is 1 (see the
+/// module docs).
+static FRAMES_RUNNING: AtomicUsize = AtomicUsize::new(0);
 
 /// Idle polls between two [`std::thread::yield_now`] of a keeper.
 const POLLS_PER_YIELD: u32 = 32;
@@ -63,26 +75,35 @@ impl FramePool {
     }
 
     /// Runs `op` (one frame) as one job on a pool thread; with `keep_awake`, every other
-    /// worker runs a keeper until `op` returns (see the module docs).
+    /// worker runs a keeper until `op` returns, if no other frame runs in the process then
+    /// (see the module docs).
     pub fn run_frame<R: Send>(&self, keep_awake: bool, op: impl FnOnce() -> R + Send) -> R {
         self.pool.install(|| {
-            if !keep_awake || self.pool.current_num_threads() < 2 {
-                return op();
-            }
-            /// Stops the keepers when the frame ends, by a return or a panic.
+            /// Stops the keepers and ends the frame's count when the frame ends, by a
+            /// return or a panic.
             struct Stop<'a>(&'a Keep);
             impl Drop for Stop<'_> {
                 fn drop(&mut self) {
                     self.0.active.store(false, Ordering::Release);
+                    FRAMES_RUNNING.fetch_sub(1, Ordering::AcqRel);
                 }
             }
-            let me = rayon::current_thread_index().unwrap_or(usize::MAX);
-            self.keep.caller.store(me, Ordering::Relaxed);
-            self.keep.active.store(true, Ordering::Release);
+            let alone = FRAMES_RUNNING.fetch_add(1, Ordering::AcqRel) == 0;
             let _stop = Stop(&self.keep);
-            self.start_keepers();
+            if keep_awake && alone && self.pool.current_num_threads() >= 2 {
+                let me = rayon::current_thread_index().unwrap_or(usize::MAX);
+                self.keep.caller.store(me, Ordering::Relaxed);
+                self.keep.active.store(true, Ordering::Release);
+                self.start_keepers();
+            }
             op()
         })
+    }
+
+    /// Keepers running now (they return shortly after their frame ends, or after a second
+    /// frame starts in the process).
+    pub fn keepers_running(&self) -> usize {
+        self.keep.live.load(Ordering::Acquire)
     }
 
     /// Starts keepers until every worker but the caller can have one (keepers of an
@@ -95,7 +116,10 @@ impl FramePool {
             self.pool.spawn(move || {
                 if rayon::current_thread_index() != Some(keep.caller.load(Ordering::Relaxed)) {
                     let mut idle = 0u32;
-                    while keep.active.load(Ordering::Acquire) {
+                    // until the frame ends or another frame starts in the process
+                    while keep.active.load(Ordering::Acquire)
+                        && FRAMES_RUNNING.load(Ordering::Relaxed) == 1
+                    {
                         if rayon::yield_now() == Some(rayon::Yield::Executed) {
                             idle = 0;
                             continue;
@@ -111,63 +135,5 @@ impl FramePool {
                 keep.live.fetch_sub(1, Ordering::AcqRel);
             });
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use rayon::prelude::*;
-
-    #[test]
-    fn loops_give_the_same_sums_with_keepers_and_the_keepers_end() {
-        for threads in [1, 2, 3] {
-            let pool = FramePool::new(threads).unwrap();
-            for round in 0..20u64 {
-                let sum = pool.run_frame(true, || {
-                    // nested installs run in place, parallel loops complete
-                    let a: u64 = pool.install(|| (0..10_000u64).into_par_iter().sum());
-                    let b: u64 = (0..1000u32)
-                        .into_par_iter()
-                        .with_max_len(1)
-                        .map(|k| k as u64 * round)
-                        .sum();
-                    a + b
-                });
-                assert_eq!(sum, 49_995_000 + 499_500 * round);
-                // every keeper returns once its frame is over
-                let t0 = std::time::Instant::now();
-                while pool.keep.live.load(Ordering::SeqCst) != 0 {
-                    assert!(t0.elapsed().as_secs() < 5, "a keeper still spins");
-                    std::thread::yield_now();
-                }
-            }
-        }
-    }
-
-    #[test]
-    fn a_frame_that_panics_stops_its_keepers() {
-        let pool = FramePool::new(2).unwrap();
-        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            pool.run_frame(true, || -> u64 {
-                let s: u64 = (0..1000u64).into_par_iter().sum();
-                assert_eq!(s, 0, "a deliberate panic");
-                s
-            })
-        }));
-        assert!(r.is_err());
-        let t0 = std::time::Instant::now();
-        while pool.keep.live.load(Ordering::SeqCst) != 0 {
-            assert!(
-                t0.elapsed().as_secs() < 5,
-                "a keeper still spins after the panic"
-            );
-            std::thread::yield_now();
-        }
-        // and the pool still runs frames
-        assert_eq!(
-            pool.run_frame(true, || (0..10u64).into_par_iter().sum::<u64>()),
-            45
-        );
     }
 }
