@@ -6,7 +6,7 @@
 //! clamped Catmull-Rom cubic. **Out of place**: reads `src`, writes `dst` — the seed's
 //! defect of overwriting the field it samples from cannot happen.
 
-use super::interp::{sample_bilinear_x8, sample_cubic_clamped};
+use super::interp::{sample_bilinear_x8, sample_cubic_clamped, sample_cubic_clamped_x8};
 use super::transfer::{grid_velocity, FIXED};
 use crate::grid::{Field2, MacVel, U_FACE, V_FACE};
 use rayon::prelude::*;
@@ -99,15 +99,20 @@ fn advect_component(
         .for_each(|(jr, row)| {
             let j = ja + jr;
             let y = (j as f32 + s.oy) * dx;
-            // departure points eight faces at a time (bit for bit `backtrace`), then the
-            // cubic sample per face
+            // departure points and the cubic samples there eight faces at a time (bit for
+            // bit `backtrace` and `sample_cubic_clamped`); a face whose stencil reaches past
+            // the field, and the last few of a row, take the scalar ones
             let mut i = ia;
             while i < ib {
                 let n = (ib - i).min(8);
                 let xs: [f32; 8] = std::array::from_fn(|l| ((i + l) as f32 + s.ox) * dx);
                 let back = if n == 8 {
-                    backtrace_x8(src_vel, inv_dx, dt, f32x8::from(xs), f32x8::splat(y))
-                        .map(|(xb, yb)| (xb.to_array(), yb.to_array()))
+                    backtrace_x8(src_vel, inv_dx, dt, f32x8::from(xs), f32x8::splat(y)).map(
+                        |(xb, yb)| {
+                            let (vals, took) = sample_cubic_clamped_x8(src, s, inv_dx, xb, yb);
+                            (xb.to_array(), yb.to_array(), vals, took)
+                        },
+                    )
                 } else {
                     None
                 };
@@ -117,11 +122,14 @@ fn advect_component(
                         *out = 0.0;
                         continue;
                     }
-                    let (xb, yb) = match back {
-                        Some((bx, by)) => (bx[l], by[l]),
-                        None => backtrace(src_vel, inv_dx, dt, xs[l], y),
+                    *out = match back {
+                        Some((_, _, vals, took)) if took & (1 << l) != 0 => vals[l],
+                        Some((bx, by, _, _)) => sample_cubic_clamped(src, s, inv_dx, bx[l], by[l]),
+                        None => {
+                            let (xb, yb) = backtrace(src_vel, inv_dx, dt, xs[l], y);
+                            sample_cubic_clamped(src, s, inv_dx, xb, yb)
+                        }
                     };
-                    *out = sample_cubic_clamped(src, s, inv_dx, xb, yb);
                 }
                 i += n;
             }

@@ -6,7 +6,7 @@
 //! extrapolation), which is what a solid-walled box needs.
 
 use crate::grid::{Field2, Stagger};
-use wide::{f32x8, i32x8};
+use wide::{f32x8, i32x8, CmpEq};
 
 /// A bilinear stencil: the four sample indices and their weights (sum = 1).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -303,6 +303,99 @@ pub fn sample_cubic_clamped(f: &Field2<f32>, s: Stagger, inv_dx: f32, x: f32, y:
     acc.clamp(lo, hi)
 }
 
+/// [`catmull_rom_weights`] in eight lanes (the same operations in the same order).
+#[inline(always)]
+fn catmull_rom_weights_x8(t: f32x8) -> [f32x8; 4] {
+    let t2 = t * t;
+    let t3 = t2 * t;
+    let sp = f32x8::splat;
+    let half = sp(0.5);
+    [
+        half * (-t3 + sp(2.0) * t2 - t),
+        half * (sp(3.0) * t3 - sp(5.0) * t2 + sp(2.0)),
+        half * (sp(-3.0) * t3 + sp(4.0) * t2 + t),
+        half * (t3 - t2),
+    ]
+}
+
+/// [`sample_cubic_clamped`] at eight positions `(x, y)` (m), bit for bit in the lanes it
+/// takes: those whose 4 × 4 stencil lies inside the field and whose position is not NaN
+/// (bit `l` of the returned mask). The weights and the weighted sums run in SIMD lanes in
+/// the scalar sampler's order, the 16 loads per lane are scalar and the clamp is the
+/// scalar one; the other lanes are left to the caller's scalar [`sample_cubic_clamped`].
+#[inline(always)]
+pub fn sample_cubic_clamped_x8(
+    f: &Field2<f32>,
+    s: Stagger,
+    inv_dx: f32,
+    x: f32x8,
+    y: f32x8,
+) -> ([f32; 8], u32) {
+    if f.w < 2 || f.h < 2 {
+        return ([0.0; 8], 0);
+    }
+    let (gx, gy) = (x * inv_dx - s.ox, y * inv_dx - s.oy);
+    let (i0, fx) = axis_x8(gx, f.w);
+    let (j0, fy) = axis_x8(gy, f.h);
+    let (i0, j0) = (i0.to_array(), j0.to_array());
+    // `axis` gives a NaN fraction for a NaN coordinate, `axis_x8` a finite one: such a
+    // lane is left to the scalar sampler
+    let finite = (gx.cmp_eq(gx) & gy.cmp_eq(gy)).move_mask() as u32;
+    let (w, h) = (f.w as i32, f.h as i32);
+    let mut mask = 0u32;
+    for l in 0..8 {
+        let inside = i0[l] >= 1 && j0[l] >= 1 && i0[l] + 2 < w && j0[l] + 2 < h;
+        if inside && finite & (1 << l) != 0 {
+            mask |= 1 << l;
+        }
+    }
+    if mask == 0 {
+        return ([0.0; 8], 0);
+    }
+    let wx = catmull_rom_weights_x8(fx);
+    let wy = catmull_rom_weights_x8(fy);
+    let wu = f.w;
+    // each lane's stencil origin `(i0 − 1, j0 − 1)`; a lane outside takes the field's first
+    // stencil (its values are computed and not used)
+    let k0: [usize; 8] = std::array::from_fn(|l| {
+        if mask & (1 << l) != 0 {
+            (j0[l] as usize - 1) * wu + (i0[l] as usize - 1)
+        } else {
+            0
+        }
+    });
+    let top = k0.iter().fold(0, |m, &k| m.max(k)) + 3 * wu + 3;
+    assert!(top < f.data.len());
+    // SAFETY: every index is at most `top`, inside `f.data` (asserted above)
+    let at = |l: usize, o: usize| unsafe { *f.data.get_unchecked(k0[l] + o) };
+    let mut acc = f32x8::ZERO;
+    let mut corner = [[0.0f32; 8]; 4];
+    for (b, &wyb) in wy.iter().enumerate() {
+        let mut rowv = f32x8::ZERO;
+        for (a, &wxa) in wx.iter().enumerate() {
+            let o = b * wu + a;
+            let val: [f32; 8] = std::array::from_fn(|l| at(l, o));
+            if (b == 1 || b == 2) && (a == 1 || a == 2) {
+                corner[(b - 1) * 2 + (a - 1)] = val;
+            }
+            rowv += wxa * f32x8::from(val);
+        }
+        acc += wyb * rowv;
+    }
+    let acc = acc.to_array();
+    let out = std::array::from_fn(|l| {
+        let c = [corner[0][l], corner[1][l], corner[2][l], corner[3][l]];
+        let lo = c[0].min(c[1]).min(c[2]).min(c[3]);
+        let hi = c[0].max(c[1]).max(c[2]).max(c[3]);
+        if mask & (1 << l) != 0 {
+            acc[l].clamp(lo, hi)
+        } else {
+            0.0
+        }
+    });
+    (out, mask)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -369,6 +462,72 @@ mod tests {
         assert!(
             sample_bilinear_x8(&one, crate::grid::CENTRE, 1.0, f32x8::ZERO, f32x8::ZERO).is_none()
         );
+    }
+
+    #[test]
+    fn the_eight_lane_cubic_sampler_is_the_scalar_one_bit_for_bit() {
+        let mut taken = 0;
+        for (w, h) in [(9, 8), (2, 2), (17, 5), (4, 4), (33, 29)] {
+            let f = Field2 {
+                w,
+                h,
+                data: (0..w * h)
+                    .map(|k| ((k * 37 % 101) as f32 - 50.0) * 0.173)
+                    .collect(),
+            };
+            for s in [
+                crate::grid::CENTRE,
+                crate::grid::U_FACE,
+                crate::grid::V_FACE,
+            ] {
+                let mut pts = probe_positions(w, h, 203);
+                pts.extend([(f32::NAN, 0.3), (0.3, f32::NAN)]);
+                for c in pts.chunks(8) {
+                    let c: Vec<(f32, f32)> = (0..8).map(|l| c[l % c.len()]).collect();
+                    let x = f32x8::from(std::array::from_fn::<f32, 8, _>(|l| c[l].0));
+                    let y = f32x8::from(std::array::from_fn::<f32, 8, _>(|l| c[l].1));
+                    let (got, took) = sample_cubic_clamped_x8(&f, s, 10.0, x, y);
+                    for l in 0..8 {
+                        if took & (1 << l) == 0 {
+                            continue;
+                        }
+                        taken += 1;
+                        let want = sample_cubic_clamped(&f, s, 10.0, c[l].0, c[l].1);
+                        assert_eq!(got[l].to_bits(), want.to_bits(), "{w}x{h} at {:?}", c[l]);
+                    }
+                }
+            }
+        }
+        // the eight-lane path is exercised: the interior stencils of the larger fields (a
+        // 2 × 2 field has none)
+        assert!(taken > 400, "{taken} lanes taken"); // 504 when written
+        let small = Field2 {
+            w: 2,
+            h: 2,
+            data: vec![1.0; 4],
+        };
+        let (_, took) = sample_cubic_clamped_x8(
+            &small,
+            crate::grid::CENTRE,
+            10.0,
+            f32x8::splat(0.1),
+            f32x8::splat(0.1),
+        );
+        assert_eq!(took, 0);
+        // a NaN position is left to the scalar sampler (which gives NaN)
+        let f = Field2 {
+            w: 9,
+            h: 8,
+            data: vec![1.0; 72],
+        };
+        let (_, took) = sample_cubic_clamped_x8(
+            &f,
+            crate::grid::CENTRE,
+            10.0,
+            f32x8::from([f32::NAN, 0.4, 0.4, 0.4, 0.4, 0.4, 0.4, 0.4]),
+            f32x8::splat(0.4),
+        );
+        assert_eq!(took, 0b1111_1110);
     }
 
     #[test]
