@@ -400,6 +400,24 @@ pub fn sample_cubic_clamped_x8(
 mod tests {
     use super::*;
 
+    /// A `w × h` field of spacing 0.1 with values that vary from sample to sample.
+    fn probe_field(w: usize, h: usize) -> Field2<f32> {
+        Field2 {
+            w,
+            h,
+            data: (0..w * h)
+                .map(|k| ((k * 37 % 101) as f32 - 50.0) * 0.173)
+                .collect(),
+        }
+    }
+
+    /// The three staggerings of a MAC grid.
+    const STAGGERS: [Stagger; 3] = [
+        crate::grid::CENTRE,
+        crate::grid::U_FACE,
+        crate::grid::V_FACE,
+    ];
+
     /// Positions inside, on and outside a `w × h` field of spacing 0.1 (pseudo-random).
     fn probe_positions(w: usize, h: usize, n: usize) -> Vec<(f32, f32)> {
         let mut v = 0.377_f32;
@@ -431,18 +449,8 @@ mod tests {
     #[test]
     fn the_eight_lane_sampler_is_the_scalar_one_bit_for_bit() {
         for (w, h) in [(9, 8), (2, 2), (17, 5)] {
-            let f = Field2 {
-                w,
-                h,
-                data: (0..w * h)
-                    .map(|k| ((k * 37 % 101) as f32 - 50.0) * 0.173)
-                    .collect(),
-            };
-            for s in [
-                crate::grid::CENTRE,
-                crate::grid::U_FACE,
-                crate::grid::V_FACE,
-            ] {
+            let f = probe_field(w, h);
+            for s in STAGGERS {
                 for c in probe_positions(w, h, 203).chunks_exact(8) {
                     let x = f32x8::from(std::array::from_fn::<f32, 8, _>(|l| c[l].0));
                     let y = f32x8::from(std::array::from_fn::<f32, 8, _>(|l| c[l].1));
@@ -468,18 +476,8 @@ mod tests {
     fn the_eight_lane_cubic_sampler_is_the_scalar_one_bit_for_bit() {
         let mut taken = 0;
         for (w, h) in [(9, 8), (2, 2), (17, 5), (4, 4), (33, 29)] {
-            let f = Field2 {
-                w,
-                h,
-                data: (0..w * h)
-                    .map(|k| ((k * 37 % 101) as f32 - 50.0) * 0.173)
-                    .collect(),
-            };
-            for s in [
-                crate::grid::CENTRE,
-                crate::grid::U_FACE,
-                crate::grid::V_FACE,
-            ] {
+            let f = probe_field(w, h);
+            for s in STAGGERS {
                 let mut pts = probe_positions(w, h, 203);
                 pts.extend([(f32::NAN, 0.3), (0.3, f32::NAN)]);
                 for c in pts.chunks(8) {
@@ -501,33 +499,14 @@ mod tests {
         // the eight-lane path is exercised: the interior stencils of the larger fields (a
         // 2 × 2 field has none)
         assert!(taken > 400, "{taken} lanes taken"); // 504 when written
-        let small = Field2 {
-            w: 2,
-            h: 2,
-            data: vec![1.0; 4],
+        let lanes_taken = |f: &Field2<f32>, x: f32x8| {
+            sample_cubic_clamped_x8(f, crate::grid::CENTRE, 10.0, x, f32x8::splat(0.4)).1
         };
-        let (_, took) = sample_cubic_clamped_x8(
-            &small,
-            crate::grid::CENTRE,
-            10.0,
-            f32x8::splat(0.1),
-            f32x8::splat(0.1),
-        );
-        assert_eq!(took, 0);
+        // a 2 × 2 field has no interior stencil
+        assert_eq!(lanes_taken(&probe_field(2, 2), f32x8::splat(0.1)), 0);
         // a NaN position is left to the scalar sampler (which gives NaN)
-        let f = Field2 {
-            w: 9,
-            h: 8,
-            data: vec![1.0; 72],
-        };
-        let (_, took) = sample_cubic_clamped_x8(
-            &f,
-            crate::grid::CENTRE,
-            10.0,
-            f32x8::from([f32::NAN, 0.4, 0.4, 0.4, 0.4, 0.4, 0.4, 0.4]),
-            f32x8::splat(0.4),
-        );
-        assert_eq!(took, 0b1111_1110);
+        let nan_first = f32x8::from([f32::NAN, 0.4, 0.4, 0.4, 0.4, 0.4, 0.4, 0.4]);
+        assert_eq!(lanes_taken(&probe_field(9, 8), nan_first), 0b1111_1110);
     }
 
     #[test]
