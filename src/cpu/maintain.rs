@@ -62,6 +62,18 @@ pub struct ReseedStats {
     pub removed: usize,
 }
 
+/// How [`reseed_particles`] left its output.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Reseeded {
+    /// Nothing added or removed: `dst` is untouched, and `src` with its bins stands.
+    Unchanged,
+    /// `dst` holds the result, sorted by cell, with the bins describing it.
+    Sorted,
+    /// `dst` holds the result with the new particles last (one rounded into a
+    /// neighbouring cell); the bins are as they were, and the caller sorts.
+    Appended,
+}
+
 /// A reproducible number in `[0, 1)` from a key (the reseeding jitter; `hash01_64` in
 /// `shaders/reseed_add.wgsl` is the same on 32-bit pairs).
 #[inline]
@@ -270,11 +282,12 @@ fn thin_cell(src: &Particles, range: std::ops::Range<usize>, keep: usize) -> Vec
 /// served emptiest first. `src` must be sorted by cell with `bins`; the result goes to
 /// `dst`. `frame` varies the jitter from call to call.
 ///
-/// `dst` comes out sorted by cell, with `bins` describing it, and the flag `true`: each
+/// `dst` comes out sorted by cell, with `bins` describing it ([`Reseeded::Sorted`]): each
 /// cell's kept particles in order, then its new ones — what the stable sort of the kept
 /// particles followed by the new ones gives, without the sort. Should a new particle's
-/// position round into a neighbouring cell, the new particles are appended instead, the
-/// bins left as they were, and the flag is `false`: the caller sorts.
+/// position round into a neighbouring cell, the new particles are appended instead and
+/// the bins left as they were ([`Reseeded::Appended`]: the caller sorts). When no cell
+/// needs a change, `dst` is not written ([`Reseeded::Unchanged`]: `src` is the result).
 #[allow(clippy::too_many_arguments)]
 pub fn reseed_particles(
     g: &GridSize,
@@ -286,7 +299,7 @@ pub fn reseed_particles(
     params: &MaintainParams,
     frame: u64,
     dst: &mut Particles,
-) -> (ReseedStats, bool) {
+) -> (ReseedStats, Reseeded) {
     let n0 = params.per_cell.max(1);
     let high = ((params.reseed_high * n0 as f32).round() as usize).max(n0);
     let low = (params.reseed_low * n0 as f32).round() as usize;
@@ -355,6 +368,9 @@ pub fn reseed_particles(
     }
     let added = fresh.len();
     let stats = ReseedStats { added, removed };
+    if added == 0 && removed == 0 {
+        return (stats, Reseeded::Unchanged);
+    }
     dst.x.clear();
     dst.y.clear();
     dst.vx.clear();
@@ -411,7 +427,7 @@ pub fn reseed_particles(
     }
     if !in_their_cells {
         copy(dst, &fresh, 0..added);
-        return (stats, false);
+        return (stats, Reseeded::Appended);
     }
     // the bins of the new order: each cell's count changes by what it gained or lost
     let mut delta = vec![0i64; r.cells()];
@@ -433,7 +449,7 @@ pub fn reseed_particles(
     }
     bins.start[r.cells()] = acc as u32;
     debug_assert_eq!(acc as usize, dst.len());
-    (stats, true)
+    (stats, Reseeded::Sorted)
 }
 
 /// [`coincident_particles`] for particles sorted by cell with `bins`: the same count (the
@@ -921,13 +937,13 @@ mod tests {
         };
         let mut out = Particles::default();
         let (old, mut bins) = (p.clone(), bins);
-        let (st, binned) =
+        let (st, how) =
             reseed_particles(&g, &p, &mut bins, &phi, &kinds, &vel, &params, 1, &mut out);
         assert_eq!(st.removed, 12, "20 thinned to 8");
         assert_eq!(st.added, 4, "the empty cell topped up to 4");
         assert!(out.len() <= target);
         // the output is in cell order and the bins describe it: what a sort gives
-        assert!(binned);
+        assert_eq!(how, Reseeded::Sorted);
         let (resorted, rebinned) = sorted(&g, out.clone());
         assert_eq!((&resorted.x, &resorted.y), (&out.x, &out.y));
         assert_eq!(
@@ -969,11 +985,11 @@ mod tests {
         };
         let mut out = Particles::default();
         let vel = MacVel::zeros(&g);
-        let (st, binned) =
+        let (st, how) =
             reseed_particles(&g, &p, &mut bins, &phi, &kinds, &vel, &params, 0, &mut out);
         assert_eq!(st.added, 2);
         assert_eq!(out.len(), 3);
-        assert!(binned);
+        assert_eq!(how, Reseeded::Sorted);
         let (_, rebinned) = sorted(&g, out.clone());
         assert_eq!(
             (bins.region, &bins.start),

@@ -590,7 +590,7 @@ impl Backend for CpuBackend {
     fn reseed_particles(&mut self, params: &MaintainParams, frame: u64) -> ReseedStats {
         let g = self.st.grid;
         self.bin_particles();
-        let (stats, binned) = maintain::reseed_particles(
+        let (stats, how) = maintain::reseed_particles(
             &g,
             &self.st.particles,
             &mut self.bins,
@@ -601,11 +601,20 @@ impl Backend for CpuBackend {
             frame,
             &mut self.scratch_particles,
         );
-        std::mem::swap(&mut self.st.particles, &mut self.scratch_particles);
-        // the new order is the sorted one (and the bins describe it) unless a new
-        // particle rounded into another cell
-        self.binned = binned;
-        self.bin_particles();
+        match how {
+            // the particles and their bins stand as they are
+            maintain::Reseeded::Unchanged => {}
+            // the new order is the sorted one, and the bins describe it
+            maintain::Reseeded::Sorted => {
+                std::mem::swap(&mut self.st.particles, &mut self.scratch_particles)
+            }
+            // a new particle rounded into another cell: sort again
+            maintain::Reseeded::Appended => {
+                std::mem::swap(&mut self.st.particles, &mut self.scratch_particles);
+                self.binned = false;
+                self.bin_particles();
+            }
+        }
         stats
     }
 
