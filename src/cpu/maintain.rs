@@ -253,22 +253,56 @@ pub fn separate_particles(
 const SEPARATION_BAND_ROWS: usize = 4;
 
 /// The cell's particle indices to drop, thinning it to `keep`: repeatedly the particle of
-/// the closest pair with the higher index (the most redundant one).
+/// the closest pair with the higher index (the most redundant one) — of the pairs at the
+/// smallest distance the first in index order, and the cell's first particle if no
+/// distance is below +∞ (non-finite positions).
+///
+/// Each particle keeps its nearest later neighbour (the first on ties), so a step finds
+/// the closest pair in one pass and recomputes only the neighbours of those that pointed
+/// at the dropped particle: O(n²) for the cell instead of O(n²) per dropped particle, and
+/// the same choices as comparing every pair at every step (tested against that loop).
 fn thin_cell(src: &Particles, range: std::ops::Range<usize>, keep: usize) -> Vec<usize> {
-    let mut alive: Vec<usize> = range.collect();
-    let mut dropped = vec![];
-    while alive.len() > keep {
-        let mut best = (f32::INFINITY, 0usize);
-        for a in 0..alive.len() {
-            for b in a + 1..alive.len() {
-                let (p, q) = (alive[a], alive[b]);
-                let d = (src.x[p] - src.x[q]).powi(2) + (src.y[p] - src.y[q]).powi(2);
+    let first = range.start;
+    let n = range.len();
+    let d2 = |a: usize, b: usize| {
+        let (p, q) = (first + a, first + b);
+        (src.x[p] - src.x[q]).powi(2) + (src.y[p] - src.y[q]).powi(2)
+    };
+    let mut alive = vec![true; n];
+    // the nearest alive particle after `a` and its squared distance (+∞ and `n` if none)
+    let nearest_after = |a: usize, alive: &[bool]| {
+        let mut best = (f32::INFINITY, n);
+        for b in a + 1..n {
+            if alive[b] {
+                let d = d2(a, b);
                 if d < best.0 {
                     best = (d, b);
                 }
             }
         }
-        dropped.push(alive.remove(best.1));
+        best
+    };
+    let mut next: Vec<(f32, usize)> = (0..n).map(|a| nearest_after(a, &alive)).collect();
+    let mut dropped = vec![];
+    for _ in keep..n {
+        let mut best = (f32::INFINITY, n);
+        for (a, &(d, b)) in next.iter().enumerate() {
+            if alive[a] && d < best.0 {
+                best = (d, b);
+            }
+        }
+        let gone = if best.1 < n {
+            best.1
+        } else {
+            alive.iter().position(|&x| x).unwrap_or(0)
+        };
+        alive[gone] = false;
+        dropped.push(first + gone);
+        for a in 0..gone {
+            if alive[a] && next[a].1 == gone {
+                next[a] = nearest_after(a, &alive);
+            }
+        }
     }
     dropped
 }
@@ -966,6 +1000,72 @@ mod tests {
         // new particles carry the grid velocity
         for k in bins.row_range(5, 5, 5) {
             assert!((out.vx[k] - 2.0).abs() < 1e-6 && out.vy[k].abs() < 1e-6);
+        }
+    }
+
+    /// [`thin_cell`]'s rule written out: compare every alive pair at every step.
+    fn thin_cell_every_pair(
+        src: &Particles,
+        range: std::ops::Range<usize>,
+        keep: usize,
+    ) -> Vec<usize> {
+        let mut alive: Vec<usize> = range.collect();
+        let mut dropped = vec![];
+        while alive.len() > keep {
+            let mut best = (f32::INFINITY, 0usize);
+            for a in 0..alive.len() {
+                for b in a + 1..alive.len() {
+                    let (p, q) = (alive[a], alive[b]);
+                    let d = (src.x[p] - src.x[q]).powi(2) + (src.y[p] - src.y[q]).powi(2);
+                    if d < best.0 {
+                        best = (d, b);
+                    }
+                }
+            }
+            dropped.push(alive.remove(best.1));
+        }
+        dropped
+    }
+
+    #[test]
+    fn thinning_drops_what_comparing_every_pair_drops() {
+        let mut v = 0.61_f32;
+        let mut next = || {
+            v = (v * 9.17 + 0.31) % 1.0;
+            v
+        };
+        let mut cases = vec![];
+        for n in [9, 12, 20, 33] {
+            // scattered, on a coarse lattice (many equal distances) and with repeats
+            let scattered: Vec<(f32, f32)> = (0..n).map(|_| (next(), next())).collect();
+            let lattice: Vec<(f32, f32)> = (0..n)
+                .map(|_| ((next() * 4.0).floor() * 0.25, (next() * 4.0).floor() * 0.25))
+                .collect();
+            cases.push(scattered);
+            cases.push(lattice);
+        }
+        cases.push(vec![(0.5, 0.5); 12]);
+        let mut odd = vec![(f32::NAN, 0.1), (f32::INFINITY, 0.2), (0.3, 0.3)];
+        odd.extend((0..8).map(|k| (0.1 * k as f32, f32::NAN)));
+        cases.push(odd);
+        cases.push(vec![(f32::NAN, f32::NAN); 10]);
+        for (c, pts) in cases.iter().enumerate() {
+            let mut p = Particles::default();
+            // a particle before the cell's range, so the indices are offset
+            p.x.push(9.0);
+            p.y.push(9.0);
+            for &(x, y) in pts {
+                p.x.push(x);
+                p.y.push(y);
+            }
+            for keep in [8, 4, 1] {
+                let range = 1..p.len();
+                assert_eq!(
+                    thin_cell(&p, range.clone(), keep),
+                    thin_cell_every_pair(&p, range, keep),
+                    "case {c}, keep {keep}"
+                );
+            }
         }
     }
 
