@@ -272,12 +272,10 @@ fn thin_cell(src: &Particles, range: std::ops::Range<usize>, keep: usize) -> Vec
     // the nearest alive particle after `a` and its squared distance (+∞ and `n` if none)
     let nearest_after = |a: usize, alive: &[bool]| {
         let mut best = (f32::INFINITY, n);
-        for b in a + 1..n {
-            if alive[b] {
-                let d = d2(a, b);
-                if d < best.0 {
-                    best = (d, b);
-                }
+        for (b, _) in alive.iter().enumerate().skip(a + 1).filter(|(_, &x)| x) {
+            let d = d2(a, b);
+            if d < best.0 {
+                best = (d, b);
             }
         }
         best
