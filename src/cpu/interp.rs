@@ -298,9 +298,15 @@ pub fn sample_cubic_clamped(f: &Field2<f32>, s: Stagger, inv_dx: f32, x: f32, y:
         f.at(iu, ju + 1),
         f.at(iu + 1, ju + 1),
     ];
+    clamp_to_nearest(acc, c)
+}
+
+/// `v` clamped to the min/max of the four nearest samples `c` (the cubic's overshoot limit).
+#[inline(always)]
+fn clamp_to_nearest(v: f32, c: [f32; 4]) -> f32 {
     let lo = c[0].min(c[1]).min(c[2]).min(c[3]);
     let hi = c[0].max(c[1]).max(c[2]).max(c[3]);
-    acc.clamp(lo, hi)
+    v.clamp(lo, hi)
 }
 
 /// [`catmull_rom_weights`] in eight lanes (the same operations in the same order).
@@ -384,11 +390,11 @@ pub fn sample_cubic_clamped_x8(
     }
     let acc = acc.to_array();
     let out = std::array::from_fn(|l| {
-        let c = [corner[0][l], corner[1][l], corner[2][l], corner[3][l]];
-        let lo = c[0].min(c[1]).min(c[2]).min(c[3]);
-        let hi = c[0].max(c[1]).max(c[2]).max(c[3]);
         if mask & (1 << l) != 0 {
-            acc[l].clamp(lo, hi)
+            clamp_to_nearest(
+                acc[l],
+                [corner[0][l], corner[1][l], corner[2][l], corner[3][l]],
+            )
         } else {
             0.0
         }
