@@ -153,21 +153,30 @@ pub fn sort_by_cell(g: &GridSize, src: &mut Particles, dst: &mut Particles, bins
     std::mem::swap(src, dst);
 }
 
-/// `dst[k] = src[order[k]]` for every particle array that `src` carries.
+/// `dst[k] = src[order[k]]` for every particle array that `src` carries, the arrays
+/// gathered side by side on the thread pool (each array's gather is the same sequential
+/// loop whichever thread runs it, so the result does not depend on the threads).
 fn permute(src: &Particles, dst: &mut Particles, order: &[u32]) {
-    fn gather(s: &[f32], d: &mut Vec<f32>, order: &[u32]) {
+    use rayon::prelude::*;
+    let Particles { x, y, vx, vy, c } = dst;
+    let [c0, c1, c2, c3] = c;
+    let mut arrays: [(&[f32], &mut Vec<f32>); 8] = [
+        (&src.x, x),
+        (&src.y, y),
+        (&src.vx, vx),
+        (&src.vy, vy),
+        (&src.c[0], c0),
+        (&src.c[1], c1),
+        (&src.c[2], c2),
+        (&src.c[3], c3),
+    ];
+    // one array per job (see `cpu`'s module doc, "Threads")
+    arrays.par_iter_mut().with_max_len(1).for_each(|(s, d)| {
         d.clear();
         if !s.is_empty() {
             d.extend(order.iter().map(|&k| s[k as usize]));
         }
-    }
-    gather(&src.x, &mut dst.x, order);
-    gather(&src.y, &mut dst.y, order);
-    gather(&src.vx, &mut dst.vx, order);
-    gather(&src.vy, &mut dst.vy, order);
-    for c in 0..4 {
-        gather(&src.c[c], &mut dst.c[c], order);
-    }
+    });
 }
 
 #[cfg(test)]
