@@ -19,6 +19,7 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::time::Duration;
 use wavetank::cpu::pressure::Poisson;
+use wavetank::cpu::vecops;
 use wavetank::grid::{CellKind, Field2, GridSize, MacVel, Region};
 use wavetank::sim::STAGES;
 use wavetank::{Method, Scene, SimConfig, Simulation};
@@ -132,6 +133,16 @@ fn pressure_kernels(c: &mut Criterion) {
     g.bench_function("mic_factorise", |b| b.iter(|| sys.mic0(0.97, 0.25)));
     g.bench_function("mic_apply", |b| b.iter(|| mic.apply(&r, &mut z)));
     g.bench_function("matvec", |b| b.iter(|| sys.apply_on(&r, &mut z, &sup)));
+    // the rest of a CG iteration: its two dot products, the update of p and r with max |r|,
+    // and the new search direction
+    let (mut p, mut t) = (r.clone(), r.clone());
+    g.bench_function("dot", |b| b.iter(|| vecops::dot_on(&r, &z, &sup)));
+    g.bench_function("cg_update", |b| {
+        b.iter(|| vecops::cg_update_on(1e-9, &r, &z, &mut p, &mut t, &sup))
+    });
+    g.bench_function("xpby", |b| {
+        b.iter(|| vecops::xpby_on(&r, 0.5, &mut p, &sup))
+    });
     g.finish();
 }
 
