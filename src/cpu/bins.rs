@@ -236,6 +236,9 @@ mod tests {
                 p.y.push(y);
                 p.vx.push(k as f32);
                 p.vy.push(-(k as f32));
+                for (c, a) in p.c.iter_mut().enumerate() {
+                    a.push((10 * k + c) as f32);
+                }
             }
             let mut want: Vec<usize> = (0..n).collect();
             let cell = |k: usize| {
@@ -248,6 +251,23 @@ mod tests {
             let got: Vec<usize> = q.vx.iter().map(|&v| v as usize).collect();
             assert_eq!(got, want, "n = {n}");
             assert_eq!(q.vy, want.iter().map(|&k| -(k as f32)).collect::<Vec<_>>());
+            // every array travels with its particle (each is gathered by its own job)
+            for (c, a) in q.c.iter().enumerate() {
+                let want_c: Vec<f32> = want.iter().map(|&k| (10 * k + c) as f32).collect();
+                assert_eq!(a, &want_c, "n = {n}, c[{c}]");
+            }
+            // markers (positions only) sorted through a scratch buffer that still holds
+            // another run's velocities come out with no velocities
+            let mut markers = Particles {
+                x: p.x.clone(),
+                y: p.y.clone(),
+                ..Default::default()
+            };
+            let mut dirty = p.clone();
+            sort_by_cell(&g, &mut markers, &mut dirty, &mut bins);
+            assert!(!markers.has_velocity() && !markers.has_affine());
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&markers.x), bits(&q.x), "n = {n}");
             for (slot, &k) in want.iter().enumerate() {
                 let (j, i) = cell(k);
                 assert!(bins
