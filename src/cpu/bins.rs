@@ -81,11 +81,11 @@ impl Bins {
 /// Sequential passes over `u32` scratch kept in `bins` (each particle's cell column and
 /// row; the bounding region; region-local keys; whether they are already in order; counts;
 /// prefix sums; slots): at a few tens of thousands of particles, splitting these passes
-/// over threads cost more than it saved (measured). Then one gather per
-/// particle array, the arrays side by side on the thread pool (separation stage 0.91–0.96×
-/// with two threads, session 21). The element-wise passes are kept apart so they vectorise; counting in the same loop as the
-/// keys, or by runs of equal keys, was slower (0.066 and 0.090 against 0.046 ms for the
-/// keys and counts of 18 600 particles, measured).
+/// over threads cost more than it saved (measured). Then one gather per particle array,
+/// the arrays side by side on the thread pool (separation stage 0.91–0.96× with two
+/// threads, session 21). The element-wise passes are kept apart so they vectorise;
+/// counting in the same loop as the keys, or by runs of equal keys, was slower (0.066 and
+/// 0.090 against 0.046 ms for the keys and counts of 18 600 particles, measured).
 pub fn sort_by_cell(g: &GridSize, src: &mut Particles, dst: &mut Particles, bins: &mut Bins) {
     let n = src.len();
     let inv_dx = 1.0 / g.dx;
