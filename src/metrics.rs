@@ -289,8 +289,12 @@ impl Summary {
                 )
             })
             .collect();
-        let n = steps.len().max(1) as f64;
-        self.mean_substeps = steps.iter().map(|f| f.substeps as f64).sum::<f64>() / n;
+        // (an empty f64 sum is −0.0: a run of 0 frames reports 0 substeps, not −0)
+        self.mean_substeps = if steps.is_empty() {
+            0.0
+        } else {
+            steps.iter().map(|f| f.substeps as f64).sum::<f64>() / steps.len() as f64
+        };
     }
 
     /// Writes `summary.json`.

@@ -133,6 +133,19 @@ pub struct Fixes {
     pub redo_fast_frames: bool,
 }
 
+/// The shortest time (s) over which the volume controller corrects a volume error
+/// ([`Fixes::volume_frames`] frames, but never faster than this).
+///
+/// The level set's area moves by ~1e-6 … 1e-3 of itself from frame to frame whatever the
+/// frame length (the separation pushes particles by a fixed fraction of a cell; thin
+/// sheets appear and vanish), and the controller turns an error `x` into a divergence
+/// target `~x/T`, a velocity `~x h/T` over a depth `h` that stays in the particles. With
+/// `T = N Δt` alone that velocity grows as `1/Δt`: `still` at `dt = 1e-7` s picked up
+/// 0.6 m/s and 1.01× its energy in one frame, at `1e-8` s 6 m/s and 2×, and at `1e-30` s
+/// the pressure overflowed (measured, session 23). 10 ms bounds the velocity by
+/// `x h / 0.01 s` and leaves every frame of 3.4 ms or longer as it was (`N = 3`).
+pub const VOLUME_CONTROL_MIN_TIME_S: f64 = 0.01;
+
 /// How many times one frame may be redone by [`Fixes::redo_fast_frames`].
 pub const MAX_FRAME_REDOS: u32 = 2;
 
@@ -637,9 +650,9 @@ impl Simulation {
 
     /// The volume controller's divergence target for the next frame (1/s): Kim et al.
     /// 2007, `c = −(k_p x + k_i ∫x dt)/(x + 1)` with `x` the relative volume error,
-    /// `k_p = 2.3/(N Δt)`, `k_i = k_p²/16`, `Δt` the frame length, `N` =
-    /// [`Fixes::volume_frames`]. Limited to ±5 % of the
-    /// volume per frame.
+    /// `k_p = 2.3/T`, `k_i = k_p²/16`, `T = max(N Δt, T_min)`, `Δt` the frame length,
+    /// `N` = [`Fixes::volume_frames`], `T_min` = [`VOLUME_CONTROL_MIN_TIME_S`]. Limited
+    /// to ±5 % of the volume per frame.
     fn volume_divergence(&mut self) -> f64 {
         if !self.cfg.fixes.volume_control || self.volume0 <= 0.0 {
             return 0.0;
@@ -649,7 +662,9 @@ impl Simulation {
         if !x.is_finite() {
             return 0.0;
         }
-        let kp = 2.3 / (self.cfg.fixes.volume_frames.max(1.0) * dt);
+        let time_constant =
+            (self.cfg.fixes.volume_frames.max(1.0) * dt).max(VOLUME_CONTROL_MIN_TIME_S);
+        let kp = 2.3 / time_constant;
         let ki = kp * kp / 16.0;
         self.volume_integral += x * dt;
         let c = -(kp * x + ki * self.volume_integral) / (x + 1.0).max(0.1);

@@ -9,6 +9,30 @@ fn wavetank() -> Command {
     Command::cargo_bin("wavetank").unwrap()
 }
 
+/// `--steps 0` is a preview of the scene: frame 0 in metrics.csv, one image, a summary of
+/// no steps (0 substeps per frame, not the −0 an empty sum gives).
+#[test]
+fn zero_steps_writes_the_initial_state() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o");
+    wavetank()
+        .args([
+            "run", "block", "--grid", "16", "--steps", "0", "-q", "--out",
+        ])
+        .arg(&out)
+        .assert()
+        .success()
+        .stdout(contains("0 frames: the initial state only"));
+    let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 2, "header and frame 0:\n{csv}");
+    assert!(out.join("frames/frame_00000.png").is_file());
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["steps"], 0);
+    let sub = summary["mean_substeps"].as_f64().unwrap();
+    assert!(sub == 0.0 && sub.is_sign_positive(), "mean_substeps {sub}");
+}
+
 #[test]
 fn run_writes_every_output() {
     let dir = tempfile::tempdir().unwrap();
@@ -234,6 +258,24 @@ fn bad_input_gets_exit_code_2_and_a_clear_message() {
                 "0".into(),
             ],
             "--threads must be at least 1",
+        ),
+        (
+            vec![
+                "run".into(),
+                "tilted".into(),
+                "--frames-every".into(),
+                "0".into(),
+            ],
+            "--frames-every must be at least 1 (got 0); --no-frames writes no images",
+        ),
+        (
+            vec![
+                "run".into(),
+                "tilted".into(),
+                "--pressure".into(),
+                "jacobi:100001".into(),
+            ],
+            "unknown pressure solver 'jacobi:100001' (expected miccg, mgpcg, jpcg or jacobi:N with 1 <= N <= 100000)",
         ),
         (
             vec![

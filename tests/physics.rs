@@ -49,6 +49,34 @@ fn still_water(methods: &[Method]) {
     }
 }
 
+/// Still water stays still at frame lengths far below the scenes' (1e-7 s down to 1e-30 s,
+/// which the scene format allows: `time.dt` in (0, 1] s): the volume controller corrects
+/// the level set's frame-to-frame area noise over at least
+/// [`wavetank::sim::VOLUME_CONTROL_MIN_TIME_S`], not over 3 frames. Regression guard: with
+/// the time constant 3 frames alone `still` reached 0.6 m/s and 1.01× its energy in two
+/// frames at 1e-7 s, 6 m/s and 2× at 1e-8 s, and non-finite values at 1e-30 s (measured
+/// 3.8e-5 m/s with the floor, at every one of these).
+#[test]
+fn still_water_stays_still_at_tiny_frame_lengths() {
+    for dt in [1e-7, 1e-8, 1e-30] {
+        let mut sc = scene("still", Some(32));
+        sc.time.dt = dt;
+        for m in [Method::Sl, Method::Flip] {
+            let (sim, f) = run(&sc, config(&sc, m, 16), 10);
+            let worst = f.iter().map(|x| x.m.max_speed).fold(0.0f64, f64::max);
+            assert!(
+                worst <= 1e-3 && worst.is_finite(),
+                "{m} dt {dt:e}: max speed {worst} m/s within 10 frames"
+            );
+            assert!(
+                sim.failures().is_empty(),
+                "{m} dt {dt:e}: failures {:?}",
+                sim.failures()
+            );
+        }
+    }
+}
+
 /// After projection `max|∇·u|·dx / max|u| ≤ 1e-4` on every frame of a violent scene.
 #[test]
 fn projection_leaves_no_divergence() {

@@ -128,7 +128,8 @@ pub struct RunArgs {
     pub no_volume_control: bool,
     /// The volume controller's time constant in frames, >= 1 [default: 3]: a volume error
     /// shrinks by about 1 - 2.3/N per frame (N < 2.3 overshoots; 10 follows the sloshing
-    /// more slowly but reacts less to one-frame spikes of the level set's area).
+    /// more slowly but reacts less to one-frame spikes of the level set's area). The
+    /// correction time N x dt is never shorter than 10 ms.
     #[arg(long, value_name = "N")]
     pub volume_frames: Option<f64>,
     /// Do not redo a frame whose substeps exceeded the failure detector's CFL bound (by
@@ -233,6 +234,11 @@ pub fn resolve(a: &RunArgs) -> Result<(Scene, SimConfig, u64), CmdError> {
         scene.time.duration = positive("duration", d, " of seconds")?;
     }
     positive("tolerance", a.tolerance, "")?;
+    if a.frames_every == 0 {
+        return Err(CmdError::Input(
+            "--frames-every must be at least 1 (got 0); --no-frames writes no images".into(),
+        ));
+    }
     let mut cfg = scene_config(&scene, &a.scene, &a.sim)?;
     cfg.pressure.tolerance = a.tolerance;
     if a.fixes == Toggle::Off {
@@ -361,11 +367,7 @@ pub fn execute(a: RunArgs) -> Result<ExitCode, CmdError> {
     let opts = RunOptions {
         out_dir: a.out.clone(),
         frames,
-        frames_every: if a.no_frames {
-            0
-        } else {
-            a.frames_every.max(1)
-        },
+        frames_every: if a.no_frames { 0 } else { a.frames_every },
         save_fields: a.save_fields && !a.no_frames,
         draw_particles: a.particles,
         progress: !a.quiet,
@@ -400,7 +402,10 @@ pub fn execute(a: RunArgs) -> Result<ExitCode, CmdError> {
     let report = run(&mut sim, &opts, &interrupt).map_err(|e| CmdError::Failed(e.to_string()))?;
     let s = &report.summary;
     let out = opts.out_dir.display();
-    println!(
+    if s.steps == 0 {
+        println!("0 frames: the initial state only (frame 0 in metrics.csv and the images)");
+    } else {
+        println!(
         "{} frames in {:.1} s ({:.2} ms/frame median, {:.1} substeps/frame); volume {:+.2} %, energy end/start {:.3}",
         s.steps,
         s.wall_time_s,
@@ -409,6 +414,7 @@ pub fn execute(a: RunArgs) -> Result<ExitCode, CmdError> {
         s.volume_change_pct,
         if s.energy_start > 0.0 { s.energy_end / s.energy_start } else { 0.0 }
     );
+    }
     println!("wrote {out}/metrics.csv and {out}/summary.json");
     if opts.frames_every > 0 {
         println!("wrote {out}/frames/frame_*.png and {out}/run.gif");

@@ -48,7 +48,10 @@ pub enum PressureSolver {
 
 impl PressureSolver {
     /// What `--pressure` accepts.
-    pub const ALLOWED: &'static str = "miccg, mgpcg, jpcg or jacobi:N with N >= 1";
+    pub const ALLOWED: &'static str = "miccg, mgpcg, jpcg or jacobi:N with 1 <= N <= 100000";
+    /// The most Jacobi sweeps `jacobi:N` takes per solve: 50× CG's iteration cap, about
+    /// 2 s a solve at 128² here; a larger N is a frame that never ends, not a setting.
+    pub const JACOBI_MAX_SWEEPS: usize = 100_000;
 }
 
 impl std::str::FromStr for PressureSolver {
@@ -59,7 +62,9 @@ impl std::str::FromStr for PressureSolver {
             "mgpcg" => Ok(PressureSolver::Mgpcg),
             "jpcg" => Ok(PressureSolver::Jpcg),
             _ => match s.strip_prefix("jacobi:").map(str::parse::<usize>) {
-                Some(Ok(n)) if n >= 1 => Ok(PressureSolver::Jacobi(n)),
+                Some(Ok(n)) if (1..=Self::JACOBI_MAX_SWEEPS).contains(&n) => {
+                    Ok(PressureSolver::Jacobi(n))
+                }
                 _ => Err(format!(
                     "unknown pressure solver '{s}' (expected {})",
                     Self::ALLOWED

@@ -89,9 +89,12 @@ impl std::str::FromStr for GpuSolver {
             "mgpcg" => Ok(GpuSolver::Mgpcg),
             "jpcg" => Ok(GpuSolver::Jpcg),
             _ => match s.strip_prefix("jacobi:").map(str::parse::<usize>) {
-                Some(Ok(n)) if n > 0 => Ok(GpuSolver::Jacobi(n)),
+                Some(Ok(n)) if (1..=crate::cpu::pressure::PressureSolver::JACOBI_MAX_SWEEPS).contains(&n) => {
+                    Ok(GpuSolver::Jacobi(n))
+                }
                 _ => Err(format!(
-                    "unknown GPU pressure solver '{s}' (expected mgpcg, jpcg or jacobi:N with N >= 1)"
+                    "unknown GPU pressure solver '{s}' (expected mgpcg, jpcg or jacobi:N with 1 <= N <= {})",
+                    crate::cpu::pressure::PressureSolver::JACOBI_MAX_SWEEPS
                 )),
             },
         }
