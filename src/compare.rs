@@ -11,6 +11,7 @@ use crate::metrics::{median, CsvWriter, Summary};
 use crate::render::{self, FrameView, GifWriter, RenderOptions};
 use crate::scene::{MethodName as Method, Scene};
 use crate::sim::{FrameMetrics, SimConfig, Simulation};
+use crate::surge_front;
 use image::RgbImage;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -644,7 +645,81 @@ fn write_charts(
     )
     .map_err(cerr)?;
     files.extend(["energy.png".to_string(), "energy.svg".to_string()]);
+    if let Some(column) = surge_front::Column::of(scene) {
+        files.extend(write_front_chart(&column, runs, &grid, dir)?);
+    }
     Ok(files)
+}
+
+/// `front.{png,svg}` for a Martin & Moyce column ([`surge_front::Column::of`]): each
+/// method's surge front against the measured one and Ritter's ideal front, in the
+/// experiment's units.
+fn write_front_chart(
+    column: &surge_front::Column,
+    runs: &[MethodRun],
+    grid: &str,
+    dir: &Path,
+) -> Result<Vec<String>, CompareError> {
+    let mut lines: Vec<Line> = runs
+        .iter()
+        .enumerate()
+        .map(|(i, r)| Line {
+            label: r.method.to_string(),
+            points: surge_front::series(&r.frames, column),
+            colour: i,
+            dashed: false,
+        })
+        .collect();
+    let t_max = lines
+        .iter()
+        .filter_map(|l| l.points.last().map(|p| p.0))
+        .fold(surge_front::MARTIN_MOYCE[14].0, f64::max);
+    lines.push(Line {
+        label: "Martin & Moyce 1952 (measured)".into(),
+        points: surge_front::MARTIN_MOYCE.to_vec(),
+        colour: runs.len(),
+        dashed: true,
+    });
+    // the measured curve moved by the median lead: where it lies on the simulated fronts,
+    // those advance as fast as the measured one and differ by a start-up delay only
+    let leads: Vec<f64> = runs
+        .iter()
+        .flat_map(|r| surge_front::lead(&surge_front::series(&r.frames, column)))
+        .filter_map(|p| p.1)
+        .collect();
+    if !leads.is_empty() {
+        let shift = crate::metrics::median(&leads);
+        lines.push(Line {
+            label: format!("the same, T - {shift:.2}"),
+            points: surge_front::MARTIN_MOYCE
+                .iter()
+                .map(|&(t, z)| (t - shift, z))
+                .collect(),
+            colour: runs.len() + 2,
+            dashed: true,
+        });
+    }
+    let t_ritter = ((column.tank_widths - 1.0) / 2.0).min(t_max);
+    lines.push(Line {
+        label: "Ritter 1892 (ideal, instant)".into(),
+        points: vec![(0.0, 1.0), (t_ritter, surge_front::ritter(t_ritter))],
+        colour: runs.len() + 1,
+        dashed: true,
+    });
+    charts::write_chart(
+        &LineChart {
+            title: format!("dam break: surge front, {grid}"),
+            x_label: "T = t sqrt(2g/a)".into(),
+            y_label: "Z = front / a".into(),
+            lines,
+        },
+        &dir.join("front"),
+    )
+    .map_err(|e| CompareError::Output {
+        path: dir.to_path_buf(),
+        msg: e.to_string(),
+    })?;
+    Ok(vec!["front.png".to_string(), "front.svg".to_string()])
 }
 
 #[cfg(test)]

@@ -35,6 +35,7 @@ pub mod scene;
 pub mod sim;
 pub mod stability;
 pub mod state;
+pub mod surge_front;
 pub mod view;
 
 pub use scene::{MethodName as Method, Scene, SceneError};

@@ -22,7 +22,8 @@ enum Command {
     /// List the built-in scenes (or print one as TOML with --show NAME).
     Scenes(commands::scenes::ScenesArgs),
     /// Run one scene once per method (same settings): side-by-side GIF, contact sheet,
-    /// volume and energy charts (PNG + SVG), compare.csv and a table.
+    /// volume and energy charts (PNG + SVG), compare.csv and a table; for a dam break
+    /// (a 1:2 column) the surge front against Martin & Moyce's measurements too.
     Compare(commands::compare::CompareArgs),
     /// Sweep method x pressure solver x grid x backend: speed, per-stage times and
     /// measured accuracy into bench.csv, plus speed-vs-accuracy, stage and scaling charts.

@@ -89,6 +89,45 @@ fn compare_writes_every_output() {
     assert!(sheet.width() > sheet.height() / 2 && sheet.height() > 3 * 16);
 }
 
+/// A dam break gets the surge-front chart and the lead against Martin & Moyce; a scene
+/// that is not a 1:2 column does not (`tilted` above).
+#[test]
+fn compare_of_a_dam_break_charts_the_front_against_experiment() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("c");
+    wavetank()
+        .args([
+            "compare",
+            "dam-break",
+            "--grid",
+            "40",
+            "--steps",
+            "24",
+            "--methods",
+            "pic,flip",
+            "--out",
+        ])
+        .arg(&out)
+        .assert()
+        .success()
+        .stdout(contains("surge front against Martin & Moyce 1952"))
+        .stdout(contains("at 14 of 14 positions"));
+    let svg = std::fs::read_to_string(out.join("front.svg")).unwrap();
+    for label in ["Martin &amp; Moyce 1952 (measured)", "Ritter 1892", "flip"] {
+        assert!(svg.contains(label), "`{label}` not in front.svg");
+    }
+    assert!(out.join("front.png").is_file());
+    let tilted = dir.path().join("t");
+    wavetank()
+        .args([
+            "compare", "tilted", "--grid", "16", "--steps", "2", "-q", "--out",
+        ])
+        .arg(&tilted)
+        .assert()
+        .success();
+    assert!(!tilted.join("front.svg").exists(), "tilted is no dam break");
+}
+
 #[test]
 fn compare_bad_flags_exit_2() {
     let dir = tempfile::tempdir().unwrap();

@@ -38,6 +38,24 @@ fn gpu_run(sc: &Scene, method: Method, frames: u64) -> Option<(Simulation, Vec<F
     Some((sim, out))
 }
 
+/// The dam break's surge front against Martin & Moyce on the GPU, as
+/// `dam_break_front_follows_martin_and_moyce` in `tests/physics.rs`, at 80 × 40 (dx
+/// 0.04 m; lavapipe takes ~10 s a run). Measured on lavapipe: flip leads by 0.27 … 0.40,
+/// pic 0.21 … 0.37 (CPU at 80 × 40: flip 0.27 … 0.40).
+#[test]
+fn dam_break_front_follows_martin_and_moyce_on_the_gpu() {
+    let sc = Scene::builtin("dam-break")
+        .unwrap()
+        .with_cells_x(80)
+        .unwrap();
+    for m in [Method::Pic, Method::Flip] {
+        let Some((_, f)) = gpu_run(&sc, m, 24) else {
+            return;
+        };
+        common::assert_front_follows_martin_and_moyce(&sc, &f, &format!("gpu {m}"));
+    }
+}
+
 /// `still` at 64 cells for 10 s, as `tests/physics.rs`: the fastest liquid cell moves
 /// ≤ 5e-3 m/s, the bottom pressure is within 1 % of ρ·g·(h − dx/2), the volume within
 /// 0.5 %. (At 32 cells FLIP reaches 1.2e-2 m/s on both backends alike.)

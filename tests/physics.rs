@@ -245,6 +245,23 @@ fn symmetric_scenes_stay_symmetric_through_the_fall() {
     symmetric(&METHODS, 10, 0.0, 1e-3);
 }
 
+/// The dam break's surge front against Martin & Moyce's measured one (1952; the built-in
+/// `dam-break` is their 1:2 column, 0.5 m wide, at its 160 × 80 grid): every method's front
+/// reaches each measured position from `T = 0.8` on between 0.1 and 0.5 earlier in
+/// `T = t·sqrt(2g/a)` (instant release, free-slip floor: measured 0.21–0.36), by nearly the
+/// same lead everywhere (spread ≤ 0.2; measured 0.11–0.13: the front advances as fast as
+/// the measured one), and never outruns Ritter's ideal front `Z = 1 + 2T`. What fails it
+/// (measured): gravity 7 m/s² in a scene measured as if 9.81 (leads 0.20 … −0.28), or an
+/// unconverged pressure (`jacobi:20`: leads 0.12 … 0.41).
+#[test]
+fn dam_break_front_follows_martin_and_moyce() {
+    let sc = scene("dam-break", None);
+    for m in METHODS {
+        let (_, f) = run(&sc, config(&sc, m, 16), 24);
+        assert_front_follows_martin_and_moyce(&sc, &f, &m.to_string());
+    }
+}
+
 /// The lowest standing wave of a 1 m tank, 0.5 m deep, oscillates with the linear-theory
 /// period `T = 2π / sqrt(g k tanh(k h))`, `k = π / L` (Lamb, *Hydrodynamics*, §228): the
 /// left-wall surface height crosses its mean with that period within 5 %.

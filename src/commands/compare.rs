@@ -223,6 +223,9 @@ pub fn execute(a: CompareArgs) -> Result<ExitCode, CmdError> {
             })?;
         say!("{} ({} frames):", scene.name, rep.runs[0].summary.steps);
         say_raw!("{}", table(&rep.rows));
+        if let Some(column) = wavetank::surge_front::Column::of(&scene) {
+            say!("{}", front_report(&column, &rep.runs));
+        }
         say!(
             "wrote {}",
             rep.files
@@ -237,4 +240,38 @@ pub fn execute(a: CompareArgs) -> Result<ExitCode, CmdError> {
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// One line per method: how much earlier its surge front reaches Martin & Moyce's measured
+/// positions (`ΔT` from [`wavetank::surge_front::lead`]).
+fn front_report(
+    column: &wavetank::surge_front::Column,
+    runs: &[wavetank::compare::MethodRun],
+) -> String {
+    let mut out = String::from(
+        "surge front against Martin & Moyce 1952 (T = t sqrt(2g/a), from T = 0.8): reaches each measured position earlier by",
+    );
+    for r in runs {
+        let lead = wavetank::surge_front::lead(&wavetank::surge_front::series(&r.frames, column));
+        let got: Vec<f64> = lead.iter().filter_map(|p| p.1).collect();
+        let (lo, hi) = got
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &d| {
+                (a.min(d), b.max(d))
+            });
+        out.push_str(&if got.is_empty() {
+            format!(
+                "\n  {:5} (the front reached none of them)",
+                r.method.to_string()
+            )
+        } else {
+            format!(
+                "\n  {:5} dT {lo:.2} … {hi:.2} at {} of {} positions",
+                r.method.to_string(),
+                got.len(),
+                lead.len()
+            )
+        });
+    }
+    out
 }

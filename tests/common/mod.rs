@@ -88,3 +88,40 @@ pub fn assert_mirror_symmetric(st: &State, cells: f64, phi_dx: f32, what: &str) 
         "{what}: phi differs from its mirror by {worst} dx"
     );
 }
+
+/// Asserts what `dam_break_front_follows_martin_and_moyce` (tests/physics.rs) states of a
+/// dam break's frames: the front never outruns Ritter's `Z = 1 + 2T` (by more than a
+/// cell), reaches the far wall, and reaches every measured position of Martin & Moyce from
+/// `T = 0.8` on between 0.1 and 0.5 earlier in `T`, the leads within 0.2 of each other.
+pub fn assert_front_follows_martin_and_moyce(sc: &Scene, f: &[FrameMetrics], what: &str) {
+    use wavetank::surge_front::{lead, ritter, series, Column};
+    let column = Column::of(sc).expect("a Martin & Moyce column");
+    let s = series(f, &column);
+    let cell = sc.dx() / column.width; // the level set's front is good to a cell
+    for &(t, z) in &s {
+        assert!(
+            z <= ritter(t) + cell,
+            "{what}: front Z {z:.2} at T {t:.2} outruns Ritter's"
+        );
+    }
+    assert!(
+        s.last().unwrap().1 >= column.tank_widths * 0.999,
+        "{what}: the front did not reach the far wall: {s:?}"
+    );
+    let l = lead(&s);
+    let got: Vec<f64> = l.iter().filter_map(|p| p.1).collect();
+    assert_eq!(got.len(), l.len(), "{what}: positions not reached: {l:?}");
+    let (lo, hi) = got
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &d| {
+            (a.min(d), b.max(d))
+        });
+    eprintln!(
+        "{what}: lead dT {lo:.3} … {hi:.3} over {} positions",
+        got.len()
+    );
+    assert!(
+        lo >= 0.1 && hi <= 0.5 && hi - lo <= 0.2,
+        "{what}: leads {lo:.3} … {hi:.3} (allowed 0.1 … 0.5, spread ≤ 0.2): {l:?}"
+    );
+}
