@@ -64,6 +64,18 @@ fn out_err(path: &Path, e: impl std::fmt::Display) -> RunError {
 
 /// Creates `dir` and checks that a file can be written in it.
 pub fn prepare_out_dir(dir: &Path) -> Result<(), RunError> {
+    if let Some(f) = dir
+        .ancestors()
+        .find(|a| !a.as_os_str().is_empty() && a.exists() && !a.is_dir())
+    {
+        return Err(out_err(
+            dir,
+            format!(
+                "{} is a file, not a directory (the output directory goes there)",
+                f.display()
+            ),
+        ));
+    }
     std::fs::create_dir_all(dir).map_err(|e| out_err(dir, e))?;
     let probe = dir.join(".wavetank-write-test");
     std::fs::write(&probe, b"ok").map_err(|e| out_err(dir, e))?;

@@ -368,7 +368,11 @@ fn unwritable_output_directory_is_reported() {
         .assert()
         .code(2);
     let err = String::from_utf8(a.get_output().stderr.clone()).unwrap();
-    assert!(err.contains("cannot write"), "{err}");
+    assert!(
+        err.contains("cannot write")
+            && err.contains(&format!("{} is a file, not a directory", file.display())),
+        "{err}"
+    );
 }
 
 /// A frame image that cannot be written (its path is taken by a directory) ends the run
