@@ -298,3 +298,53 @@ fn standing_wave_has_the_analytic_period() {
         );
     }
 }
+
+/// Numerical dissipation, measured on the standing wave above (amplitude 0.04 m, 64 cells,
+/// five periods): the wave's amplitude, half the range of `(surface_left −
+/// surface_right)/2` (the odd modes; the even ones cancel) over each period, in the last
+/// two periods against the initial 0.04 m. Inviscid water keeps it (water's viscosity
+/// would take 2νk²·6 s ≈ 1e-4 of it). Measured (session 23): sl 1.02, pic 0.82, flip
+/// 0.92, apic 1.02 — PIC's grid round trip each step averages the particles' velocities
+/// away (Jiang et al. 2015, §1; Bridson 2nd ed. §7.6), FLIP keeps 95 % of each step's
+/// particle velocity and APIC the affine part of it. Asserted: apic and sl ≥ 0.9, flip ≥
+/// 0.85, pic ≤ 0.9 and at least 0.05 below flip; a FLIP blend that is secretly PIC
+/// (`--flip-ratio 0` measures 0.82, the same as pic) fails it.
+#[test]
+fn standing_wave_keeps_its_amplitude_except_with_pic() {
+    let src = wavetank::Scene::builtin_source("standing-wave")
+        .unwrap()
+        .replace("amplitude = 0.01", "amplitude = 0.04");
+    let sc = wavetank::Scene::from_toml_str(&src, "standing-wave (amplitude 0.04)").unwrap();
+    let k = std::f64::consts::PI / sc.domain.width;
+    let period = 2.0 * std::f64::consts::PI / (9.81 * k * (k * 0.5f64).tanh()).sqrt();
+    let frames = (5.0 * period / sc.time.dt).ceil() as u64;
+    let mut kept = std::collections::BTreeMap::new();
+    for m in METHODS {
+        let (_, f) = run(&sc, config(&sc, m, 16), frames);
+        let amplitude = |w: f64| {
+            let h: Vec<f64> = f
+                .iter()
+                .filter(|x| x.time >= w * period && x.time < (w + 1.0) * period)
+                .map(|x| 0.5 * (x.m.surface_left - x.m.surface_right))
+                .collect();
+            let (lo, hi) = h
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+                    (a.min(v), b.max(v))
+                });
+            0.5 * (hi - lo)
+        };
+        let r = 0.5 * (amplitude(3.0) + amplitude(4.0)) / 0.04;
+        eprintln!("{m}: amplitude in periods 4-5 {r:.3} of the initial");
+        kept.insert(m.to_string(), r);
+    }
+    let (sl, pic, flip, apic) = (kept["sl"], kept["pic"], kept["flip"], kept["apic"]);
+    assert!(
+        apic >= 0.9 && sl >= 0.9 && flip >= 0.85,
+        "amplitude kept: {kept:?}"
+    );
+    assert!(
+        pic <= 0.9 && pic <= flip - 0.05,
+        "pic should lose more than flip: {kept:?}"
+    );
+}
