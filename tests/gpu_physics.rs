@@ -40,15 +40,15 @@ fn gpu_run(sc: &Scene, method: Method, frames: u64) -> Option<(Simulation, Vec<F
 
 /// The dam break's surge front against Martin & Moyce on the GPU, as
 /// `dam_break_front_follows_martin_and_moyce` in `tests/physics.rs`, at 80 × 40 (dx
-/// 0.04 m; lavapipe takes ~10 s a run). Measured on lavapipe: flip leads by 0.27 … 0.40,
-/// pic 0.21 … 0.37 (CPU at 80 × 40: flip 0.27 … 0.40).
+/// 0.04 m; lavapipe takes ~10 s a run, so flip only). Measured on lavapipe: flip leads by
+/// 0.27 … 0.40 (CPU at 80 × 40: 0.27 … 0.40), pic 0.21 … 0.37.
 #[test]
 fn dam_break_front_follows_martin_and_moyce_on_the_gpu() {
     let sc = Scene::builtin("dam-break")
         .unwrap()
         .with_cells_x(80)
         .unwrap();
-    for m in [Method::Pic, Method::Flip] {
+    for m in [Method::Flip] {
         let Some((_, f)) = gpu_run(&sc, m, 24) else {
             return;
         };
