@@ -48,12 +48,10 @@ fn dam_break_front_follows_martin_and_moyce_on_the_gpu() {
         .unwrap()
         .with_cells_x(80)
         .unwrap();
-    for m in [Method::Flip] {
-        let Some((_, f)) = gpu_run(&sc, m, 24) else {
-            return;
-        };
-        common::assert_front_follows_martin_and_moyce(&sc, &f, &format!("gpu {m}"));
-    }
+    let Some((_, f)) = gpu_run(&sc, Method::Flip, 24) else {
+        return;
+    };
+    common::assert_front_follows_martin_and_moyce(&sc, &f, "gpu flip");
 }
 
 /// `still` at 64 cells for 10 s, as `tests/physics.rs`: the fastest liquid cell moves
