@@ -262,17 +262,24 @@ fn dam_break_front_follows_martin_and_moyce() {
     }
 }
 
-/// The lowest standing wave of a 1 m tank, 0.5 m deep, oscillates with the linear-theory
-/// period `T = 2π / sqrt(g k tanh(k h))`, `k = π / L` (Lamb, *Hydrodynamics*, §228): the
-/// left-wall surface height crosses its mean with that period within 5 %.
-#[test]
-fn standing_wave_has_the_analytic_period() {
+/// `standing-wave` with its amplitude raised to 0.04 m (clear of the level set's noise)
+/// and linear theory's period for it (s).
+fn standing_wave_04() -> (wavetank::Scene, f64) {
     let src = wavetank::Scene::builtin_source("standing-wave")
         .unwrap()
         .replace("amplitude = 0.01", "amplitude = 0.04");
     let sc = wavetank::Scene::from_toml_str(&src, "standing-wave (amplitude 0.04)").unwrap();
     let k = std::f64::consts::PI / sc.domain.width;
-    let t_exact = 2.0 * std::f64::consts::PI / (9.81 * k * (k * 0.5f64).tanh()).sqrt();
+    let period = 2.0 * std::f64::consts::PI / (9.81 * k * (k * 0.5f64).tanh()).sqrt();
+    (sc, period)
+}
+
+/// The lowest standing wave of a 1 m tank, 0.5 m deep, oscillates with the linear-theory
+/// period `T = 2π / sqrt(g k tanh(k h))`, `k = π / L` (Lamb, *Hydrodynamics*, §228): the
+/// left-wall surface height crosses its mean with that period within 5 %.
+#[test]
+fn standing_wave_has_the_analytic_period() {
+    let (sc, t_exact) = standing_wave_04();
     for m in [Method::Flip, Method::Apic] {
         let frames = (3.0 * t_exact / sc.time.dt) as u64;
         let (_, f) = run(&sc, config(&sc, m, 16), frames);
@@ -311,12 +318,7 @@ fn standing_wave_has_the_analytic_period() {
 /// (`--flip-ratio 0` measures 0.82, the same as pic) fails it.
 #[test]
 fn standing_wave_keeps_its_amplitude_except_with_pic() {
-    let src = wavetank::Scene::builtin_source("standing-wave")
-        .unwrap()
-        .replace("amplitude = 0.01", "amplitude = 0.04");
-    let sc = wavetank::Scene::from_toml_str(&src, "standing-wave (amplitude 0.04)").unwrap();
-    let k = std::f64::consts::PI / sc.domain.width;
-    let period = 2.0 * std::f64::consts::PI / (9.81 * k * (k * 0.5f64).tanh()).sqrt();
+    let (sc, period) = standing_wave_04();
     let frames = (5.0 * period / sc.time.dt).ceil() as u64;
     let mut kept = std::collections::BTreeMap::new();
     for m in METHODS {
