@@ -17,7 +17,10 @@
 //!   and backend, over the fine run's liquid area (the coarse phi is resampled bilinearly
 //!   onto the fine grid's cell centres); the finest grid is its own reference (0);
 //! - energy: end/start ratio of the grid energy on the speed scene, and the largest rise
-//!   above the start (%) over the moving scenes (all but `still`).
+//!   above the start (%) over the moving scenes (all but `still`);
+//! - `dam-break` against experiment: the least and largest lead of its surge front on
+//!   Martin & Moyce's measured one ([`surge_front`]; ~0.2–0.4 in `T` for a converged
+//!   solve, the same lead everywhere when the front runs at the measured speed).
 
 use crate::charts::{self, ScalingChart, StackedBars, TradeoffChart, TradeoffPoint};
 use crate::compare::failures_seen;
@@ -26,6 +29,7 @@ use crate::metrics::median;
 use crate::scene::{MethodName as Method, Scene};
 use crate::sim::{FrameMetrics, SimConfig, Simulation, STAGES};
 use crate::state::State;
+use crate::surge_front;
 use std::collections::HashMap;
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -182,6 +186,11 @@ pub struct BenchRow {
     pub self_convergence: [Option<f64>; 2],
     /// Grid cells along x of the reference run of the self-convergence measure.
     pub reference_grid: usize,
+    /// `dam-break` against Martin & Moyce (1952): the least and the largest lead of the
+    /// surge front over the measured positions from `T = 0.8` ([`surge_front::lead`], in
+    /// `T = t·sqrt(2g/a)`); `None` when `dam-break` was not run or its front did not reach
+    /// every position in the frames run.
+    pub front_lead: Option<(f64, f64)>,
     /// Grid energy at the end over the start, speed scene.
     pub energy_end_ratio: f64,
     /// Largest rise of the grid energy above its start over the moving scenes (%).
@@ -392,6 +401,7 @@ pub fn run_point_on(
         still_bottom_pressure_rel_err: None,
         self_convergence: [None; 2],
         reference_grid: p.grid,
+        front_lead: None,
         energy_end_ratio: f64::NAN,
         energy_max_rise_pct: 0.0,
         failures: vec![],
@@ -450,6 +460,18 @@ pub fn run_point_on(
                 g[0].hypot(g[1]),
             ));
         }
+        if let Some(column) = surge_front::Column::of(&scene) {
+            let lead = surge_front::lead(&surge_front::series(&frames, &column));
+            let got: Vec<f64> = lead.iter().filter_map(|p| p.1).collect();
+            if got.len() == lead.len() && !got.is_empty() {
+                row.front_lead = Some(
+                    got.iter()
+                        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &d| {
+                            (a.min(d), b.max(d))
+                        }),
+                );
+            }
+        }
         if let Some(k) = CONVERGENCE_SCENES.iter().position(|s| s == name) {
             let key = (p.backend.clone(), p.solver.clone(), p.method, name.clone());
             let dx = state.grid.dx as f64;
@@ -475,7 +497,7 @@ pub fn run_point_on(
 }
 
 /// Columns of `bench.csv`, before the `ms_<stage>` columns.
-pub const CSV_COLUMNS: [&str; 28] = [
+pub const CSV_COLUMNS: [&str; 30] = [
     "cpu_model",
     "cores",
     "backend",
@@ -502,6 +524,8 @@ pub const CSV_COLUMNS: [&str; 28] = [
     "selfconv_block",
     "selfconv_dam_break",
     "selfconv_reference_grid",
+    "front_lead_min",
+    "front_lead_max",
     "energy_end_over_start",
     "energy_max_rise_pct",
 ];
@@ -550,6 +574,8 @@ pub fn csv_row(m: &Machine, s: &BenchSettings, r: &BenchRow) -> String {
     c.push(opt(r.still_bottom_pressure_rel_err));
     c.extend(r.self_convergence.iter().map(|&v| opt(v)));
     c.push(r.reference_grid.to_string());
+    c.push(opt(r.front_lead.map(|l| l.0)));
+    c.push(opt(r.front_lead.map(|l| l.1)));
     c.push(format!("{:.6}", r.energy_end_ratio));
     c.push(format!("{:.4}", r.energy_max_rise_pct));
     c.extend(r.stage_ms.iter().map(|v| format!("{v:.4}")));
@@ -821,6 +847,7 @@ mod tests {
             still_bottom_pressure_rel_err: None,
             self_convergence: [None; 2],
             reference_grid: 32,
+            front_lead: Some((0.25, 0.375)),
             energy_end_ratio: 0.9,
             energy_max_rise_pct: 0.0,
             failures: vec!["tilted: a \"quoted\" failure".into()],
@@ -844,6 +871,7 @@ mod tests {
         assert_eq!(at("volume_drift_hat_pct"), "");
         assert_eq!(at("volume_drift_tilted_pct").parse::<f64>().unwrap(), -1.5);
         assert_eq!(at("method"), "pic");
+        assert_eq!(at("front_lead_max").parse::<f64>().unwrap(), 0.375);
         assert_eq!(at("failures"), "tilted: a 'quoted' failure");
     }
 
