@@ -54,6 +54,21 @@ fn dam_break_front_follows_martin_and_moyce_on_the_gpu() {
     common::assert_front_follows_martin_and_moyce(&sc, &f, "gpu flip");
 }
 
+/// Still water stays still on the GPU at a frame length of 1e-8 s, as
+/// `still_water_stays_still_at_tiny_frame_lengths` in `tests/physics.rs` (the volume
+/// controller's 10 ms floor is shared code; measured 4.1e-4 m/s on lavapipe at 32²).
+#[test]
+fn still_water_stays_still_at_a_tiny_frame_length_on_the_gpu() {
+    let mut sc = Scene::builtin("still").unwrap().with_cells_x(32).unwrap();
+    sc.time.dt = 1e-8;
+    let Some((sim, f)) = gpu_run(&sc, Method::Flip, 8) else {
+        return;
+    };
+    let worst = f.iter().map(|x| x.m.max_speed).fold(0.0f64, f64::max);
+    assert!(worst <= 1e-3 && worst.is_finite(), "max speed {worst} m/s");
+    assert!(sim.failures().is_empty(), "{:?}", sim.failures());
+}
+
 /// `still` at 64 cells for 10 s, as `tests/physics.rs`: the fastest liquid cell moves
 /// ≤ 5e-3 m/s, the bottom pressure is within 1 % of ρ·g·(h − dx/2), the volume within
 /// 0.5 %. (At 32 cells FLIP reaches 1.2e-2 m/s on both backends alike.)
