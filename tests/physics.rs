@@ -77,6 +77,80 @@ fn still_water_stays_still_at_tiny_frame_lengths() {
     }
 }
 
+/// Still water around solids stays still and hydrostatic: `still`'s pool (64 cells) with a
+/// box submerged in it and a circle through its surface. After 10 s the fastest liquid cell
+/// moves ≤ 2e-2 m/s (measured: sl 8.0e-3, pic 9.3e-5, flip 1.2e-3, apic 4.0e-3; `sl`'s
+/// are in the surface row, most of them between the left wall and the circle), the bottom
+/// row — under the box as well as in the open, by Pascal's law — is within 1 % of ρ·g·(h −
+/// dx/2) (measured ≤ 0.24 %), no particle sits in a solid cell, and the volume holds to
+/// 0.5 %. A solid treated as liquid or air by the pressure solve would leave the bottom
+/// pressure under the box wrong and let water into the box.
+#[test]
+fn still_water_around_solids_stays_still_with_hydrostatic_pressure() {
+    let src = r#"
+name = "still-around-solids"
+description = "still's pool with a submerged box and a circle through the surface"
+[domain]
+width = 2.56
+height = 2.56
+cells_x = 64
+[time]
+dt = 0.033
+duration = 10.0
+[[liquid]]
+shape = "box"
+min = [0.0, 0.0]
+max = [2.56, 1.28]
+[[solid]]
+shape = "box"
+min = [0.96, 0.32]
+max = [1.6, 0.8]
+[[solid]]
+shape = "circle"
+center = [0.6, 1.28]
+radius = 0.2
+"#;
+    let sc = wavetank::Scene::from_toml_str(src, "still-around-solids").unwrap();
+    let solid = sc.solid_cells();
+    let frames = (10.0 / sc.time.dt).round() as u64;
+    for m in METHODS {
+        let (sim, f) = run(&sc, config(&sc, m, 16), frames);
+        let last = f.last().unwrap();
+        assert!(
+            last.m.max_speed <= 2e-2,
+            "{m}: max speed {} m/s after 10 s",
+            last.m.max_speed
+        );
+        assert!(
+            last.volume_change_pct.abs() < 0.5,
+            "{m}: volume changed by {} %",
+            last.volume_change_pct
+        );
+        let st = sim.state();
+        let g = st.grid;
+        let expect = sc.physics.density * 9.81 * (1.28 - 0.5 * g.dx as f64);
+        for i in 0..g.nx {
+            let p = st.pressure.at(i, 0) as f64;
+            assert!(
+                (p - expect).abs() <= 0.01 * expect,
+                "{m}: bottom pressure {p} Pa vs {expect} Pa at column {i}"
+            );
+        }
+        let inside = (0..st.particles.len())
+            .filter(|&k| {
+                let i = (st.particles.x[k] / g.dx) as usize;
+                let j = (st.particles.y[k] / g.dx) as usize;
+                solid[j.min(g.ny - 1) * g.nx + i.min(g.nx - 1)]
+            })
+            .count();
+        assert_eq!(inside, 0, "{m}: {inside} particles in solid cells");
+        eprintln!(
+            "{m}: max speed {:.2e} m/s after 10 s, volume {:+.4} %",
+            last.m.max_speed, last.volume_change_pct
+        );
+    }
+}
+
 /// After projection `max|∇·u|·dx / max|u| ≤ 1e-4` on every frame of a violent scene.
 #[test]
 fn projection_leaves_no_divergence() {
