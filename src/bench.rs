@@ -462,14 +462,8 @@ pub fn run_point_on(
         }
         if let Some(column) = surge_front::Column::of(&scene) {
             let lead = surge_front::lead(&surge_front::series(&frames, &column));
-            let got: Vec<f64> = lead.iter().filter_map(|p| p.1).collect();
-            if got.len() == lead.len() && !got.is_empty() {
-                row.front_lead = Some(
-                    got.iter()
-                        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &d| {
-                            (a.min(d), b.max(d))
-                        }),
-                );
+            if lead.iter().all(|p| p.1.is_some()) {
+                row.front_lead = surge_front::lead_range(&lead);
             }
         }
         if let Some(k) = CONVERGENCE_SCENES.iter().position(|s| s == name) {

@@ -660,12 +660,17 @@ fn write_front_chart(
     grid: &str,
     dir: &Path,
 ) -> Result<Vec<String>, CompareError> {
+    let series: Vec<Vec<(f64, f64)>> = runs
+        .iter()
+        .map(|r| surge_front::series(&r.frames, column))
+        .collect();
     let mut lines: Vec<Line> = runs
         .iter()
+        .zip(&series)
         .enumerate()
-        .map(|(i, r)| Line {
+        .map(|(i, (r, s))| Line {
             label: r.method.to_string(),
-            points: surge_front::series(&r.frames, column),
+            points: s.clone(),
             colour: i,
             dashed: false,
         })
@@ -682,9 +687,9 @@ fn write_front_chart(
     });
     // the measured curve moved by the median lead: where it lies on the simulated fronts,
     // those advance as fast as the measured one and differ by a start-up delay only
-    let leads: Vec<f64> = runs
+    let leads: Vec<f64> = series
         .iter()
-        .flat_map(|r| surge_front::lead(&surge_front::series(&r.frames, column)))
+        .flat_map(|s| surge_front::lead(s))
         .filter_map(|p| p.1)
         .collect();
     if !leads.is_empty() {

@@ -132,6 +132,15 @@ pub fn lead(series: &[(f64, f64)]) -> Vec<(f64, Option<f64>)> {
         .collect()
 }
 
+/// The least and the largest lead of [`lead`]'s result over the positions reached;
+/// `None` when none was reached.
+pub fn lead_range(lead: &[(f64, Option<f64>)]) -> Option<(f64, f64)> {
+    lead.iter().filter_map(|p| p.1).fold(None, |r, d| match r {
+        None => Some((d, d)),
+        Some((lo, hi)) => Some((lo.min(d), hi.max(d))),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -162,9 +171,12 @@ mod tests {
         s.push((MARTIN_MOYCE[14].0 - 0.3, MARTIN_MOYCE[14].1));
         let l = lead(&s);
         assert_eq!(l.len(), 14);
-        for (t, d) in l {
+        for &(t, d) in &l {
             assert!((d.unwrap() - 0.3).abs() < 1e-9, "T {t}: lead {d:?}");
         }
+        let (lo, hi) = lead_range(&l).unwrap();
+        assert!((lo - 0.3).abs() < 1e-9 && (hi - 0.3).abs() < 1e-9);
+        assert_eq!(lead_range(&[(1.0, None)]), None);
         // a front that stops short reaches none of the later points
         let short: Vec<_> = s.iter().copied().filter(|p| p.1 < 2.0).collect();
         assert!(lead(&short).iter().any(|p| p.1.is_none()));

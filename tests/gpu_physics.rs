@@ -90,16 +90,12 @@ fn still_water_stays_still_on_the_gpu() {
             "{m}: max speed {}",
             last.m.max_speed
         );
-        let st = sim.state();
-        let g = st.grid;
-        let expect = sc.physics.density * 9.81 * (1.28 - 0.5 * g.dx as f64);
-        for i in 0..g.nx {
-            let p = st.pressure.at(i, 0) as f64;
-            assert!(
-                (p - expect).abs() <= 0.01 * expect,
-                "{m}: bottom pressure {p} Pa vs {expect} Pa at column {i}"
-            );
-        }
+        common::assert_bottom_pressure_hydrostatic(
+            &sim.state(),
+            sc.physics.density,
+            1.28,
+            &m.to_string(),
+        );
         assert!(
             last.volume_change_pct.abs() < 0.5,
             "{m}: {}",

@@ -30,17 +30,7 @@ fn still_water(methods: &[Method]) {
             "{m}: max speed {} m/s after 10 s",
             last.m.max_speed
         );
-        let st = sim.state();
-        let g = st.grid;
-        let (rho, grav, h) = (sc.physics.density, 9.81, 1.28);
-        let expect = rho * grav * (h - 0.5 * g.dx as f64);
-        for i in 0..g.nx {
-            let p = st.pressure.at(i, 0) as f64;
-            assert!(
-                (p - expect).abs() <= 0.01 * expect,
-                "{m}: bottom pressure {p} Pa vs {expect} Pa at column {i}"
-            );
-        }
+        assert_bottom_pressure_hydrostatic(&sim.state(), sc.physics.density, 1.28, &m.to_string());
         assert!(
             last.volume_change_pct.abs() < 0.5,
             "{m}: still water changed volume by {} %",
@@ -128,14 +118,7 @@ radius = 0.2
         );
         let st = sim.state();
         let g = st.grid;
-        let expect = sc.physics.density * 9.81 * (1.28 - 0.5 * g.dx as f64);
-        for i in 0..g.nx {
-            let p = st.pressure.at(i, 0) as f64;
-            assert!(
-                (p - expect).abs() <= 0.01 * expect,
-                "{m}: bottom pressure {p} Pa vs {expect} Pa at column {i}"
-            );
-        }
+        assert_bottom_pressure_hydrostatic(&st, sc.physics.density, 1.28, &m.to_string());
         let inside = (0..st.particles.len())
             .filter(|&k| {
                 let i = (st.particles.x[k] / g.dx) as usize;

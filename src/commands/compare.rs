@@ -253,24 +253,14 @@ fn front_report(
     );
     for r in runs {
         let lead = wavetank::surge_front::lead(&wavetank::surge_front::series(&r.frames, column));
-        let got: Vec<f64> = lead.iter().filter_map(|p| p.1).collect();
-        let (lo, hi) = got
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &d| {
-                (a.min(d), b.max(d))
-            });
-        out.push_str(&if got.is_empty() {
-            format!(
-                "\n  {:5} (the front reached none of them)",
-                r.method.to_string()
-            )
-        } else {
-            format!(
-                "\n  {:5} dT {lo:.2} … {hi:.2} at {} of {} positions",
-                r.method.to_string(),
-                got.len(),
+        let reached = lead.iter().filter(|p| p.1.is_some()).count();
+        let method = r.method.to_string();
+        out.push_str(&match wavetank::surge_front::lead_range(&lead) {
+            None => format!("\n  {method:5} (the front reached none of them)"),
+            Some((lo, hi)) => format!(
+                "\n  {method:5} dT {lo:.2} … {hi:.2} at {reached} of {} positions",
                 lead.len()
-            )
+            ),
         });
     }
     out

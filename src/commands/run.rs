@@ -406,14 +406,14 @@ pub fn execute(a: RunArgs) -> Result<ExitCode, CmdError> {
         println!("0 frames: the initial state only (frame 0 in metrics.csv and the images)");
     } else {
         println!(
-        "{} frames in {:.1} s ({:.2} ms/frame median, {:.1} substeps/frame); volume {:+.2} %, energy end/start {:.3}",
-        s.steps,
-        s.wall_time_s,
-        s.median_ms_per_step,
-        s.mean_substeps,
-        s.volume_change_pct,
-        if s.energy_start > 0.0 { s.energy_end / s.energy_start } else { 0.0 }
-    );
+            "{} frames in {:.1} s ({:.2} ms/frame median, {:.1} substeps/frame); volume {:+.2} %, energy end/start {:.3}",
+            s.steps,
+            s.wall_time_s,
+            s.median_ms_per_step,
+            s.mean_substeps,
+            s.volume_change_pct,
+            if s.energy_start > 0.0 { s.energy_end / s.energy_start } else { 0.0 }
+        );
     }
     println!("wrote {out}/metrics.csv and {out}/summary.json");
     if opts.frames_every > 0 {

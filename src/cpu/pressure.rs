@@ -52,6 +52,15 @@ impl PressureSolver {
     /// The most Jacobi sweeps `jacobi:N` takes per solve: 50× CG's iteration cap, about
     /// 2 s a solve at 128² here; a larger N is a frame that never ends, not a setting.
     pub const JACOBI_MAX_SWEEPS: usize = 100_000;
+
+    /// The sweep count of `jacobi:N` when `s` is one with N in
+    /// `1..=`[`Self::JACOBI_MAX_SWEEPS`] (the CPU's and the GPU's parser both use it).
+    pub fn jacobi_sweeps(s: &str) -> Option<usize> {
+        s.strip_prefix("jacobi:")?
+            .parse::<usize>()
+            .ok()
+            .filter(|n| (1..=Self::JACOBI_MAX_SWEEPS).contains(n))
+    }
 }
 
 impl std::str::FromStr for PressureSolver {
@@ -61,11 +70,9 @@ impl std::str::FromStr for PressureSolver {
             "miccg" => Ok(PressureSolver::Miccg),
             "mgpcg" => Ok(PressureSolver::Mgpcg),
             "jpcg" => Ok(PressureSolver::Jpcg),
-            _ => match s.strip_prefix("jacobi:").map(str::parse::<usize>) {
-                Some(Ok(n)) if (1..=Self::JACOBI_MAX_SWEEPS).contains(&n) => {
-                    Ok(PressureSolver::Jacobi(n))
-                }
-                _ => Err(format!(
+            _ => match Self::jacobi_sweeps(s) {
+                Some(n) => Ok(PressureSolver::Jacobi(n)),
+                None => Err(format!(
                     "unknown pressure solver '{s}' (expected {})",
                     Self::ALLOWED
                 )),

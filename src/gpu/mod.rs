@@ -47,7 +47,7 @@ pub mod timing;
 use crate::backend::{Backend, MeasureParams, Measures};
 use crate::cpu::level_set::{self, LevelSetParams};
 use crate::cpu::maintain::{MaintainParams, ReseedStats};
-use crate::cpu::pressure::{PressureParams, SolveStats};
+use crate::cpu::pressure::{PressureParams, PressureSolver, SolveStats};
 use crate::cpu::transfer::G2p;
 use crate::grid::{Field2, GridSize, MacVel, Region};
 use crate::state::{Particles, State};
@@ -88,13 +88,11 @@ impl std::str::FromStr for GpuSolver {
         match s {
             "mgpcg" => Ok(GpuSolver::Mgpcg),
             "jpcg" => Ok(GpuSolver::Jpcg),
-            _ => match s.strip_prefix("jacobi:").map(str::parse::<usize>) {
-                Some(Ok(n)) if (1..=crate::cpu::pressure::PressureSolver::JACOBI_MAX_SWEEPS).contains(&n) => {
-                    Ok(GpuSolver::Jacobi(n))
-                }
-                _ => Err(format!(
+            _ => match PressureSolver::jacobi_sweeps(s) {
+                Some(n) => Ok(GpuSolver::Jacobi(n)),
+                None => Err(format!(
                     "unknown GPU pressure solver '{s}' (expected mgpcg, jpcg or jacobi:N with 1 <= N <= {})",
-                    crate::cpu::pressure::PressureSolver::JACOBI_MAX_SWEEPS
+                    PressureSolver::JACOBI_MAX_SWEEPS
                 )),
             },
         }

@@ -94,7 +94,7 @@ pub fn assert_mirror_symmetric(st: &State, cells: f64, phi_dx: f32, what: &str) 
 /// cell), reaches the far wall, and reaches every measured position of Martin & Moyce from
 /// `T = 0.8` on between 0.1 and 0.5 earlier in `T`, the leads within 0.2 of each other.
 pub fn assert_front_follows_martin_and_moyce(sc: &Scene, f: &[FrameMetrics], what: &str) {
-    use wavetank::surge_front::{lead, ritter, series, Column};
+    use wavetank::surge_front::{lead, lead_range, ritter, series, Column};
     let column = Column::of(sc).expect("a Martin & Moyce column");
     let s = series(f, &column);
     let cell = sc.dx() / column.width; // the level set's front is good to a cell
@@ -111,11 +111,7 @@ pub fn assert_front_follows_martin_and_moyce(sc: &Scene, f: &[FrameMetrics], wha
     let l = lead(&s);
     let got: Vec<f64> = l.iter().filter_map(|p| p.1).collect();
     assert_eq!(got.len(), l.len(), "{what}: positions not reached: {l:?}");
-    let (lo, hi) = got
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &d| {
-            (a.min(d), b.max(d))
-        });
+    let (lo, hi) = lead_range(&l).expect("every position reached");
     eprintln!(
         "{what}: lead dT {lo:.3} … {hi:.3} over {} positions",
         got.len()
@@ -124,4 +120,19 @@ pub fn assert_front_follows_martin_and_moyce(sc: &Scene, f: &[FrameMetrics], wha
         lo >= 0.1 && hi <= 0.5 && hi - lo <= 0.2,
         "{what}: leads {lo:.3} … {hi:.3} (allowed 0.1 … 0.5, spread ≤ 0.2): {l:?}"
     );
+}
+
+/// Asserts the hydrostatic pressure in the bottom row of `st`: every cell within 1 % of
+/// ρ·g·(depth − dx/2), the pressure at the first row of cell centres under a surface at
+/// `depth` (m), g = 9.81 m/s².
+pub fn assert_bottom_pressure_hydrostatic(st: &State, density: f64, depth: f64, what: &str) {
+    let g = st.grid;
+    let expect = density * 9.81 * (depth - 0.5 * g.dx as f64);
+    for i in 0..g.nx {
+        let p = st.pressure.at(i, 0) as f64;
+        assert!(
+            (p - expect).abs() <= 0.01 * expect,
+            "{what}: bottom pressure {p} Pa vs {expect} Pa at column {i}"
+        );
+    }
 }
