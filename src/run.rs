@@ -415,8 +415,12 @@ fn report_progress(
     f: &FrameMetrics,
 ) {
     let msg = format!(
-        "t = {:.2} s  volume {:+.2} %  {:.1} ms/frame  {} substeps",
-        f.time, f.volume_change_pct, f.step_ms, f.substeps
+        "t = {:.2} s  volume {:+.2} %  {:.1} ms/frame  {} substep{}",
+        f.time,
+        f.volume_change_pct,
+        f.step_ms,
+        f.substeps,
+        if f.substeps == 1 { "" } else { "s" }
     );
     match bar {
         Some(b) => {

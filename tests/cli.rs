@@ -339,6 +339,32 @@ fn bad_input_gets_exit_code_2_and_a_clear_message() {
             "box",
         ),
         (
+            vec![
+                "run".into(),
+                "tilted".into(),
+                "--backend".into(),
+                "gpu".into(),
+                "--adapter".into(),
+                "no-such-adapter".into(),
+            ],
+            "--backend gpu: no 'no-such-adapter' GPU adapter found; adapters present:",
+        ),
+        (
+            vec![
+                "bench".into(),
+                "--quick".into(),
+                "--backends".into(),
+                "gpu".into(),
+                "--pressure".into(),
+                "mgpcg".into(),
+                "--adapter".into(),
+                "no-such-adapter".into(),
+                "--out".into(),
+                d.join("bench").display().to_string(),
+            ],
+            "no 'no-such-adapter' GPU adapter found",
+        ),
+        (
             vec!["scenes".into(), "--show".into(), "nope".into()],
             "unknown scene",
         ),

@@ -217,7 +217,7 @@ pub fn execute(a: BenchArgs) -> Result<ExitCode, CmdError> {
             wavetank::gpu::GpuContext::new(&wavetank::gpu::AdapterChoice::resolve(
                 a.adapter.as_deref(),
             ))
-            .map_err(|e| CmdError::Failed(format!("--backends gpu: {e}")))?,
+            .map_err(|e| super::run::gpu_error("--backends gpu", e))?,
         );
         if !a.quiet {
             eprintln!("gpu backend: {}", sim.backend_name());

@@ -43,7 +43,7 @@ pub struct CheckArgs {
 
 fn context(a: &CheckArgs) -> Result<GpuContext, CmdError> {
     GpuContext::new(&AdapterChoice::resolve(a.adapter.as_deref()))
-        .map_err(|e| CmdError::Failed(e.to_string()))
+        .map_err(|e| super::run::gpu_error("--adapter", e))
 }
 
 /// `wavetank check ...`

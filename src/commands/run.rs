@@ -351,14 +351,21 @@ pub fn make_simulation_on(
         Some(c) => GpuBackend::with_context(c.clone(), &st),
         None => GpuBackend::new(&st, &choice),
     };
-    let mut gpu = made.map_err(|e| match e {
-        wavetank::gpu::GpuError::TooLarge { .. }
-        | wavetank::gpu::GpuError::TooManyWorkgroups { .. } => CmdError::Input(e.to_string()),
-        e => CmdError::Failed(format!("--backend gpu: {e}")),
-    })?;
+    let mut gpu = made.map_err(|e| gpu_error("--backend gpu", e))?;
     gpu.set_solver(solver);
     Simulation::from_state_on(scene, cfg, st, Some(Box::new(gpu)))
         .map_err(|e| CmdError::Failed(e.to_string()))
+}
+
+/// A GPU setup error as a command error: an unmet request (no such adapter, a grid over
+/// the device's limits) is bad input (exit 2), anything else a failure (exit 1). The
+/// limits' messages name the grid already; the others get `flag` in front.
+pub(crate) fn gpu_error(flag: &str, e: wavetank::gpu::GpuError) -> CmdError {
+    match e {
+        wavetank::gpu::GpuError::NoAdapter { .. } => CmdError::Input(format!("{flag}: {e}")),
+        e if e.is_unmet_request() => CmdError::Input(e.to_string()),
+        e => CmdError::Failed(format!("{flag}: {e}")),
+    }
 }
 
 /// `wavetank run ...`
@@ -388,13 +395,13 @@ pub fn execute(a: RunArgs) -> Result<ExitCode, CmdError> {
     )?;
     if !a.quiet {
         eprintln!(
-            "wavetank: {} ({}x{}, dx = {} m), {}, {} frames of {} s, {}",
+            "wavetank: {} ({}x{}, dx = {} m), {}, {} of {} s, {}",
             scene.name,
             sim.grid().nx,
             sim.grid().ny,
             sim.grid().dx,
             sim.config().method,
-            frames,
+            count(frames as u64, "frame"),
             scene.time.dt,
             sim.backend_name()
         );
@@ -406,8 +413,8 @@ pub fn execute(a: RunArgs) -> Result<ExitCode, CmdError> {
         println!("0 frames: the initial state only (frame 0 in metrics.csv and the images)");
     } else {
         println!(
-            "{} frames in {:.1} s ({:.2} ms/frame median, {:.1} substeps/frame); volume {:+.2} %, energy end/start {:.3}",
-            s.steps,
+            "{} in {:.1} s ({:.2} ms/frame median, {:.1} substeps/frame); volume {:+.2} %, energy end/start {:.3}",
+            count(s.steps, "frame"),
             s.wall_time_s,
             s.median_ms_per_step,
             s.mean_substeps,
@@ -424,14 +431,19 @@ pub fn execute(a: RunArgs) -> Result<ExitCode, CmdError> {
     }
     if s.unconverged_frames > 0 {
         eprintln!(
-            "warning: {} frames had a pressure solve that hit its iteration cap",
-            s.unconverged_frames
+            "warning: {} had a pressure solve that hit its iteration cap",
+            count(s.unconverged_frames, "frame")
         );
     }
     for f in &s.failures {
         eprintln!(
-            "failure: {} first at frame {} (value {:.4}, bound {:.4}; seen on {} frames, worst {:.4})",
-            f.name, f.first_frame, f.value, f.bound, f.frames, f.worst
+            "failure: {} first at frame {} (value {:.4}, bound {:.4}; seen on {}, worst {:.4})",
+            f.name,
+            f.first_frame,
+            f.value,
+            f.bound,
+            count(f.frames as u64, "frame"),
+            f.worst
         );
     }
     if s.interrupted {
@@ -454,4 +466,13 @@ pub fn execute_default() -> Result<ExitCode, CmdError> {
     }
     let w = Wrap::parse_from(["wavetank"]);
     execute(w.a)
+}
+
+/// `n` and the noun, plural unless `n` is 1 ("1 frame", "3 frames").
+fn count(n: u64, noun: &str) -> String {
+    if n == 1 {
+        format!("1 {noun}")
+    } else {
+        format!("{n} {noun}s")
+    }
 }

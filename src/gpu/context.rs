@@ -135,6 +135,21 @@ pub enum GpuError {
     Fault(String),
 }
 
+impl GpuError {
+    /// Whether the request cannot be met on this machine — no adapter of the kind or name
+    /// asked for, or a grid over the device's limits — so the command line is what must
+    /// change (bad input, exit 2), as against a device that fails while it is being set up
+    /// or run (exit 1).
+    pub fn is_unmet_request(&self) -> bool {
+        matches!(
+            self,
+            GpuError::NoAdapter { .. }
+                | GpuError::TooLarge { .. }
+                | GpuError::TooManyWorkgroups { .. }
+        )
+    }
+}
+
 /// One adapter as `wavetank info` shows it.
 #[derive(Clone, Debug)]
 pub struct AdapterSummary {
