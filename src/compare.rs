@@ -7,7 +7,7 @@
 //! frame's wall time still belongs to one method alone.
 
 use crate::charts::{self, Line, LineChart};
-use crate::metrics::{median, CsvWriter, Summary};
+use crate::metrics::{median, CsvWriter, Summary, TimingLog};
 use crate::render::{self, FrameView, GifWriter, RenderOptions};
 use crate::scene::{MethodName as Method, Scene};
 use crate::sim::{FrameMetrics, SimConfig, Simulation};
@@ -462,7 +462,8 @@ pub fn compare_on(
         .map_err(|e| out_err(&sheet_path, e))?;
     files.push("contact-sheet.png".into());
     for (run, sim) in runs.iter_mut().zip(&sims) {
-        run.summary.set_timings(&run.frames);
+        run.summary
+            .set_timings(&TimingLog::from_frames(&run.frames));
         run.summary.scene = scene.name.clone();
         run.summary.method = run.method.to_string();
         run.summary.grid = [sim.grid().nx, sim.grid().ny];

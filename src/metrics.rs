@@ -1,6 +1,7 @@
 //! What is written each frame: `metrics.csv` (flushed row by row) and `summary.json`.
 
 use crate::sim::{FrameMetrics, STAGES};
+use hdrhistogram::Histogram;
 use serde::Serialize;
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -134,6 +135,97 @@ pub fn median(v: &[f64]) -> f64 {
     } else {
         0.5 * (s[n / 2 - 1] + s[n / 2])
     }
+}
+
+/// The timing columns of a run's frames (`step_ms` and every `ms_<stage>`, frame 0
+/// excluded) and their substep counts, for `summary.json`'s medians and mean.
+///
+/// The times go into HdrHistograms (1 ns to 1 h, three significant digits) rather than a
+/// list, so a run holds them in a fixed ~4 MB however many frames it has (a list of every
+/// frame's metrics, as before, took ~400 bytes a frame: 40 GB for 10⁸ frames). A median is
+/// the middle of the histogram bucket holding the middle sample (of an even count, the
+/// lower of the two middle ones): within 0.1 % of that sample of the `metrics.csv` column,
+/// far inside the frame-to-frame spread of the times themselves.
+#[derive(Clone, Debug)]
+pub struct TimingLog {
+    step: Histogram<u64>,
+    stages: Vec<Histogram<u64>>,
+    frames: u64,
+    substeps: u64,
+}
+
+/// Range of [`TimingLog`]'s histograms (ns) and their significant digits.
+const TIMING_MAX_NS: u64 = 3_600_000_000_000;
+const TIMING_DIGITS: u8 = 3;
+
+impl Default for TimingLog {
+    fn default() -> Self {
+        TimingLog::new()
+    }
+}
+
+impl TimingLog {
+    /// An empty log.
+    pub fn new() -> TimingLog {
+        let h = || {
+            Histogram::new_with_bounds(1, TIMING_MAX_NS, TIMING_DIGITS)
+                .expect("valid histogram bounds")
+        };
+        TimingLog {
+            step: h(),
+            stages: STAGES.iter().map(|_| h()).collect(),
+            frames: 0,
+            substeps: 0,
+        }
+    }
+
+    /// The log of `frames` (frame 0 skipped).
+    pub fn from_frames(frames: &[FrameMetrics]) -> TimingLog {
+        let mut log = TimingLog::new();
+        frames.iter().for_each(|f| log.add(f));
+        log
+    }
+
+    /// Records one frame's times and substeps; frame 0 (the initial state) is skipped.
+    pub fn add(&mut self, f: &FrameMetrics) {
+        if f.step == 0 {
+            return;
+        }
+        let ns = |ms: f64| (ms * 1e6).round().clamp(0.0, TIMING_MAX_NS as f64) as u64;
+        self.step.saturating_record(ns(f.step_ms));
+        for (h, &ms) in self.stages.iter_mut().zip(&f.stages.0) {
+            h.saturating_record(ns(ms));
+        }
+        self.frames += 1;
+        self.substeps += f.substeps as u64;
+    }
+
+    /// Median ms per frame (0 without frames).
+    pub fn median_ms_per_step(&self) -> f64 {
+        histogram_median_ms(&self.step)
+    }
+
+    /// Median ms per frame of stage `k` of [`STAGES`] (0 without frames).
+    pub fn median_ms_of_stage(&self, k: usize) -> f64 {
+        histogram_median_ms(&self.stages[k])
+    }
+
+    /// Mean substeps per frame (0 without frames).
+    pub fn mean_substeps(&self) -> f64 {
+        if self.frames == 0 {
+            0.0
+        } else {
+            self.substeps as f64 / self.frames as f64
+        }
+    }
+}
+
+/// The middle of the bucket holding a histogram's median sample, in ms (0 when empty).
+fn histogram_median_ms(h: &Histogram<u64>) -> f64 {
+    if h.is_empty() {
+        return 0.0;
+    }
+    h.median_equivalent(h.value_at_quantile(0.5)) as f64 / 1e6
 }
 
 /// Running statistics that go into `summary.json`.
@@ -275,26 +367,15 @@ impl Summary {
         self.max_particles_per_cell = self.max_particles_per_cell.max(f.m.max_particles_per_cell);
     }
 
-    /// Sets the timing medians from the per-frame records (frame 0 excluded).
-    pub fn set_timings(&mut self, frames: &[FrameMetrics]) {
-        let steps: Vec<&FrameMetrics> = frames.iter().filter(|f| f.step > 0).collect();
-        self.median_ms_per_step = median(&steps.iter().map(|f| f.step_ms).collect::<Vec<_>>());
+    /// Sets the timing medians and the mean substep count from a run's [`TimingLog`].
+    pub fn set_timings(&mut self, log: &TimingLog) {
+        self.median_ms_per_step = log.median_ms_per_step();
         self.median_ms_per_stage = STAGES
             .iter()
             .enumerate()
-            .map(|(k, s)| {
-                (
-                    s.to_string(),
-                    median(&steps.iter().map(|f| f.stages.0[k]).collect::<Vec<_>>()),
-                )
-            })
+            .map(|(k, s)| (s.to_string(), log.median_ms_of_stage(k)))
             .collect();
-        // (an empty f64 sum is −0.0: a run of 0 frames reports 0 substeps, not −0)
-        self.mean_substeps = if steps.is_empty() {
-            0.0
-        } else {
-            steps.iter().map(|f| f.substeps as f64).sum::<f64>() / steps.len() as f64
-        };
+        self.mean_substeps = log.mean_substeps();
     }
 
     /// Writes `summary.json`.

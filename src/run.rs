@@ -2,7 +2,7 @@
 //! `metrics.csv` (flushed per frame), `summary.json`, PNG frames, an animated GIF and,
 //! optionally, the raw fields as `.npy`.
 
-use crate::metrics::{CsvWriter, Summary};
+use crate::metrics::{CsvWriter, Summary, TimingLog};
 use crate::render::{self, FrameView, GifWriter, RenderOptions};
 use crate::sim::{FrameMetrics, Simulation};
 use crate::state::State;
@@ -83,13 +83,14 @@ pub fn prepare_out_dir(dir: &Path) -> Result<(), RunError> {
     Ok(())
 }
 
-/// What a finished (or interrupted) run produced.
+/// What a finished (or interrupted) run produced. Its frames are in `metrics.csv`; the
+/// run holds no list of them, so its memory does not grow with its length.
 #[derive(Clone, Debug)]
 pub struct RunReport {
     /// The summary also written to `summary.json`.
     pub summary: Summary,
-    /// Every frame's metrics (frame 0 first).
-    pub frames: Vec<FrameMetrics>,
+    /// The last frame's metrics (frame 0's when no frame was run).
+    pub last: FrameMetrics,
 }
 
 /// Frame images and fields.
@@ -307,14 +308,14 @@ pub fn run(
         },
         ..Default::default()
     };
-    let mut frames = Vec::with_capacity(opts.frames as usize + 1);
+    let mut timings = TimingLog::new();
     let mut f0 = sim.measure_now();
     if !opts.timings {
         f0.stages = Default::default();
     }
     csv.write(&f0, 0.0).map_err(|e| out_err(&csv_path, e))?;
     summary.add(&f0);
-    frames.push(f0);
+    let mut last = f0;
     let frame_job = |sim: &Simulation| FrameJob {
         state: sim.state(),
         frame: sim.frame(),
@@ -332,6 +333,14 @@ pub fn run(
     for k in 1..=opts.frames {
         if interrupt.load(Ordering::SeqCst) {
             interrupted = true;
+            // the state the run stops at gets its image (and fields) too, if the frame
+            // schedule skipped it, so the images and the GIF end where the run did
+            let done = k - 1;
+            if let Some(w) = &mut images {
+                if done > 0 && done % opts.frames_every != 0 {
+                    w.send(frame_job(sim))?;
+                }
+            }
             break;
         }
         let f = sim.step_frame();
@@ -361,7 +370,8 @@ pub fn run(
         }
         report_progress(&bar, opts, k, &f);
         let broken = f.failures.contains(&crate::failure::names::NON_FINITE);
-        frames.push(f);
+        timings.add(&f);
+        last = f;
         if broken {
             // nothing after a NaN means anything: stop, keep everything written so far
             summary.stopped_by = Some(crate::failure::names::NON_FINITE.to_string());
@@ -383,7 +393,7 @@ pub fn run(
     }
     summary.interrupted = interrupted;
     summary.wall_time_s = start.elapsed().as_secs_f64();
-    summary.set_timings(&frames);
+    summary.set_timings(&timings);
     summary.failures = sim.failures().to_vec();
     summary.files = files;
     let sum_path = opts.out_dir.join("summary.json");
@@ -393,7 +403,7 @@ pub fn run(
     if let Some(e) = fault {
         return Err(e);
     }
-    Ok(RunReport { summary, frames })
+    Ok(RunReport { summary, last })
 }
 
 fn progress_bar(opts: &RunOptions) -> Option<indicatif::ProgressBar> {

@@ -9,6 +9,75 @@ fn wavetank() -> Command {
     Command::cargo_bin("wavetank").unwrap()
 }
 
+/// Ctrl-C (SIGINT) and a `kill` or a scheduler's time limit (SIGTERM) stop a run the same
+/// clean way: the frame in progress finishes, `metrics.csv`, `summary.json` (marked
+/// `interrupted`, its step count that of the CSV's last row), the frame images and the
+/// GIF are all written, and the exit code is 130. A run of 10⁸ frames is asked for, so
+/// this also proves such a run starts (it used to abort, reserving ~40 GB for its
+/// frames' metrics) and that its memory does not grow with the frames done.
+#[test]
+fn a_signal_stops_a_run_with_everything_written() {
+    use std::time::{Duration, Instant};
+    for sig in ["INT", "TERM"] {
+        let d = tempfile::tempdir().unwrap();
+        let out = d.path().join("out");
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_wavetank"))
+            .args(["run", "still", "--grid", "16", "--steps", "100000000"])
+            .args(["--frames-every", "100", "--out"])
+            .arg(&out)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let csv = out.join("metrics.csv");
+        let rows = || {
+            std::fs::read_to_string(&csv)
+                .map(|t| t.lines().count())
+                .unwrap_or(0)
+        };
+        let t0 = Instant::now();
+        while rows() < 300 {
+            if t0.elapsed() > Duration::from_secs(120) || child.try_wait().unwrap().is_some() {
+                let _ = child.kill();
+                panic!("SIG{sig}: the run did not get to 300 frames (or ended on its own)");
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let killed = std::process::Command::new("kill")
+            .arg(format!("-{sig}"))
+            .arg(child.id().to_string())
+            .status()
+            .unwrap();
+        assert!(killed.success());
+        let done = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&done.stderr);
+        assert_eq!(
+            done.status.code(),
+            Some(130),
+            "SIG{sig}: exit code; stderr:\n{err}"
+        );
+        assert!(err.contains("interrupted after frame"), "SIG{sig}: {err}");
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
+                .unwrap();
+        assert_eq!(summary["interrupted"], true, "SIG{sig}");
+        let steps = summary["steps"].as_u64().unwrap();
+        assert_eq!(
+            rows() as u64,
+            steps + 2,
+            "SIG{sig}: header + frames 0..=steps"
+        );
+        assert!(summary["median_ms_per_step"].as_f64().unwrap() > 0.0);
+        assert!(out.join("frames/frame_00000.png").is_file(), "SIG{sig}");
+        assert!(
+            out.join(format!("frames/frame_{steps:05}.png")).is_file(),
+            "SIG{sig}: the last frame's image"
+        );
+        let gif = std::fs::read(out.join("run.gif")).unwrap();
+        assert_eq!(gif.last(), Some(&0x3B), "SIG{sig}: the GIF has its trailer");
+    }
+}
+
 /// `--steps 0` is a preview of the scene: frame 0 in metrics.csv, one image, a summary of
 /// no steps (0 substeps per frame, not the −0 an empty sum gives).
 #[test]

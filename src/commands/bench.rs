@@ -347,8 +347,8 @@ pub fn execute(a: BenchArgs) -> Result<ExitCode, CmdError> {
     }
     let out = a.out.display();
     say!(
-        "{} rows in {:.1} s; wrote {out}/bench.csv, {}",
-        rows.len(),
+        "{} in {:.1} s; wrote {out}/bench.csv, {}",
+        super::run::count(rows.len() as u64, "row"),
         start.elapsed().as_secs_f64(),
         files
             .iter()

@@ -61,6 +61,10 @@ pub struct SceneArgs {
 
 /// Arguments of `wavetank run`.
 #[derive(Args, Debug)]
+#[command(after_help = "Ctrl-C, or SIGTERM / SIGHUP (a `kill`, a job scheduler's time limit), \
+finishes the frame in progress, writes everything (metrics.csv, summary.json marked \
+interrupted, the stopping frame's image, the GIF) and exits 130. Bad input exits 2, a \
+failure while running 1.")]
 pub struct RunArgs {
     /// A built-in scene name (see `wavetank scenes`) or a path to a scene .toml file.
     #[arg(default_value = "dam-break")]
@@ -469,7 +473,7 @@ pub fn execute_default() -> Result<ExitCode, CmdError> {
 }
 
 /// `n` and the noun, plural unless `n` is 1 ("1 frame", "3 frames").
-fn count(n: u64, noun: &str) -> String {
+pub(crate) fn count(n: u64, noun: &str) -> String {
     if n == 1 {
         format!("1 {noun}")
     } else {
