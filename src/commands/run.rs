@@ -405,7 +405,7 @@ pub fn execute(a: RunArgs) -> Result<ExitCode, CmdError> {
             sim.grid().ny,
             sim.grid().dx,
             sim.config().method,
-            count(frames as u64, "frame"),
+            count(frames, "frame"),
             scene.time.dt,
             sim.backend_name()
         );
@@ -446,7 +446,7 @@ pub fn execute(a: RunArgs) -> Result<ExitCode, CmdError> {
             f.first_frame,
             f.value,
             f.bound,
-            count(f.frames as u64, "frame"),
+            count(f.frames, "frame"),
             f.worst
         );
     }
