@@ -9,6 +9,66 @@ fn wavetank() -> Command {
     Command::cargo_bin("wavetank").unwrap()
 }
 
+/// A pressure solve that stops short of its tolerance is never silent (issue 2): two
+/// Jacobi sweeps a substep cannot reach 1e-6, and every frame says so in `metrics.csv`
+/// (`pressure_converged` false, the residual above the tolerance), `summary.json`
+/// (`unconverged_frames`, the detector's `pressure_not_converged`) and on stderr.
+#[test]
+fn an_unconverged_pressure_solve_is_reported_everywhere() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("out");
+    let a = wavetank()
+        .args([
+            "run",
+            "tilted",
+            "--grid",
+            "16",
+            "--steps",
+            "3",
+            "--pressure",
+            "jacobi:2",
+        ])
+        .arg("--no-frames")
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .success();
+    let err = String::from_utf8(a.get_output().stderr.clone()).unwrap();
+    assert!(
+        err.contains("warning: 3 frames had a pressure solve that hit its iteration cap"),
+        "{err}"
+    );
+    assert!(
+        err.contains("failure: pressure_not_converged first at frame 1"),
+        "{err}"
+    );
+    let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|c| *c == name).unwrap();
+    let (conv, res) = (col("pressure_converged"), col("pressure_residual"));
+    for row in csv.lines().skip(2) {
+        let v: Vec<&str> = row.split(',').collect();
+        assert!(
+            v[conv] == "0" || v[conv] == "false",
+            "pressure_converged: {row}"
+        );
+        assert!(
+            v[res].parse::<f64>().unwrap() > 1e-6,
+            "pressure_residual: {row}"
+        );
+    }
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["unconverged_frames"], 3);
+    let names: Vec<&str> = summary["failures"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f["name"].as_str().unwrap())
+        .collect();
+    assert!(names.contains(&"pressure_not_converged"), "{names:?}");
+}
+
 /// Ctrl-C (SIGINT) and a `kill` or a scheduler's time limit (SIGTERM) stop a run the same
 /// clean way: the frame in progress finishes, `metrics.csv`, `summary.json` (marked
 /// `interrupted`, its step count that of the CSV's last row), the frame images and the

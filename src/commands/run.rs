@@ -61,10 +61,12 @@ pub struct SceneArgs {
 
 /// Arguments of `wavetank run`.
 #[derive(Args, Debug)]
-#[command(after_help = "Ctrl-C, or SIGTERM / SIGHUP (a `kill`, a job scheduler's time limit), \
+#[command(
+    after_help = "Ctrl-C, or SIGTERM / SIGHUP (a `kill`, a job scheduler's time limit), \
 finishes the frame in progress, writes everything (metrics.csv, summary.json marked \
 interrupted, the stopping frame's image, the GIF) and exits 130. Bad input exits 2, a \
-failure while running 1.")]
+failure while running 1."
+)]
 pub struct RunArgs {
     /// A built-in scene name (see `wavetank scenes`) or a path to a scene .toml file.
     #[arg(default_value = "dam-break")]
