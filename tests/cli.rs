@@ -469,17 +469,6 @@ fn bad_input_gets_exit_code_2_and_a_clear_message() {
         ),
         (
             vec![
-                "run".into(),
-                "tilted".into(),
-                "--backend".into(),
-                "gpu".into(),
-                "--adapter".into(),
-                "no-such-adapter".into(),
-            ],
-            "--backend gpu: no 'no-such-adapter' GPU adapter found; adapters present:",
-        ),
-        (
-            vec![
                 "bench".into(),
                 "--quick".into(),
                 "--backends".into(),

@@ -42,6 +42,7 @@ fn run_on_lavapipe_writes_metrics() {
     assert!(summary.contains("gpu ("), "{summary}");
 }
 
+/// An `--adapter` that matches no adapter is bad input (exit 2), with the adapters there.
 #[test]
 fn a_missing_adapter_is_a_clear_error() {
     let dir = tempfile::tempdir().unwrap();
@@ -58,7 +59,7 @@ fn a_missing_adapter_is_a_clear_error() {
         .args(["--grid", "16", "--steps", "1", "--no-frames", "-q", "--out"])
         .arg(dir.path())
         .assert()
-        .code(1)
+        .code(2)
         .stderr(predicate::str::contains(
             "no 'no-such-card' GPU adapter found; adapters present:",
         ));
