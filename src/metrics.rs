@@ -273,6 +273,8 @@ pub struct Summary {
     pub median_ms_per_stage: std::collections::BTreeMap<String, f64>,
     /// Mean substeps per frame.
     pub mean_substeps: f64,
+    /// The most substeps any frame took (at `max_substeps`, the cap held a frame back).
+    pub max_substeps_taken: u32,
     /// Volume at frame 0, at the end, min and max (m²).
     pub volume_start: f64,
     /// Volume at the end (m²).
@@ -360,6 +362,7 @@ impl Summary {
         if !f.pressure_converged {
             self.unconverged_frames += 1;
         }
+        self.max_substeps_taken = self.max_substeps_taken.max(f.substeps);
         self.redone_frames += (f.redos > 0) as u64;
         self.redos += f.redos as u64;
         self.reseed_added += f.reseeded.added as u64;

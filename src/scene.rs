@@ -46,6 +46,8 @@ pub const CELL_TOLERANCE: f64 = 1e-4;
 pub const WHOLE_CELLS_TOLERANCE: f64 = 1e-6;
 /// Most points a polygon may have (the simplicity check is quadratic).
 pub const MAX_POLYGON_POINTS: usize = 10_000;
+/// Largest `time.max_substeps` (`--max-substeps`): substeps one frame may take.
+pub const MAX_SUBSTEPS_LIMIT: u32 = 1000;
 
 /// Names of the built-in scenes, in listing order.
 const BUILTIN_NAMES: &[&str] = &[
@@ -502,11 +504,11 @@ impl TimeSettings {
             "must be in (0, 10] cells per substep",
         )?;
         require(
-            (1..=1000).contains(&self.max_substeps),
+            (1..=MAX_SUBSTEPS_LIMIT).contains(&self.max_substeps),
             origin,
             "time.max_substeps",
             self.max_substeps,
-            "must be an integer in 1..=1000",
+            &format!("must be an integer in 1..={MAX_SUBSTEPS_LIMIT}"),
         )
     }
 }

@@ -69,6 +69,63 @@ fn an_unconverged_pressure_solve_is_reported_everywhere() {
     assert!(names.contains(&"pressure_not_converged"), "{names:?}");
 }
 
+/// Frames the substep cap holds back are not only a `cfl_exceeded` failure: the run says
+/// which cap held them, about how many substeps the fastest frame needed, and what to
+/// change. `tilted` at 1 s frames needs ~155 substeps at CFL 1, over the default 32.
+#[test]
+fn frames_held_back_by_the_substep_cap_get_a_hint() {
+    let d = tempfile::tempdir().unwrap();
+    let a = wavetank()
+        .args([
+            "run",
+            "tilted",
+            "--grid",
+            "32",
+            "--dt",
+            "1",
+            "--steps",
+            "2",
+            "--no-frames",
+        ])
+        .arg("--out")
+        .arg(d.path())
+        .assert()
+        .success();
+    let err = String::from_utf8(a.get_output().stderr.clone()).unwrap();
+    assert!(err.contains("failure: cfl_exceeded"), "{err}");
+    assert!(
+        err.contains("hint: frames were held to --max-substeps 32 (time.max_substeps)")
+            && err.contains("raise --max-substeps (at most 1000) or shorten the frame (--dt)"),
+        "{err}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.path().join("summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["max_substeps_taken"], 32);
+    // with room to substep the same run has no failure and no hint
+    let a = wavetank()
+        .args([
+            "run",
+            "tilted",
+            "--grid",
+            "32",
+            "--dt",
+            "1",
+            "--steps",
+            "2",
+            "--no-frames",
+        ])
+        .args(["--max-substeps", "400", "--out"])
+        .arg(d.path())
+        .assert()
+        .success();
+    let err = String::from_utf8(a.get_output().stderr.clone()).unwrap();
+    assert!(
+        !err.contains("cfl_exceeded") && !err.contains("hint:"),
+        "{err}"
+    );
+}
+
 /// Ctrl-C (SIGINT) and a `kill` or a scheduler's time limit (SIGTERM) stop a run the same
 /// clean way: the frame in progress finishes, `metrics.csv`, `summary.json` (marked
 /// `interrupted`, its step count that of the CSV's last row), the frame images and the

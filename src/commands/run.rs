@@ -7,6 +7,7 @@ use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use wavetank::cpu::pressure::PressureSolver;
+use wavetank::failure::names::CFL as CFL_EXCEEDED;
 use wavetank::run::{run, RunOptions};
 use wavetank::{Method, Scene, SimConfig, Simulation};
 
@@ -451,6 +452,20 @@ pub fn execute(a: RunArgs) -> Result<ExitCode, CmdError> {
             count(f.frames, "frame"),
             f.worst
         );
+    }
+    let cap = sim.config().max_substeps;
+    if let Some(f) = s.failures.iter().find(|f| f.name == CFL_EXCEEDED) {
+        if s.max_substeps_taken >= cap {
+            // substeps the worst frame would have needed at the CFL number asked for
+            let need = (f.worst / sim.config().cfl * cap as f64).ceil();
+            eprintln!(
+                "hint: frames were held to --max-substeps {cap} (time.max_substeps); at CFL {} the \
+                 fastest frame would have needed about {need:.0} substeps: raise --max-substeps (at most {}) or \
+                 shorten the frame (--dt)",
+                sim.config().cfl,
+                wavetank::scene::MAX_SUBSTEPS_LIMIT
+            );
+        }
     }
     if s.interrupted {
         eprintln!(
