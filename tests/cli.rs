@@ -174,6 +174,11 @@ fn a_signal_stops_a_run_with_everything_written() {
             "SIG{sig}: exit code; stderr:\n{err}"
         );
         assert!(err.contains("interrupted after frame"), "SIG{sig}: {err}");
+        // a run that would write this many images says so before it starts
+        assert!(
+            err.contains("note: 1000001 frame images (every 100 frames) and a GIF"),
+            "SIG{sig}: {err}"
+        );
         let summary: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
                 .unwrap();

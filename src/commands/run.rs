@@ -60,6 +60,10 @@ pub struct SceneArgs {
     pub threads: Option<usize>,
 }
 
+/// Above this many frame images a run says so before it starts (a long run at the default
+/// `--frames-every 3` would otherwise fill a disk with PNGs and one huge GIF unasked).
+const MANY_IMAGES: u64 = 10_000;
+
 /// Arguments of `wavetank run`.
 #[derive(Args, Debug)]
 #[command(
@@ -412,6 +416,18 @@ pub fn execute(a: RunArgs) -> Result<ExitCode, CmdError> {
             scene.time.dt,
             sim.backend_name()
         );
+        let images = if opts.frames_every > 0 {
+            frames / opts.frames_every + 1
+        } else {
+            0
+        };
+        if images > MANY_IMAGES {
+            eprintln!(
+                "note: {images} frame images (every {} frames) and a GIF of as many frames \
+                 will be written; --frames-every K writes fewer, --no-frames none",
+                opts.frames_every
+            );
+        }
     }
     let report = run(&mut sim, &opts, &interrupt).map_err(|e| CmdError::Failed(e.to_string()))?;
     let s = &report.summary;
