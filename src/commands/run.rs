@@ -416,11 +416,7 @@ pub fn execute(a: RunArgs) -> Result<ExitCode, CmdError> {
             scene.time.dt,
             sim.backend_name()
         );
-        let images = if opts.frames_every > 0 {
-            frames / opts.frames_every + 1
-        } else {
-            0
-        };
+        let images = frames.checked_div(opts.frames_every).map_or(0, |n| n + 1);
         if images > MANY_IMAGES {
             eprintln!(
                 "note: {images} frame images (every {} frames) and a GIF of as many frames \
