@@ -75,23 +75,18 @@ fn an_unconverged_pressure_solve_is_reported_everywhere() {
 #[test]
 fn frames_held_back_by_the_substep_cap_get_a_hint() {
     let d = tempfile::tempdir().unwrap();
-    let a = wavetank()
-        .args([
-            "run",
-            "tilted",
-            "--grid",
-            "32",
-            "--dt",
-            "1",
-            "--steps",
-            "2",
-            "--no-frames",
-        ])
-        .arg("--out")
-        .arg(d.path())
-        .assert()
-        .success();
-    let err = String::from_utf8(a.get_output().stderr.clone()).unwrap();
+    // `tilted` at 32², 2 frames of 1 s, with extra flags; the run's stderr
+    let run = |extra: &[&str]| {
+        let a = wavetank()
+            .args(["run", "tilted", "--grid", "32", "--dt", "1", "--steps", "2"])
+            .args(["--no-frames", "--out"])
+            .arg(d.path())
+            .args(extra)
+            .assert()
+            .success();
+        String::from_utf8(a.get_output().stderr.clone()).unwrap()
+    };
+    let err = run(&[]);
     assert!(err.contains("failure: cfl_exceeded"), "{err}");
     assert!(
         err.contains("hint: frames were held to --max-substeps 32 (time.max_substeps)")
@@ -103,23 +98,7 @@ fn frames_held_back_by_the_substep_cap_get_a_hint() {
             .unwrap();
     assert_eq!(summary["max_substeps_taken"], 32);
     // with room to substep the same run has no failure and no hint
-    let a = wavetank()
-        .args([
-            "run",
-            "tilted",
-            "--grid",
-            "32",
-            "--dt",
-            "1",
-            "--steps",
-            "2",
-            "--no-frames",
-        ])
-        .args(["--max-substeps", "400", "--out"])
-        .arg(d.path())
-        .assert()
-        .success();
-    let err = String::from_utf8(a.get_output().stderr.clone()).unwrap();
+    let err = run(&["--max-substeps", "400"]);
     assert!(
         !err.contains("cfl_exceeded") && !err.contains("hint:"),
         "{err}"
