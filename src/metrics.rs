@@ -387,3 +387,52 @@ impl Summary {
         std::fs::write(path, text + "\n")
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame(step: u64, ms: f64, substeps: u32) -> FrameMetrics {
+        let mut f = FrameMetrics {
+            step,
+            step_ms: ms,
+            substeps,
+            ..Default::default()
+        };
+        f.stages.0[0] = ms / 2.0;
+        f
+    }
+
+    /// The histograms' medians are the exact ones to three significant digits, frame 0
+    /// does not count, and an empty log reports zeros (not NaN or −0).
+    #[test]
+    fn timing_medians_match_the_exact_ones_to_a_thousandth() {
+        assert_eq!(TimingLog::new().median_ms_per_step(), 0.0);
+        assert_eq!(TimingLog::new().mean_substeps(), 0.0);
+        // frame 0 at 1000 ms would be the median if it counted
+        let mut frames = vec![frame(0, 1000.0, 0)];
+        let times: Vec<f64> = (1..=999)
+            .map(|k| 0.37 * (k as f64 * 0.7).sin().abs() + 2.5)
+            .collect();
+        for (k, &ms) in times.iter().enumerate() {
+            frames.push(frame(k as u64 + 1, ms, 1 + (k % 3) as u32));
+        }
+        let log = TimingLog::from_frames(&frames);
+        let exact = median(&times);
+        let got = log.median_ms_per_step();
+        assert!(
+            (got - exact).abs() <= 1e-3 * exact,
+            "median {got} against {exact}"
+        );
+        let half = log.median_ms_of_stage(0);
+        assert!(
+            (half - exact / 2.0).abs() <= 1e-3 * exact / 2.0,
+            "stage median {half}"
+        );
+        assert!(
+            (log.mean_substeps() - 2.0).abs() < 1e-12,
+            "{}",
+            log.mean_substeps()
+        );
+    }
+}
