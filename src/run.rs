@@ -83,6 +83,56 @@ pub fn prepare_out_dir(dir: &Path) -> Result<(), RunError> {
     Ok(())
 }
 
+/// Removes what an earlier run left in `dir` that this one might not overwrite: `run.gif`,
+/// the numbered frame images `frames/frame_NNNNN.png` and fields `fields/{phi,u,v,p,
+/// particles}_NNNNN.npy` (then `frames/` and `fields/` themselves if that empties them), so
+/// a shorter run, or one with other `--frames-every` or without `--save-fields`, does not
+/// leave its directory holding a mix of two runs. Nothing else is touched (`metrics.csv`
+/// and `summary.json` are rewritten anyway). Returns how many files went.
+pub fn clear_earlier_run(dir: &Path) -> Result<usize, RunError> {
+    let numbered = |name: &str, prefixes: &[&str], ext: &str| {
+        name.strip_suffix(ext).is_some_and(|stem| {
+            prefixes.iter().any(|p| {
+                stem.strip_prefix(p)
+                    .is_some_and(|n| n.len() >= 5 && n.bytes().all(|b| b.is_ascii_digit()))
+            })
+        })
+    };
+    let mut removed = 0;
+    let mut remove = |path: &Path| -> Result<(), RunError> {
+        std::fs::remove_file(path).map_err(|e| out_err(path, e))?;
+        removed += 1;
+        Ok(())
+    };
+    let gif = dir.join("run.gif");
+    if gif.is_file() {
+        remove(&gif)?;
+    }
+    for (sub, prefixes, ext) in [
+        ("frames", &["frame_"][..], ".png"),
+        (
+            "fields",
+            &["phi_", "u_", "v_", "p_", "particles_"][..],
+            ".npy",
+        ),
+    ] {
+        let d = dir.join(sub);
+        let Ok(entries) = std::fs::read_dir(&d) else {
+            continue;
+        };
+        for e in entries.flatten() {
+            let name = e.file_name();
+            let is_file = e.file_type().is_ok_and(|t| t.is_file());
+            if is_file && name.to_str().is_some_and(|n| numbered(n, prefixes, ext)) {
+                remove(&e.path())?;
+            }
+        }
+        // only if nothing else is in it
+        let _ = std::fs::remove_dir(&d);
+    }
+    Ok(removed)
+}
+
 /// What a finished (or interrupted) run produced. Its frames are in `metrics.csv`; the
 /// run holds no list of them, so its memory does not grow with its length.
 #[derive(Clone, Debug)]
@@ -91,6 +141,9 @@ pub struct RunReport {
     pub summary: Summary,
     /// The last frame's metrics (frame 0's when no frame was run).
     pub last: FrameMetrics,
+    /// Files of an earlier run in the output directory that were removed first
+    /// ([`clear_earlier_run`]).
+    pub removed_earlier: usize,
 }
 
 /// Frame images and fields.
@@ -245,6 +298,7 @@ pub fn run(
 ) -> Result<RunReport, RunError> {
     let start = Instant::now();
     prepare_out_dir(&opts.out_dir)?;
+    let removed_earlier = clear_earlier_run(&opts.out_dir)?;
     let csv_path = opts.out_dir.join("metrics.csv");
     let mut csv = CsvWriter::create(&csv_path).map_err(|e| out_err(&csv_path, e))?;
     let mut files = vec!["metrics.csv".to_string(), "summary.json".to_string()];
@@ -403,7 +457,11 @@ pub fn run(
     if let Some(e) = fault {
         return Err(e);
     }
-    Ok(RunReport { summary, last })
+    Ok(RunReport {
+        summary,
+        last,
+        removed_earlier,
+    })
 }
 
 fn progress_bar(opts: &RunOptions) -> Option<indicatif::ProgressBar> {

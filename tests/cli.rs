@@ -105,6 +105,59 @@ fn frames_held_back_by_the_substep_cap_get_a_hint() {
     );
 }
 
+/// A run into the directory of an earlier, longer run does not leave a mix of the two:
+/// the earlier frame images, fields and GIF go first (and the run says so); files that are
+/// not wavetank's stay.
+#[test]
+fn a_rerun_into_the_same_directory_leaves_no_stale_frames() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("out");
+    let run = |extra: &[&str]| {
+        let a = wavetank()
+            .args(["run", "still", "--grid", "16"])
+            .args(extra)
+            .arg("--out")
+            .arg(&out)
+            .assert()
+            .success();
+        String::from_utf8(a.get_output().stderr.clone()).unwrap()
+    };
+    run(&["--steps", "30", "--save-fields"]);
+    assert!(out.join("frames/frame_00030.png").is_file());
+    assert!(out.join("fields/phi_00030.npy").is_file());
+    std::fs::write(out.join("frames/notes.txt"), "mine").unwrap();
+    // 11 images, 11 × 5 fields and the GIF
+    let err = run(&["--steps", "6"]);
+    assert!(
+        err.contains("note: removed 67 files of an earlier run"),
+        "{err}"
+    );
+    let mut images: Vec<String> = std::fs::read_dir(out.join("frames"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    images.sort();
+    assert_eq!(
+        images,
+        [
+            "frame_00000.png",
+            "frame_00003.png",
+            "frame_00006.png",
+            "notes.txt"
+        ]
+    );
+    assert!(
+        !out.join("fields").exists(),
+        "the earlier run's fields are gone"
+    );
+    let err = run(&["--steps", "3", "--no-frames"]);
+    assert!(
+        !out.join("run.gif").exists(),
+        "no GIF of an earlier run: {err}"
+    );
+    assert!(out.join("frames/notes.txt").is_file());
+}
+
 /// Ctrl-C (SIGINT) and a `kill` or a scheduler's time limit (SIGTERM) stop a run the same
 /// clean way: the frame in progress finishes, `metrics.csv`, `summary.json` (marked
 /// `interrupted`, its step count that of the CSV's last row), the frame images and the

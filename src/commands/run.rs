@@ -428,6 +428,12 @@ pub fn execute(a: RunArgs) -> Result<ExitCode, CmdError> {
     let report = run(&mut sim, &opts, &interrupt).map_err(|e| CmdError::Failed(e.to_string()))?;
     let s = &report.summary;
     let out = opts.out_dir.display();
+    if report.removed_earlier > 0 {
+        eprintln!(
+            "note: removed {} of an earlier run in {out} first (frame images, fields, run.gif)",
+            count(report.removed_earlier as u64, "file")
+        );
+    }
     if s.steps == 0 {
         println!("0 frames: the initial state only (frame 0 in metrics.csv and the images)");
     } else {
