@@ -371,6 +371,25 @@ pub fn compare_on(
     };
     let dir = &opts.out_dir;
     crate::run::prepare_out_dir(dir).map_err(|e| CompareError::Input(e.to_string()))?;
+    // an earlier compare's outputs go first (one over more methods left their CSVs, a dam
+    // break its front chart)
+    let earlier = crate::run::method_names()
+        .map(|m| format!("metrics-{m}.csv"))
+        .chain(
+            [
+                "compare.gif",
+                "contact-sheet.png",
+                "compare.csv",
+                "volume.png",
+                "volume.svg",
+                "energy.png",
+                "energy.svg",
+                "front.png",
+                "front.svg",
+            ]
+            .map(String::from),
+        );
+    crate::run::clear_outputs(dir, earlier).map_err(|e| CompareError::Input(e.to_string()))?;
     let mut sims = Vec::new();
     let mut csvs = Vec::new();
     let mut files = Vec::new();

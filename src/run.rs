@@ -83,6 +83,31 @@ pub fn prepare_out_dir(dir: &Path) -> Result<(), RunError> {
     Ok(())
 }
 
+/// Removes the files named `names` from `dir` where they exist (a command's own outputs,
+/// before it writes the ones it writes this time, so that a sweep over fewer methods does
+/// not leave the maps or CSVs of an earlier one beside its own). Returns how many went.
+pub fn clear_outputs<S: AsRef<str>>(
+    dir: &Path,
+    names: impl IntoIterator<Item = S>,
+) -> Result<usize, RunError> {
+    let mut removed = 0;
+    for name in names {
+        let path = dir.join(name.as_ref());
+        if path.is_file() {
+            std::fs::remove_file(&path).map_err(|e| out_err(&path, e))?;
+            removed += 1;
+        }
+    }
+    Ok(removed)
+}
+
+/// The names of every method (`sl`, `pic`, `flip`, `apic`), for output file names.
+pub fn method_names() -> impl Iterator<Item = &'static str> {
+    crate::scene::MethodName::ALL
+        .into_iter()
+        .map(|m| m.as_str())
+}
+
 /// Removes what an earlier run left in `dir` that this one might not overwrite: `run.gif`,
 /// the numbered frame images `frames/frame_NNNNN.png` and fields `fields/{phi,u,v,p,
 /// particles}_NNNNN.npy` (then `frames/` and `fields/` themselves if that empties them), so

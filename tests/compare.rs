@@ -126,6 +126,27 @@ fn compare_of_a_dam_break_charts_the_front_against_experiment() {
         .assert()
         .success();
     assert!(!tilted.join("front.svg").exists(), "tilted is no dam break");
+    // nor does a compare of tilted over one method into the dam break's directory keep
+    // the dam break's front chart or its other method's CSV
+    wavetank()
+        .args([
+            "compare",
+            "tilted",
+            "--grid",
+            "16",
+            "--steps",
+            "2",
+            "--methods",
+            "pic",
+            "-q",
+            "--out",
+        ])
+        .arg(&out)
+        .assert()
+        .success();
+    assert!(!out.join("front.svg").exists() && !out.join("front.png").exists());
+    assert!(!out.join("metrics-flip.csv").exists());
+    assert!(out.join("metrics-pic.csv").is_file());
 }
 
 #[test]

@@ -97,6 +97,20 @@ fn stability_quick_writes_every_output_and_finds_the_known_failure() {
         assert!(row("off").contains(",fail,"), "{m}: {}", row("off"));
         assert!(row("on").contains(",pass,"), "{m}: {}", row("on"));
     }
+    // a sweep over one method into the same directory leaves no map of the others
+    assert_cmd::Command::cargo_bin("wavetank")
+        .unwrap()
+        .args(["stability", "--quick", "-q", "--methods", "pic", "--out"])
+        .arg(&out)
+        .assert()
+        .success();
+    for m in ["sl", "flip", "apic"] {
+        assert!(
+            !out.join(format!("stability-{m}.png")).exists(),
+            "stale {m} map"
+        );
+    }
+    assert!(out.join("stability-pic.png").is_file());
 }
 
 /// Bad flags of `wavetank stability` exit with code 2 and name the flag.

@@ -86,6 +86,11 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
         plan.duration = d;
     }
     wavetank::run::prepare_out_dir(&a.out).map_err(|e| CmdError::Input(e.to_string()))?;
+    // an earlier sweep's maps go first (one over more methods left maps this one does not
+    // redraw)
+    let earlier = wavetank::run::method_names()
+        .flat_map(|m| ["png", "svg"].map(|ext| format!("stability-{m}.{ext}")));
+    wavetank::run::clear_outputs(&a.out, earlier).map_err(|e| CmdError::Input(e.to_string()))?;
     let csv_path = a.out.join("stability.csv");
     let mut csv = CsvOut::create(&csv_path)
         .map_err(|e| CmdError::Failed(format!("cannot write {}: {e}", csv_path.display())))?;
