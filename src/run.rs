@@ -19,9 +19,12 @@ pub struct RunOptions {
     pub out_dir: PathBuf,
     /// Frames to simulate after frame 0.
     pub frames: u64,
-    /// Write a PNG (and GIF frame) every `frames_every` frames; 0 disables images.
+    /// Write frame `k`'s outputs (its PNG and GIF frame if `images`, its fields if
+    /// `save_fields`) every `frames_every` frames, and the last frame's; 0 writes none.
     pub frames_every: u64,
-    /// Write `phi`, `u`, `v`, `p` and particles as `.npy` for every image frame.
+    /// Write PNG frames and the GIF.
+    pub images: bool,
+    /// Write `phi`, `u`, `v`, `p` and particles as `.npy` on the same frames.
     pub save_fields: bool,
     /// Draw particles in the PNG frames.
     pub draw_particles: bool,
@@ -173,7 +176,8 @@ pub struct RunReport {
 
 /// Frame images and fields.
 struct FrameOutput {
-    frames_dir: PathBuf,
+    /// Where the PNGs go (`None`: no images, fields only).
+    frames_dir: Option<PathBuf>,
     fields_dir: Option<PathBuf>,
     gif: Option<GifWriter>,
     gif_path: PathBuf,
@@ -181,10 +185,28 @@ struct FrameOutput {
 }
 
 impl FrameOutput {
-    /// Writes frame `frame` (state `st`): its PNG, its GIF frame and, if asked, its fields.
+    /// Writes frame `frame` (state `st`): its PNG and GIF frame and its fields, as asked.
     fn write(
         &mut self,
         st: &State,
+        frame: u64,
+        label: &str,
+        draw_particles: bool,
+    ) -> Result<(), RunError> {
+        if let Some(dir) = self.frames_dir.clone() {
+            self.write_image(st, &dir, frame, label, draw_particles)?;
+        }
+        if let Some(dir) = &self.fields_dir {
+            write_fields(st, dir, frame)?;
+        }
+        Ok(())
+    }
+
+    /// Frame `frame`'s PNG in `dir` and its GIF frame.
+    fn write_image(
+        &mut self,
+        st: &State,
+        dir: &Path,
         frame: u64,
         label: &str,
         draw_particles: bool,
@@ -205,38 +227,40 @@ impl FrameOutput {
             label: Some(label),
         };
         let img = render::try_render_frame(&view, &RenderOptions::default())
-            .map_err(|e| out_err(&self.frames_dir, e))?;
-        let path = self.frames_dir.join(format!("frame_{frame:05}.png"));
+            .map_err(|e| out_err(dir, e))?;
+        let path = dir.join(format!("frame_{frame:05}.png"));
         render::save_png(&img, &path).map_err(|e| out_err(&path, e))?;
         if let Some(gif) = &mut self.gif {
             gif.add_frame(&img)
                 .map_err(|e| out_err(&self.gif_path, e))?;
         }
-        if let Some(dir) = &self.fields_dir {
-            let npy =
-                |name: &str, data: &[f32], rows: usize, cols: usize| -> Result<(), RunError> {
-                    let p = dir.join(format!("{name}_{frame:05}.npy"));
-                    render::write_npy_f32_2d(&p, data, rows, cols).map_err(|e| out_err(&p, e))
-                };
-            npy("phi", &st.phi.data, g.ny, g.nx)?;
-            npy("u", &st.vel.u.data, g.ny, g.nx + 1)?;
-            npy("v", &st.vel.v.data, g.ny + 1, g.nx)?;
-            npy("p", &st.pressure.data, g.ny, g.nx)?;
-            let pa = &st.particles;
-            let cols = if pa.has_velocity() { 4 } else { 2 };
-            let mut rows = Vec::with_capacity(pa.len() * cols);
-            for k in 0..pa.len() {
-                rows.push(pa.x[k]);
-                rows.push(pa.y[k]);
-                if cols == 4 {
-                    rows.push(pa.vx[k]);
-                    rows.push(pa.vy[k]);
-                }
-            }
-            npy("particles", &rows, pa.len(), cols)?;
-        }
         Ok(())
     }
+}
+
+/// Frame `frame`'s `phi`, `u`, `v`, `p` and particles as `.npy` in `dir`.
+fn write_fields(st: &State, dir: &Path, frame: u64) -> Result<(), RunError> {
+    let g = st.grid;
+    let npy = |name: &str, data: &[f32], rows: usize, cols: usize| -> Result<(), RunError> {
+        let p = dir.join(format!("{name}_{frame:05}.npy"));
+        render::write_npy_f32_2d(&p, data, rows, cols).map_err(|e| out_err(&p, e))
+    };
+    npy("phi", &st.phi.data, g.ny, g.nx)?;
+    npy("u", &st.vel.u.data, g.ny, g.nx + 1)?;
+    npy("v", &st.vel.v.data, g.ny + 1, g.nx)?;
+    npy("p", &st.pressure.data, g.ny, g.nx)?;
+    let pa = &st.particles;
+    let cols = if pa.has_velocity() { 4 } else { 2 };
+    let mut rows = Vec::with_capacity(pa.len() * cols);
+    for k in 0..pa.len() {
+        rows.push(pa.x[k]);
+        rows.push(pa.y[k]);
+        if cols == 4 {
+            rows.push(pa.vx[k]);
+            rows.push(pa.vy[k]);
+        }
+    }
+    npy("particles", &rows, pa.len(), cols)
 }
 
 /// One frame for the [`FrameWriter`]: the state (a host copy) and what to call it.
@@ -261,8 +285,8 @@ struct FrameWriter {
 const FRAME_QUEUE: usize = 2;
 
 impl FrameWriter {
-    fn start(mut out: FrameOutput, draw_particles: bool) -> Result<Self, RunError> {
-        let frames_dir = out.frames_dir.clone();
+    fn start(mut out: FrameOutput, out_dir: &Path, draw_particles: bool) -> Result<Self, RunError> {
+        let frames_dir = out_dir.to_path_buf();
         let (tx, rx) = sync_channel::<FrameJob>(FRAME_QUEUE);
         let handle = std::thread::Builder::new()
             .name("wavetank-frames".into())
@@ -327,9 +351,15 @@ pub fn run(
     let csv_path = opts.out_dir.join("metrics.csv");
     let mut csv = CsvWriter::create(&csv_path).map_err(|e| out_err(&csv_path, e))?;
     let mut files = vec!["metrics.csv".to_string(), "summary.json".to_string()];
-    let frame_output = if opts.frames_every > 0 {
-        let frames_dir = opts.out_dir.join("frames");
-        std::fs::create_dir_all(&frames_dir).map_err(|e| out_err(&frames_dir, e))?;
+    let frame_output = if opts.frames_every > 0 && (opts.images || opts.save_fields) {
+        let frames_dir = if opts.images {
+            let d = opts.out_dir.join("frames");
+            std::fs::create_dir_all(&d).map_err(|e| out_err(&d, e))?;
+            files.push("frames/".into());
+            Some(d)
+        } else {
+            None
+        };
         let fields_dir = if opts.save_fields {
             let d = opts.out_dir.join("fields");
             std::fs::create_dir_all(&d).map_err(|e| out_err(&d, e))?;
@@ -342,9 +372,12 @@ pub fn run(
         let delay = (sim.config().frame_dt * opts.frames_every as f64 * 1000.0)
             .round()
             .max(20.0) as u32;
-        let gif = GifWriter::create(&gif_path, delay, 512).map_err(|e| out_err(&gif_path, e))?;
-        files.push("frames/".into());
-        files.push("run.gif".into());
+        let gif = if opts.images {
+            files.push("run.gif".into());
+            Some(GifWriter::create(&gif_path, delay, 512).map_err(|e| out_err(&gif_path, e))?)
+        } else {
+            None
+        };
         // colour scale: the speed a fall through the box would reach
         let a = sim.scene().physics.gravity;
         let h = sim.grid().height() as f64;
@@ -352,7 +385,7 @@ pub fn run(
         Some(FrameOutput {
             frames_dir,
             fields_dir,
-            gif: Some(gif),
+            gif,
             gif_path,
             colour_max,
         })
@@ -401,7 +434,7 @@ pub fn run(
         label: label(sim),
     };
     let mut images = frame_output
-        .map(|out| FrameWriter::start(out, opts.draw_particles))
+        .map(|out| FrameWriter::start(out, &opts.out_dir, opts.draw_particles))
         .transpose()?;
     if let Some(w) = &mut images {
         w.send(frame_job(sim))?;

@@ -105,6 +105,37 @@ fn frames_held_back_by_the_substep_cap_get_a_hint() {
     );
 }
 
+/// `--save-fields --no-frames` writes the fields without images (it used to write
+/// nothing, silently): every K frames and the last, no `frames/`, no GIF.
+#[test]
+fn fields_without_images() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("out");
+    wavetank()
+        .args([
+            "run",
+            "still",
+            "--grid",
+            "16",
+            "--steps",
+            "7",
+            "--save-fields",
+        ])
+        .args(["--no-frames", "--out"])
+        .arg(&out)
+        .assert()
+        .success()
+        .stdout(contains("fields/*.npy"));
+    for k in [0, 3, 6, 7] {
+        for name in ["phi", "u", "v", "p", "particles"] {
+            let f = out.join(format!("fields/{name}_{k:05}.npy"));
+            assert!(f.is_file(), "{} missing", f.display());
+        }
+    }
+    assert!(!out.join("fields/phi_00001.npy").exists());
+    assert!(!out.join("frames").exists() && !out.join("run.gif").exists());
+}
+
 /// A run into the directory of an earlier, longer run does not leave a mix of the two:
 /// the earlier frame images, fields and GIF go first (and the run says so); files that are
 /// not wavetank's stay.

@@ -233,6 +233,7 @@ fn a_device_fault_ends_the_run_with_the_output_written() {
         out_dir: dir.path().to_path_buf(),
         frames: 5,
         frames_every: 0,
+        images: false,
         save_fields: false,
         draw_particles: false,
         progress: false,

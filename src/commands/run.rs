@@ -104,10 +104,11 @@ pub struct RunArgs {
     /// Write a PNG frame (and GIF frame) every K frames.
     #[arg(long, value_name = "K", default_value_t = 3)]
     pub frames_every: u64,
-    /// Write no PNG frames and no GIF.
+    /// Write no PNG frames and no GIF (fields still, with --save-fields).
     #[arg(long)]
     pub no_frames: bool,
-    /// Also write phi, u, v, p and the particles as .npy for every image frame (phi in m: the
+    /// Also write phi, u, v, p and the particles as .npy every K frames, with the images or,
+    /// with --no-frames, without them (phi in m: the
     /// signed distance within 4 cells of the surface, ±4 dx beyond it inside the liquid's
     /// region, and the box's width + height outside).
     #[arg(long)]
@@ -385,8 +386,13 @@ pub fn execute(a: RunArgs) -> Result<ExitCode, CmdError> {
     let opts = RunOptions {
         out_dir: a.out.clone(),
         frames,
-        frames_every: if a.no_frames { 0 } else { a.frames_every },
-        save_fields: a.save_fields && !a.no_frames,
+        frames_every: if a.no_frames && !a.save_fields {
+            0
+        } else {
+            a.frames_every
+        },
+        images: !a.no_frames,
+        save_fields: a.save_fields,
         draw_particles: a.particles,
         progress: !a.quiet,
         timings: !a.no_timings,
@@ -416,7 +422,11 @@ pub fn execute(a: RunArgs) -> Result<ExitCode, CmdError> {
             scene.time.dt,
             sim.backend_name()
         );
-        let images = frames.checked_div(opts.frames_every).map_or(0, |n| n + 1);
+        let images = if opts.images {
+            frames.checked_div(opts.frames_every).map_or(0, |n| n + 1)
+        } else {
+            0
+        };
         if images > MANY_IMAGES {
             eprintln!(
                 "note: {images} frame images (every {} frames) and a GIF of as many frames \
@@ -448,7 +458,7 @@ pub fn execute(a: RunArgs) -> Result<ExitCode, CmdError> {
         );
     }
     println!("wrote {out}/metrics.csv and {out}/summary.json");
-    if opts.frames_every > 0 {
+    if opts.frames_every > 0 && opts.images {
         println!("wrote {out}/frames/frame_*.png and {out}/run.gif");
     }
     if opts.save_fields {
