@@ -215,6 +215,24 @@ fn bad_view_arguments_exit_2() {
             String::from_utf8_lossy(&out.stderr)
         );
     }
+    // a screenshot path that cannot be written (under a plain file) is found before any
+    // window opens
+    let d = tempfile::tempdir().unwrap();
+    let file = d.path().join("plain");
+    std::fs::write(&file, "x").unwrap();
+    let out = Command::new(assert_cmd::cargo::cargo_bin("wavetank"))
+        .args(["view", "tilted", "--frames", "2", "--screenshot"])
+        .arg(file.join("shot.png"))
+        .env_remove("DISPLAY")
+        .env_remove("WAYLAND_DISPLAY")
+        .output()
+        .expect("run wavetank");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("--screenshot") && err.contains("is a file, not a directory"),
+        "{err}"
+    );
 }
 
 /// The window under real input (needs `xvfb-run` and `xdotool`, else skips): a left drag,

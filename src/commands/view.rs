@@ -49,6 +49,15 @@ pub fn execute(a: ViewArgs) -> Result<ExitCode, CmdError> {
         ));
     }
     let window = parse_size(&a.size)?;
+    // a screenshot that could not be written is bad input, found before a window opens
+    if let Some(shot) = &a.screenshot {
+        let dir = shot
+            .parent()
+            .filter(|d| !d.as_os_str().is_empty())
+            .unwrap_or(std::path::Path::new("."));
+        wavetank::run::prepare_out_dir(dir)
+            .map_err(|e| CmdError::Input(format!("--screenshot {}: {e}", shot.display())))?;
+    }
     let scene = load_scene(&a.scene, &a.sim)?;
     let cfg = scene_config(&scene, &a.scene, &a.sim)?;
     let backend = match a.backend {
