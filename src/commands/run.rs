@@ -49,7 +49,9 @@ pub struct SceneArgs {
     /// Cells the fastest particle or face may travel per substep [default: the scene's, 1].
     #[arg(long, value_name = "C", allow_negative_numbers = true)]
     pub cfl: Option<f64>,
-    /// Cap on substeps per frame (1 = one step per frame, as the seed paper).
+    /// Cap on substeps per frame, 1..=1000 [default: the scene's, 32] (1 = one step per frame,
+    /// as the seed paper); frames that would need more are reported (`cfl_exceeded`) with the
+    /// count they needed.
     #[arg(long, value_name = "N")]
     pub max_substeps: Option<u32>,
     /// Seed of the particle jitter [default: the scene's].
