@@ -608,6 +608,10 @@ fn bad_input_gets_exit_code_2_and_a_clear_message() {
             "no 'no-such-adapter' GPU adapter found",
         ),
         (
+            vec!["run".into(), "tilted".into(), "--particles".into()],
+            "'--particles' cannot be used with '--no-frames'",
+        ),
+        (
             vec!["scenes".into(), "--show".into(), "nope".into()],
             "unknown scene",
         ),

@@ -116,7 +116,7 @@ pub struct RunArgs {
     #[arg(long)]
     pub save_fields: bool,
     /// Draw the particles in the frames.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "no_frames")]
     pub particles: bool,
     /// Relative residual the pressure solve must reach.
     #[arg(long, value_name = "TOL", default_value_t = 1e-6)]
