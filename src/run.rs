@@ -126,16 +126,7 @@ pub fn clear_earlier_run(dir: &Path) -> Result<usize, RunError> {
             })
         })
     };
-    let mut removed = 0;
-    let mut remove = |path: &Path| -> Result<(), RunError> {
-        std::fs::remove_file(path).map_err(|e| out_err(path, e))?;
-        removed += 1;
-        Ok(())
-    };
-    let gif = dir.join("run.gif");
-    if gif.is_file() {
-        remove(&gif)?;
-    }
+    let mut removed = clear_outputs(dir, ["run.gif"])?;
     for (sub, prefixes, ext) in [
         ("frames", &["frame_"][..], ".png"),
         (
@@ -152,7 +143,9 @@ pub fn clear_earlier_run(dir: &Path) -> Result<usize, RunError> {
             let name = e.file_name();
             let is_file = e.file_type().is_ok_and(|t| t.is_file());
             if is_file && name.to_str().is_some_and(|n| numbered(n, prefixes, ext)) {
-                remove(&e.path())?;
+                let path = e.path();
+                std::fs::remove_file(&path).map_err(|e| out_err(&path, e))?;
+                removed += 1;
             }
         }
         // only if nothing else is in it
@@ -167,8 +160,6 @@ pub fn clear_earlier_run(dir: &Path) -> Result<usize, RunError> {
 pub struct RunReport {
     /// The summary also written to `summary.json`.
     pub summary: Summary,
-    /// The last frame's metrics (frame 0's when no frame was run).
-    pub last: FrameMetrics,
     /// Files of an earlier run in the output directory that were removed first
     /// ([`clear_earlier_run`]).
     pub removed_earlier: usize,
@@ -278,7 +269,8 @@ struct FrameJob {
 struct FrameWriter {
     tx: Option<SyncSender<FrameJob>>,
     handle: Option<std::thread::JoinHandle<Result<(), RunError>>>,
-    frames_dir: PathBuf,
+    /// The run's output directory (named by the writer's own errors).
+    out_dir: PathBuf,
 }
 
 /// Frames that may wait for the [`FrameWriter`].
@@ -286,7 +278,7 @@ const FRAME_QUEUE: usize = 2;
 
 impl FrameWriter {
     fn start(mut out: FrameOutput, out_dir: &Path, draw_particles: bool) -> Result<Self, RunError> {
-        let frames_dir = out_dir.to_path_buf();
+        let out_dir = out_dir.to_path_buf();
         let (tx, rx) = sync_channel::<FrameJob>(FRAME_QUEUE);
         let handle = std::thread::Builder::new()
             .name("wavetank-frames".into())
@@ -299,11 +291,11 @@ impl FrameWriter {
                 }
                 Ok(())
             })
-            .map_err(|e| out_err(&frames_dir, format!("cannot start the frame writer: {e}")))?;
+            .map_err(|e| out_err(&out_dir, format!("cannot start the frame writer: {e}")))?;
         Ok(Self {
             tx: Some(tx),
             handle: Some(handle),
-            frames_dir,
+            out_dir,
         })
     }
 
@@ -326,7 +318,7 @@ impl FrameWriter {
         match self.handle.take().map(|h| h.join()) {
             None | Some(Ok(Ok(()))) => Ok(()),
             Some(Ok(Err(e))) => Err(e),
-            Some(Err(_)) => Err(out_err(&self.frames_dir, "the frame writer panicked")),
+            Some(Err(_)) => Err(out_err(&self.out_dir, "the frame writer panicked")),
         }
     }
 }
@@ -352,22 +344,18 @@ pub fn run(
     let mut csv = CsvWriter::create(&csv_path).map_err(|e| out_err(&csv_path, e))?;
     let mut files = vec!["metrics.csv".to_string(), "summary.json".to_string()];
     let frame_output = if opts.frames_every > 0 && (opts.images || opts.save_fields) {
-        let frames_dir = if opts.images {
-            let d = opts.out_dir.join("frames");
+        // the folder `name` if `wanted` (created, and listed in the summary's files)
+        let mut subdir = |wanted: bool, name: &str| -> Result<Option<PathBuf>, RunError> {
+            if !wanted {
+                return Ok(None);
+            }
+            let d = opts.out_dir.join(name);
             std::fs::create_dir_all(&d).map_err(|e| out_err(&d, e))?;
-            files.push("frames/".into());
-            Some(d)
-        } else {
-            None
+            files.push(format!("{name}/"));
+            Ok(Some(d))
         };
-        let fields_dir = if opts.save_fields {
-            let d = opts.out_dir.join("fields");
-            std::fs::create_dir_all(&d).map_err(|e| out_err(&d, e))?;
-            files.push("fields/".into());
-            Some(d)
-        } else {
-            None
-        };
+        let frames_dir = subdir(opts.images, "frames")?;
+        let fields_dir = subdir(opts.save_fields, "fields")?;
         let gif_path = opts.out_dir.join("run.gif");
         let delay = (sim.config().frame_dt * opts.frames_every as f64 * 1000.0)
             .round()
@@ -427,7 +415,6 @@ pub fn run(
     }
     csv.write(&f0, 0.0).map_err(|e| out_err(&csv_path, e))?;
     summary.add(&f0);
-    let mut last = f0;
     let frame_job = |sim: &Simulation| FrameJob {
         state: sim.state(),
         frame: sim.frame(),
@@ -483,7 +470,6 @@ pub fn run(
         report_progress(&bar, opts, k, &f);
         let broken = f.failures.contains(&crate::failure::names::NON_FINITE);
         timings.add(&f);
-        last = f;
         if broken {
             // nothing after a NaN means anything: stop, keep everything written so far
             summary.stopped_by = Some(crate::failure::names::NON_FINITE.to_string());
@@ -517,7 +503,6 @@ pub fn run(
     }
     Ok(RunReport {
         summary,
-        last,
         removed_earlier,
     })
 }
@@ -541,12 +526,11 @@ fn report_progress(
     f: &FrameMetrics,
 ) {
     let msg = format!(
-        "t = {:.2} s  volume {:+.2} %  {:.1} ms/frame  {} substep{}",
+        "t = {:.2} s  volume {:+.2} %  {:.1} ms/frame  {}",
         f.time,
         f.volume_change_pct,
         f.step_ms,
-        f.substeps,
-        if f.substeps == 1 { "" } else { "s" }
+        count(f.substeps as u64, "substep")
     );
     match bar {
         Some(b) => {
@@ -560,5 +544,15 @@ fn report_progress(
             }
         }
         None => {}
+    }
+}
+
+/// `n` and the noun, plural unless `n` is 1 ("1 frame", "3 frames"), for the lines the
+/// commands print.
+pub fn count(n: u64, noun: &str) -> String {
+    if n == 1 {
+        format!("1 {noun}")
+    } else {
+        format!("{n} {noun}s")
     }
 }

@@ -348,7 +348,7 @@ pub fn execute(a: BenchArgs) -> Result<ExitCode, CmdError> {
     let out = a.out.display();
     say!(
         "{} in {:.1} s; wrote {out}/bench.csv, {}",
-        super::run::count(rows.len() as u64, "row"),
+        wavetank::run::count(rows.len() as u64, "row"),
         start.elapsed().as_secs_f64(),
         files
             .iter()

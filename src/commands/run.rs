@@ -8,7 +8,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use wavetank::cpu::pressure::PressureSolver;
 use wavetank::failure::names::CFL as CFL_EXCEEDED;
-use wavetank::run::{run, RunOptions};
+use wavetank::run::{count, run, RunOptions};
 use wavetank::{Method, Scene, SimConfig, Simulation};
 
 /// Where the simulation runs.
@@ -388,11 +388,7 @@ pub fn execute(a: RunArgs) -> Result<ExitCode, CmdError> {
     let opts = RunOptions {
         out_dir: a.out.clone(),
         frames,
-        frames_every: if a.no_frames && !a.save_fields {
-            0
-        } else {
-            a.frames_every
-        },
+        frames_every: a.frames_every,
         images: !a.no_frames,
         save_fields: a.save_fields,
         draw_particles: a.particles,
@@ -460,7 +456,7 @@ pub fn execute(a: RunArgs) -> Result<ExitCode, CmdError> {
         );
     }
     println!("wrote {out}/metrics.csv and {out}/summary.json");
-    if opts.frames_every > 0 && opts.images {
+    if opts.images {
         println!("wrote {out}/frames/frame_*.png and {out}/run.gif");
     }
     if opts.save_fields {
@@ -517,13 +513,4 @@ pub fn execute_default() -> Result<ExitCode, CmdError> {
     }
     let w = Wrap::parse_from(["wavetank"]);
     execute(w.a)
-}
-
-/// `n` and the noun, plural unless `n` is 1 ("1 frame", "3 frames").
-pub(crate) fn count(n: u64, noun: &str) -> String {
-    if n == 1 {
-        format!("1 {noun}")
-    } else {
-        format!("{n} {noun}s")
-    }
 }
