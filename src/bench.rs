@@ -24,6 +24,7 @@
 
 use crate::charts::{self, ScalingChart, StackedBars, TradeoffChart, TradeoffPoint};
 use crate::compare::failures_seen;
+use crate::failure::Failure;
 use crate::grid::{CellKind, Field2};
 use crate::metrics::median;
 use crate::scene::{MethodName as Method, Scene};
@@ -313,13 +314,21 @@ pub fn scene_at(name: &str, grid: usize) -> Result<Scene, BenchError> {
     Ok(s)
 }
 
-/// One scene run: frames and the final state. `None` when interrupted.
-/// Also returns the backend's name.
+/// One scene's run: its frames, the final state, the backend's name and what the failure
+/// detector saw.
+struct SceneRun {
+    frames: Vec<FrameMetrics>,
+    state: State,
+    backend_name: String,
+    failures: Vec<Failure>,
+}
+
+/// Runs one scene; `None` when interrupted.
 fn run_scene(
     sim: Result<Simulation, String>,
     frames: u64,
     interrupt: &AtomicBool,
-) -> Result<Option<(Vec<FrameMetrics>, State, String)>, BenchError> {
+) -> Result<Option<SceneRun>, BenchError> {
     let mut sim = sim.map_err(BenchError::Sim)?;
     let mut out = vec![sim.measure_now()];
     for _ in 0..frames {
@@ -331,7 +340,12 @@ fn run_scene(
             return Err(BenchError::Sim(e));
         }
     }
-    Ok(Some((out, sim.state(), sim.backend_name())))
+    Ok(Some(SceneRun {
+        frames: out,
+        state: sim.state(),
+        backend_name: sim.backend_name(),
+        failures: sim.failures().to_vec(),
+    }))
 }
 
 /// Orders the sweep: for each backend, solver and method, grids from the finest down (the
@@ -412,7 +426,12 @@ pub fn run_point_on(
         cfg.method = p.method;
         cfg.threads = settings.threads;
         let sim = make(&scene, cfg, p);
-        let Some((frames, state, backend_name)) = run_scene(sim, settings.frames, interrupt)?
+        let Some(SceneRun {
+            frames,
+            state,
+            backend_name,
+            failures,
+        }) = run_scene(sim, settings.frames, interrupt)?
         else {
             return Ok(None);
         };
@@ -423,7 +442,7 @@ pub fn run_point_on(
             row.pressure_residual_max = row.pressure_residual_max.max(f.pressure_residual);
             row.max_divergence = row.max_divergence.max(f.m.max_divergence);
         }
-        for e in failures_seen(&frames) {
+        for e in failures_seen(&failures) {
             row.failures.push(format!("{name}: {e}"));
         }
         let energy: Vec<f64> = frames

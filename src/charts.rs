@@ -255,6 +255,8 @@ impl Chart for LineChart {
             (&self.x_label, &self.y_label),
             false,
         )?;
+        let plot_px = chart.plotting_area().dim_in_pixel().0.max(1) as f64;
+        let mut widths = Vec::with_capacity(self.lines.len());
         for l in &self.lines {
             let pts: Vec<(f64, f64)> = l
                 .points
@@ -263,7 +265,9 @@ impl Chart for LineChart {
                 .filter(|p| drawable(p, false, false))
                 .collect();
             let c = colour(l.colour);
-            let style = c.stroke_width(2);
+            let width = line_width(&pts, plot_px / (xr.1 - xr.0));
+            widths.push(width);
+            let style = c.stroke_width(width);
             if l.dashed {
                 chart
                     .draw_series(DashedLineSeries::new(pts, 6, 4, style))
@@ -277,19 +281,38 @@ impl Chart for LineChart {
         let entries: Vec<(String, Swatch)> = self
             .lines
             .iter()
-            .map(|l| {
+            .zip(widths)
+            .map(|(l, width)| {
                 (
                     l.label.clone(),
                     Swatch::Line {
                         colour: colour(l.colour),
                         dashed: l.dashed,
-                        width: 2,
+                        width,
                     },
                 )
             })
             .collect();
         draw_legend(&side, &entries)?;
         Ok(())
+    }
+}
+
+/// Stroke width (pixels) of a line of `points` drawn at `px_per_x` pixels per unit of x:
+/// 2, or 1 where the points are on average closer than 2 pixels apart along x. A wide
+/// stroke through a dense, noisy series (e.g. the volume of a run of thousands of frames)
+/// turns back on itself at nearly every point, and plotters joins wide segments with
+/// unlimited miters, which shoot spikes far past the data, out of the plot and the image
+/// (plotters issue 549); a one-pixel stroke has no joins.
+fn line_width(points: &[(f64, f64)], px_per_x: f64) -> u32 {
+    let (Some(a), Some(b)) = (points.first(), points.last()) else {
+        return 2;
+    };
+    let span_px = (b.0 - a.0).abs() * px_per_x;
+    if points.len() > 1 && span_px / ((points.len() - 1) as f64) < 2.0 {
+        1
+    } else {
+        2
     }
 }
 
@@ -816,6 +839,49 @@ mod tests {
         }
         let svg = std::fs::read_to_string(&paths[1]).unwrap();
         assert!(svg.starts_with("<svg"), "not an SVG");
+    }
+
+    /// A run of thousands of noisy frames is drawn inside its plot: no stroke of its
+    /// colour above the highest value's row or below the lowest one's (a wide stroke
+    /// through such a series shot spikes to the image's edges).
+    #[test]
+    fn a_dense_noisy_line_stays_inside_its_data_range() {
+        assert_eq!(line_width(&[(0.0, 1.0), (10.0, 2.0)], 10.0), 2);
+        assert_eq!(line_width(&[(0.0, 1.0), (1.0, 2.0), (2.0, 0.0)], 1.5), 1);
+        let dir = tempfile::tempdir().unwrap();
+        // a zigzag between −1 and +1 with a little noise, 9 000 points
+        let zig = |k: usize| if k % 2 == 0 { 1.0 } else { -1.0 } * (0.8 + 0.2 * ((k * 7919) % 13) as f64 / 12.0);
+        let chart = LineChart {
+            title: "dense".into(),
+            x_label: "x".into(),
+            y_label: "y".into(),
+            lines: vec![Line {
+                label: "zigzag".into(),
+                points: (0..9000).map(|k| (k as f64, zig(k))).collect(),
+                colour: 0,
+                dashed: false,
+            }],
+        };
+        let p = write_chart(&chart, &dir.path().join("dense")).unwrap();
+        let img = image::open(&p[0]).unwrap().to_rgb8();
+        let c = colour(0).rgb();
+        let rows: Vec<u32> = (0..img.height())
+            .filter(|&y| {
+                (0..img.width() - LEGEND_WIDTH).any(|x| {
+                    let q = img.get_pixel(x, y).0;
+                    (q[0], q[1], q[2]) == c
+                })
+            })
+            .collect();
+        let (top, bottom) = (rows[0], *rows.last().unwrap());
+        // ±1 padded by 5 %: the line spans 1/1.1 of the plot, which lies between the
+        // caption (40 px) and the x labels (44 px)
+        let span = (bottom - top) as f64;
+        let plot = (CHART_SIZE.1 - 84) as f64;
+        assert!(
+            span < 0.95 * plot && top > 40 && bottom < CHART_SIZE.1 - 44,
+            "line rows {top}..{bottom} (plot about {plot} px high)"
+        );
     }
 
     #[test]

@@ -7,7 +7,9 @@
 //! frame's wall time still belongs to one method alone.
 
 use crate::charts::{self, Line, LineChart};
-use crate::metrics::{median, CsvWriter, Summary, TimingLog};
+use crate::failure::Failure;
+use crate::metrics::{CsvWriter, Summary, TimingLog};
+use crate::series::M4Series;
 use crate::render::{self, FrameView, GifWriter, RenderOptions};
 use crate::scene::{MethodName as Method, Scene};
 use crate::sim::{FrameMetrics, SimConfig, Simulation};
@@ -61,15 +63,77 @@ pub struct CompareOptions {
     pub progress: bool,
 }
 
-/// One method's run.
+/// One method's run, held in memory that does not grow with its length: the first and
+/// last frames, running statistics and [`M4Series`] of what the charts draw (every frame
+/// of a run of up to [`crate::series::DEFAULT_CAPACITY`] frames).
 #[derive(Clone, Debug)]
 pub struct MethodRun {
     /// The method.
     pub method: Method,
-    /// Every frame's metrics (frame 0 first).
-    pub frames: Vec<FrameMetrics>,
+    /// Frame 0's metrics.
+    pub first: FrameMetrics,
+    /// The last frame's metrics.
+    pub last: FrameMetrics,
+    /// Largest |volume change| of any frame (%).
+    pub max_volume_excursion_pct: f64,
+    /// Most particles in one cell in any frame.
+    pub max_particles_per_cell: usize,
+    /// What the failure detector saw, in order of first occurrence.
+    pub failures: Vec<Failure>,
+    /// Wall time per frame and stage.
+    pub timings: TimingLog,
+    /// `(time in s, volume change in %)`.
+    pub volume: M4Series,
+    /// `(time in s, kinetic + potential grid energy in J/m)`.
+    pub grid_energy: M4Series,
+    /// `(time in s, particle energy in J/m)`.
+    pub particle_energy: M4Series,
+    /// The surge front of a Martin & Moyce column ([`surge_front::Column::of`]).
+    pub front: Option<surge_front::FrontTrack>,
     /// The running statistics (as in `summary.json` of `wavetank run`).
     pub summary: Summary,
+}
+
+impl MethodRun {
+    /// An empty run of `method` on `scene`.
+    pub fn new(method: Method, scene: &Scene) -> MethodRun {
+        MethodRun {
+            method,
+            first: FrameMetrics::default(),
+            last: FrameMetrics::default(),
+            max_volume_excursion_pct: 0.0,
+            max_particles_per_cell: 0,
+            failures: vec![],
+            timings: TimingLog::new(),
+            volume: M4Series::default(),
+            grid_energy: M4Series::default(),
+            particle_energy: M4Series::default(),
+            front: surge_front::Column::of(scene).map(surge_front::FrontTrack::new),
+            summary: Summary::default(),
+        }
+    }
+
+    /// Folds in the next frame (frame 0 first).
+    pub fn add(&mut self, f: FrameMetrics) {
+        let t = f.time;
+        self.volume.push(t, f.volume_change_pct);
+        self.grid_energy
+            .push(t, f.m.kinetic_energy + f.m.potential_energy);
+        self.particle_energy.push(t, f.m.particle_energy);
+        if let Some(front) = &mut self.front {
+            front.add(&f);
+        }
+        self.max_volume_excursion_pct = self
+            .max_volume_excursion_pct
+            .max(f.volume_change_pct.abs());
+        self.max_particles_per_cell = self.max_particles_per_cell.max(f.m.max_particles_per_cell);
+        self.timings.add(&f);
+        self.summary.add(&f);
+        if f.step == 0 {
+            self.first = f.clone();
+        }
+        self.last = f;
+    }
 }
 
 /// The figures of one row of `compare.csv` / the terminal table.
@@ -93,56 +157,41 @@ pub struct CompareRow {
     pub failures: Vec<String>,
 }
 
-/// What the failure detector ([`crate::failure`]) saw in these frames, one short phrase
-/// per failure: its name, the frames it was seen on, and the first one.
-pub fn failures_seen(frames: &[FrameMetrics]) -> Vec<String> {
-    let mut seen: Vec<(&'static str, u64, u64)> = vec![]; // (name, first frame, count)
-    for f in frames {
-        for &n in &f.failures {
-            match seen.iter_mut().find(|s| s.0 == n) {
-                Some(s) => s.2 += 1,
-                None => seen.push((n, f.step, 1)),
-            }
-        }
-    }
-    seen.iter()
-        .map(|(n, first, count)| format!("{n} in {count} frames (first: frame {first})"))
+/// What the failure detector ([`crate::failure`]) saw, one short phrase per failure: its
+/// name, the frames it was seen on, and the first one.
+pub fn failures_seen(failures: &[Failure]) -> Vec<String> {
+    failures
+        .iter()
+        .map(|f| {
+            format!(
+                "{} in {} (first: frame {})",
+                f.name,
+                crate::run::count(f.frames, "frame"),
+                f.first_frame
+            )
+        })
         .collect()
 }
 
 impl CompareRow {
     /// The row of one run.
     pub fn of(run: &MethodRun) -> CompareRow {
-        let fr = &run.frames;
-        let first = fr.first().cloned().unwrap_or_default();
-        let last = fr.last().cloned().unwrap_or_default();
+        let (first, last) = (&run.first, &run.last);
         let e = |f: &FrameMetrics| f.m.kinetic_energy + f.m.potential_energy;
         let ratio = |a: f64, b: f64| if b != 0.0 { a / b } else { f64::NAN };
         CompareRow {
             method: run.method.to_string(),
-            ms_per_frame: median(
-                &fr.iter()
-                    .filter(|f| f.step > 0)
-                    .map(|f| f.step_ms)
-                    .collect::<Vec<_>>(),
-            ),
+            ms_per_frame: run.timings.median_ms_per_step(),
             volume_end_pct: last.volume_change_pct,
-            volume_max_excursion_pct: fr
-                .iter()
-                .map(|f| f.volume_change_pct.abs())
-                .fold(0.0, f64::max),
-            energy_end_over_start: ratio(e(&last), e(&first)),
+            volume_max_excursion_pct: run.max_volume_excursion_pct,
+            energy_end_over_start: ratio(e(last), e(first)),
             particle_energy_end_over_start: if run.method == Method::Sl {
                 f64::NAN
             } else {
                 ratio(last.m.particle_energy, first.m.particle_energy)
             },
-            max_particles_per_cell: fr
-                .iter()
-                .map(|f| f.m.max_particles_per_cell)
-                .max()
-                .unwrap_or(0),
-            failures: failures_seen(fr),
+            max_particles_per_cell: run.max_particles_per_cell,
+            failures: failures_seen(&run.failures),
         }
     }
 }
@@ -419,11 +468,7 @@ pub fn compare_on(
     let mut sheet_rows: Vec<RgbImage> = Vec::new();
     let mut runs: Vec<MethodRun> = methods
         .iter()
-        .map(|&m| MethodRun {
-            method: m,
-            frames: vec![],
-            summary: Summary::default(),
-        })
+        .map(|&m| MethodRun::new(m, scene))
         .collect();
     let start = Instant::now();
     let mut interrupted = false;
@@ -440,8 +485,7 @@ pub fn compare_on(
             };
             csv.write(&f, start.elapsed().as_secs_f64() * 1e3)
                 .map_err(|e| out_err(csv.path(), e))?;
-            run.summary.add(&f);
-            run.frames.push(f);
+            run.add(f);
         }
         let want_gif = k % opts.gif_every.max(1) == 0 || k == opts.frames;
         let want_sheet = sheet_frames.contains(&k) && sheet_rows.len() < instants;
@@ -461,10 +505,7 @@ pub fn compare_on(
                 "frame {k}/{}: {}",
                 opts.frames,
                 runs.iter()
-                    .map(|r| {
-                        let f = r.frames.last().cloned().unwrap_or_default();
-                        format!("{} {:+.2} %", r.method, f.volume_change_pct)
-                    })
+                    .map(|r| format!("{} {:+.2} %", r.method, r.last.volume_change_pct))
                     .collect::<Vec<_>>()
                     .join(", ")
             );
@@ -481,8 +522,8 @@ pub fn compare_on(
         .map_err(|e| out_err(&sheet_path, e))?;
     files.push("contact-sheet.png".into());
     for (run, sim) in runs.iter_mut().zip(&sims) {
-        run.summary
-            .set_timings(&TimingLog::from_frames(&run.frames));
+        run.summary.set_timings(&run.timings);
+        run.failures = sim.failures().to_vec();
         run.summary.scene = scene.name.clone();
         run.summary.method = run.method.to_string();
         run.summary.grid = [sim.grid().nx, sim.grid().ny];
@@ -550,32 +591,20 @@ fn write_charts(
     for (i, r) in runs.iter().enumerate() {
         vol.push(Line {
             label: format!("{} (level-set area)", r.method),
-            points: r
-                .frames
-                .iter()
-                .map(|f| (f.time, f.volume_change_pct))
-                .collect(),
+            points: r.volume.points(),
             colour: i,
             dashed: false,
         });
         en.push(Line {
             label: format!("{} grid", r.method),
-            points: r
-                .frames
-                .iter()
-                .map(|f| (f.time, f.m.kinetic_energy + f.m.potential_energy))
-                .collect(),
+            points: r.grid_energy.points(),
             colour: i,
             dashed: false,
         });
         if r.method != Method::Sl {
             en.push(Line {
                 label: format!("{} particles", r.method),
-                points: r
-                    .frames
-                    .iter()
-                    .map(|f| (f.time, f.m.particle_energy))
-                    .collect(),
+                points: r.particle_energy.points(),
                 colour: i,
                 dashed: true,
             });
@@ -583,7 +612,7 @@ fn write_charts(
     }
     let t_end = runs
         .iter()
-        .filter_map(|r| r.frames.last().map(|f| f.time))
+        .map(|r| r.last.time)
         .fold(0.0, f64::max);
     for (k, s) in seed.iter().enumerate() {
         let c = n + k;
@@ -682,7 +711,7 @@ fn write_front_chart(
 ) -> Result<Vec<String>, CompareError> {
     let series: Vec<Vec<(f64, f64)>> = runs
         .iter()
-        .map(|r| surge_front::series(&r.frames, column))
+        .map(|r| r.front.as_ref().map(|f| f.points()).unwrap_or_default())
         .collect();
     let mut lines: Vec<Line> = runs
         .iter()
@@ -753,18 +782,26 @@ mod tests {
 
     #[test]
     fn failures_list_the_detector_findings_with_first_frame_and_count() {
-        use crate::failure::names;
-        let mut f = vec![FrameMetrics::default(); 5];
-        for (k, x) in f.iter_mut().enumerate() {
-            x.step = k as u64;
+        use crate::failure::{names, Detector, DetectorParams, FrameCheck};
+        let mut d = Detector::new(DetectorParams::default());
+        let calm = |frame| FrameCheck {
+            frame,
+            all_finite: true,
+            pressure_converged: true,
+            cfl_setting: 1.0,
+            ..Default::default()
+        };
+        for k in 0..5 {
+            let mut c = calm(k);
+            c.pressure_converged = !(k == 2 || k == 3);
+            c.all_finite = k != 3;
+            d.check(&c);
         }
-        assert!(failures_seen(&f).is_empty());
-        f[2].failures = vec![names::PRESSURE];
-        f[3].failures = vec![names::NON_FINITE, names::PRESSURE];
-        let s = failures_seen(&f);
+        assert!(failures_seen(&[]).is_empty());
+        let s = failures_seen(d.failures());
         assert_eq!(s.len(), 2, "{s:?}");
-        assert_eq!(s[0], "pressure_not_converged in 2 frames (first: frame 2)");
-        assert_eq!(s[1], "non_finite in 1 frames (first: frame 3)");
+        assert_eq!(s[0], format!("{} in 2 frames (first: frame 2)", names::PRESSURE));
+        assert_eq!(s[1], format!("{} in 1 frame (first: frame 3)", names::NON_FINITE));
     }
 
     #[test]
@@ -784,7 +821,8 @@ mod tests {
         let stop = AtomicBool::new(true);
         let rep = compare(&scene, &cfg, &[Method::Pic, Method::Sl], &opts, &stop).unwrap();
         assert!(rep.interrupted);
-        assert_eq!(rep.runs[0].frames.len(), 1, "only frame 0 was done");
+        assert_eq!(rep.runs[0].volume.seen(), 1, "only frame 0 was done");
+        assert_eq!(rep.runs[0].last.step, 0);
         for f in &rep.files {
             assert!(d.path().join(f).is_file(), "missing {f}");
         }

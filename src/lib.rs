@@ -32,6 +32,7 @@ pub mod pool;
 pub mod render;
 pub mod run;
 pub mod scene;
+pub mod series;
 pub mod sim;
 pub mod stability;
 pub mod state;

@@ -17,6 +17,7 @@
 //! speed: the simulated front advances as fast as the measured one.
 
 use crate::scene::{Scene, Shape};
+use crate::series::M4Series;
 use crate::sim::FrameMetrics;
 
 /// Martin & Moyce's surge front for `n² = 2` (their 2.25 in column): `(T, Z)` with
@@ -92,15 +93,46 @@ impl Column {
 /// The front over time in Martin & Moyce's units, `(T, Z)` per frame, up to the frame it
 /// reaches the far wall (after which `front_x` measures the wall, not the surge).
 pub fn series(frames: &[FrameMetrics], column: &Column) -> Vec<(f64, f64)> {
-    let mut out = vec![];
-    for f in frames {
-        let z = f.m.front_x / column.width;
-        out.push((column.t_of(f.time), z));
-        if z >= column.tank_widths * (1.0 - 1e-6) {
-            break;
+    let mut track = FrontTrack::new(*column);
+    frames.iter().for_each(|f| track.add(f));
+    track.points()
+}
+
+/// [`series`] built one frame at a time in bounded memory: every frame of a run of up to
+/// [`crate::series::DEFAULT_CAPACITY`] frames, an M4 reduction ([`M4Series`]) of a longer
+/// one, in which the instant a position is first reached is known to within a bucket.
+#[derive(Clone, Debug)]
+pub struct FrontTrack {
+    /// The column.
+    pub column: Column,
+    points: M4Series,
+    reached_wall: bool,
+}
+
+impl FrontTrack {
+    /// An empty track of `column`'s front.
+    pub fn new(column: Column) -> FrontTrack {
+        FrontTrack {
+            column,
+            points: M4Series::default(),
+            reached_wall: false,
         }
     }
-    out
+
+    /// Adds a frame's front; frames after the one that reached the far wall are ignored.
+    pub fn add(&mut self, f: &FrameMetrics) {
+        if self.reached_wall {
+            return;
+        }
+        let z = f.m.front_x / self.column.width;
+        self.points.push(self.column.t_of(f.time), z);
+        self.reached_wall = z >= self.column.tank_widths * (1.0 - 1e-6);
+    }
+
+    /// The `(T, Z)` points so far.
+    pub fn points(&self) -> Vec<(f64, f64)> {
+        self.points.points()
+    }
 }
 
 /// Ritter's (1892) front for the ideal shallow-water dam break, `Z = 1 + 2T` for

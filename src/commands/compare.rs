@@ -223,8 +223,8 @@ pub fn execute(a: CompareArgs) -> Result<ExitCode, CmdError> {
             })?;
         say!("{} ({} frames):", scene.name, rep.runs[0].summary.steps);
         say_raw!("{}", table(&rep.rows));
-        if let Some(column) = wavetank::surge_front::Column::of(&scene) {
-            say!("{}", front_report(&column, &rep.runs));
+        if wavetank::surge_front::Column::of(&scene).is_some() {
+            say!("{}", front_report(&rep.runs));
         }
         say!(
             "wrote {}",
@@ -244,15 +244,13 @@ pub fn execute(a: CompareArgs) -> Result<ExitCode, CmdError> {
 
 /// One line per method: how much earlier its surge front reaches Martin & Moyce's measured
 /// positions (`ΔT` from [`wavetank::surge_front::lead`]).
-fn front_report(
-    column: &wavetank::surge_front::Column,
-    runs: &[wavetank::compare::MethodRun],
-) -> String {
+fn front_report(runs: &[wavetank::compare::MethodRun]) -> String {
     let mut out = String::from(
         "surge front against Martin & Moyce 1952 (T = t sqrt(2g/a), from T = 0.8): reaches each measured position earlier by",
     );
     for r in runs {
-        let lead = wavetank::surge_front::lead(&wavetank::surge_front::series(&r.frames, column));
+        let points = r.front.as_ref().map(|f| f.points()).unwrap_or_default();
+        let lead = wavetank::surge_front::lead(&points);
         let reached = lead.iter().filter(|p| p.1.is_some()).count();
         let method = r.method.to_string();
         out.push_str(&match wavetank::surge_front::lead_range(&lead) {
