@@ -26,7 +26,7 @@ use crate::charts::{self, ScalingChart, StackedBars, TradeoffChart, TradeoffPoin
 use crate::compare::failures_seen;
 use crate::failure::Failure;
 use crate::grid::{CellKind, Field2};
-use crate::metrics::median;
+use crate::metrics::TimingLog;
 use crate::scene::{MethodName as Method, Scene};
 use crate::sim::{FrameMetrics, SimConfig, Simulation, STAGES};
 use crate::state::State;
@@ -208,24 +208,22 @@ impl BenchRow {
     }
 }
 
-/// Volume change from the first to the last value of a series (%); 0 for an empty series
-/// or a zero start.
-pub fn drift_pct(series: &[f64]) -> f64 {
-    match (series.first(), series.last()) {
-        (Some(&a), Some(&b)) if a != 0.0 => 100.0 * (b - a) / a,
-        _ => 0.0,
+/// Volume change from `first` to `last` (%); 0 for a zero start.
+pub fn drift_pct(first: f64, last: f64) -> f64 {
+    if first != 0.0 {
+        100.0 * (last - first) / first
+    } else {
+        0.0
     }
 }
 
-/// `(end / start, largest rise above the start in %)` of an energy series (NaN, NaN for a
-/// series with a zero or missing start).
-pub fn energy_stats(series: &[f64]) -> (f64, f64) {
-    match (series.first(), series.last()) {
-        (Some(&a), Some(&b)) if a != 0.0 => {
-            let max = series.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-            (b / a, (100.0 * (max - a) / a.abs()).max(0.0))
-        }
-        _ => (f64::NAN, f64::NAN),
+/// `(end / start, largest rise above the start in %)` of an energy series that started at
+/// `first`, ended at `last` and was at most `max` (NaN, NaN for a zero start).
+pub fn energy_stats(first: f64, last: f64, max: f64) -> (f64, f64) {
+    if first != 0.0 {
+        (last / first, (100.0 * (max - first) / first.abs()).max(0.0))
+    } else {
+        (f64::NAN, f64::NAN)
     }
 }
 
@@ -314,34 +312,92 @@ pub fn scene_at(name: &str, grid: usize) -> Result<Scene, BenchError> {
     Ok(s)
 }
 
-/// One scene's run: its frames, the final state, the backend's name and what the failure
-/// detector saw.
+/// Running statistics of one scene's frames, in memory that does not grow with the run.
+struct SceneStats {
+    first: FrameMetrics,
+    last: FrameMetrics,
+    pressure_residual_max: f64,
+    max_divergence: f64,
+    /// Largest grid energy of any frame (J/m).
+    energy_max: f64,
+    /// Times and substeps of the frames after the warm-up.
+    timed: TimingLog,
+    /// Liquid cells summed over the frames after the warm-up.
+    liquid_cells_sum: f64,
+    front: Option<surge_front::FrontTrack>,
+}
+
+impl SceneStats {
+    /// The statistics of frame 0 (`first`) of `scene`.
+    fn new(first: FrameMetrics, scene: &Scene) -> SceneStats {
+        SceneStats {
+            pressure_residual_max: first.pressure_residual,
+            max_divergence: first.m.max_divergence,
+            energy_max: grid_energy(&first),
+            timed: TimingLog::new(),
+            liquid_cells_sum: 0.0,
+            front: surge_front::Column::of(scene).map(|c| {
+                let mut t = surge_front::FrontTrack::new(c);
+                t.add(&first);
+                t
+            }),
+            last: first.clone(),
+            first,
+        }
+    }
+
+    /// Folds in the next frame; frames up to `warmup` are not timed.
+    fn add(&mut self, f: FrameMetrics, warmup: u64) {
+        self.pressure_residual_max = self.pressure_residual_max.max(f.pressure_residual);
+        self.max_divergence = self.max_divergence.max(f.m.max_divergence);
+        self.energy_max = self.energy_max.max(grid_energy(&f));
+        if f.step > warmup {
+            self.timed.add(&f);
+            self.liquid_cells_sum += f.m.liquid_cells as f64;
+        }
+        if let Some(front) = &mut self.front {
+            front.add(&f);
+        }
+        self.last = f;
+    }
+}
+
+/// What one scene's run left: its statistics, the final state, the backend's name and
+/// what the failure detector saw.
 struct SceneRun {
-    frames: Vec<FrameMetrics>,
+    stats: SceneStats,
     state: State,
     backend_name: String,
     failures: Vec<Failure>,
 }
 
-/// Runs one scene; `None` when interrupted.
+/// Grid energy (kinetic + potential) of a frame (J/m).
+fn grid_energy(f: &FrameMetrics) -> f64 {
+    f.m.kinetic_energy + f.m.potential_energy
+}
+
+/// Runs one scene for `frames` frames after frame 0, timing those after `warmup`; `None`
+/// when interrupted.
 fn run_scene(
     sim: Result<Simulation, String>,
+    scene: &Scene,
     frames: u64,
+    warmup: u64,
     interrupt: &AtomicBool,
 ) -> Result<Option<SceneRun>, BenchError> {
     let mut sim = sim.map_err(BenchError::Sim)?;
-    let mut out = vec![sim.measure_now()];
+    let mut stats = SceneStats::new(sim.measure_now(), scene);
     for _ in 0..frames {
         if interrupt.load(Ordering::SeqCst) {
             return Ok(None);
         }
-        out.push(sim.step_frame());
+        stats.add(sim.step_frame(), warmup);
         if let Some(e) = sim.fault() {
             return Err(BenchError::Sim(e));
         }
     }
     Ok(Some(SceneRun {
-        frames: out,
+        stats,
         state: sim.state(),
         backend_name: sim.backend_name(),
         failures: sim.failures().to_vec(),
@@ -427,51 +483,45 @@ pub fn run_point_on(
         cfg.threads = settings.threads;
         let sim = make(&scene, cfg, p);
         let Some(SceneRun {
-            frames,
+            stats: run,
             state,
             backend_name,
             failures,
-        }) = run_scene(sim, settings.frames, interrupt)?
+        }) = run_scene(sim, &scene, settings.frames, settings.warmup, interrupt)?
         else {
             return Ok(None);
         };
         if p.backend != "cpu" {
             row.adapter = backend_name;
         }
-        for f in &frames {
-            row.pressure_residual_max = row.pressure_residual_max.max(f.pressure_residual);
-            row.max_divergence = row.max_divergence.max(f.m.max_divergence);
-        }
+        row.pressure_residual_max = row.pressure_residual_max.max(run.pressure_residual_max);
+        row.max_divergence = row.max_divergence.max(run.max_divergence);
         for e in failures_seen(&failures) {
             row.failures.push(format!("{name}: {e}"));
         }
-        let energy: Vec<f64> = frames
-            .iter()
-            .map(|f| f.m.kinetic_energy + f.m.potential_energy)
-            .collect();
-        let (end_ratio, rise) = energy_stats(&energy);
+        let (end_ratio, rise) = energy_stats(
+            grid_energy(&run.first),
+            grid_energy(&run.last),
+            run.energy_max,
+        );
         if name != STILL_SCENE {
             row.energy_max_rise_pct = row.energy_max_rise_pct.max(rise);
         }
         if *name == speed_scene {
-            let timed: Vec<&FrameMetrics> =
-                frames.iter().filter(|f| f.step > settings.warmup).collect();
-            row.ms_per_frame = median(&timed.iter().map(|f| f.step_ms).collect::<Vec<_>>());
+            row.ms_per_frame = run.timed.median_ms_per_step();
             for (k, s) in row.stage_ms.iter_mut().enumerate() {
-                *s = median(&timed.iter().map(|f| f.stages.0[k]).collect::<Vec<_>>());
+                *s = run.timed.median_ms_of_stage(k);
             }
-            let n = timed.len().max(1) as f64;
-            row.substeps_mean = timed.iter().map(|f| f.substeps as f64).sum::<f64>() / n;
-            row.liquid_cells_mean = timed.iter().map(|f| f.m.liquid_cells as f64).sum::<f64>() / n;
+            row.substeps_mean = run.timed.mean_substeps();
+            row.liquid_cells_mean = run.liquid_cells_sum / run.timed.frames().max(1) as f64;
             row.energy_end_ratio = end_ratio;
             row.grid_y = state.grid.ny;
         }
         if let Some(k) = VOLUME_SCENES.iter().position(|s| s == name) {
-            let v: Vec<f64> = frames.iter().map(|f| f.m.volume).collect();
-            row.volume_drift_pct[k] = Some(drift_pct(&v));
+            row.volume_drift_pct[k] = Some(drift_pct(run.first.m.volume, run.last.m.volume));
         }
         if name == STILL_SCENE {
-            row.still_max_speed = frames.last().map(|f| f.m.max_speed);
+            row.still_max_speed = Some(run.last.m.max_speed);
             let g = scene.physics.gravity;
             row.still_bottom_pressure_rel_err = Some(bottom_pressure_error(
                 &state,
@@ -479,8 +529,8 @@ pub fn run_point_on(
                 g[0].hypot(g[1]),
             ));
         }
-        if let Some(column) = surge_front::Column::of(&scene) {
-            let lead = surge_front::lead(&surge_front::series(&frames, &column));
+        if let Some(front) = &run.front {
+            let lead = surge_front::lead(&front.points());
             if lead.iter().all(|p| p.1.is_some()) {
                 row.front_lead = surge_front::lead_range(&lead);
             }
@@ -794,11 +844,11 @@ mod tests {
 
     #[test]
     fn constant_series_has_zero_drift_and_no_energy_rise() {
-        assert_eq!(drift_pct(&[2.0; 10]), 0.0);
-        assert!((drift_pct(&[2.0, 5.0, 2.2]) - 10.0).abs() < 1e-12);
-        assert_eq!(drift_pct(&[]), 0.0);
-        assert_eq!(energy_stats(&[3.0; 5]), (1.0, 0.0));
-        let (r, rise) = energy_stats(&[10.0, 12.0, 9.0]);
+        assert_eq!(drift_pct(2.0, 2.0), 0.0);
+        assert!((drift_pct(2.0, 2.2) - 10.0).abs() < 1e-12);
+        assert_eq!(drift_pct(0.0, 1.0), 0.0);
+        assert_eq!(energy_stats(3.0, 3.0, 3.0), (1.0, 0.0));
+        let (r, rise) = energy_stats(10.0, 9.0, 12.0);
         assert!((r - 0.9).abs() < 1e-12 && (rise - 20.0).abs() < 1e-12);
     }
 

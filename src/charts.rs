@@ -850,7 +850,10 @@ mod tests {
         assert_eq!(line_width(&[(0.0, 1.0), (1.0, 2.0), (2.0, 0.0)], 1.5), 1);
         let dir = tempfile::tempdir().unwrap();
         // a zigzag between −1 and +1 with a little noise, 9 000 points
-        let zig = |k: usize| if k % 2 == 0 { 1.0 } else { -1.0 } * (0.8 + 0.2 * ((k * 7919) % 13) as f64 / 12.0);
+        let zig = |k: usize| {
+            let sign = if k.is_multiple_of(2) { 1.0 } else { -1.0 };
+            sign * (0.8 + 0.2 * ((k * 7919) % 13) as f64 / 12.0)
+        };
         let chart = LineChart {
             title: "dense".into(),
             x_label: "x".into(),

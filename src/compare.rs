@@ -9,9 +9,9 @@
 use crate::charts::{self, Line, LineChart};
 use crate::failure::Failure;
 use crate::metrics::{CsvWriter, Summary, TimingLog};
-use crate::series::M4Series;
 use crate::render::{self, FrameView, GifWriter, RenderOptions};
 use crate::scene::{MethodName as Method, Scene};
+use crate::series::M4Series;
 use crate::sim::{FrameMetrics, SimConfig, Simulation};
 use crate::surge_front;
 use image::RgbImage;
@@ -123,9 +123,8 @@ impl MethodRun {
         if let Some(front) = &mut self.front {
             front.add(&f);
         }
-        self.max_volume_excursion_pct = self
-            .max_volume_excursion_pct
-            .max(f.volume_change_pct.abs());
+        self.max_volume_excursion_pct =
+            self.max_volume_excursion_pct.max(f.volume_change_pct.abs());
         self.max_particles_per_cell = self.max_particles_per_cell.max(f.m.max_particles_per_cell);
         self.timings.add(&f);
         self.summary.add(&f);
@@ -466,10 +465,7 @@ pub fn compare_on(
         .map(|k| (k as f64 * opts.frames as f64 / (instants - 1) as f64).round() as u64)
         .collect();
     let mut sheet_rows: Vec<RgbImage> = Vec::new();
-    let mut runs: Vec<MethodRun> = methods
-        .iter()
-        .map(|&m| MethodRun::new(m, scene))
-        .collect();
+    let mut runs: Vec<MethodRun> = methods.iter().map(|&m| MethodRun::new(m, scene)).collect();
     let start = Instant::now();
     let mut interrupted = false;
     for k in 0..=opts.frames {
@@ -610,10 +606,7 @@ fn write_charts(
             });
         }
     }
-    let t_end = runs
-        .iter()
-        .map(|r| r.last.time)
-        .fold(0.0, f64::max);
+    let t_end = runs.iter().map(|r| r.last.time).fold(0.0, f64::max);
     for (k, s) in seed.iter().enumerate() {
         let c = n + k;
         let v0 = s.volume.first().copied().unwrap_or(0.0);
@@ -800,8 +793,14 @@ mod tests {
         assert!(failures_seen(&[]).is_empty());
         let s = failures_seen(d.failures());
         assert_eq!(s.len(), 2, "{s:?}");
-        assert_eq!(s[0], format!("{} in 2 frames (first: frame 2)", names::PRESSURE));
-        assert_eq!(s[1], format!("{} in 1 frame (first: frame 3)", names::NON_FINITE));
+        assert_eq!(
+            s[0],
+            format!("{} in 2 frames (first: frame 2)", names::PRESSURE)
+        );
+        assert_eq!(
+            s[1],
+            format!("{} in 1 frame (first: frame 3)", names::NON_FINITE)
+        );
     }
 
     #[test]

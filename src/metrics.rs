@@ -210,6 +210,11 @@ impl TimingLog {
         histogram_median_ms(&self.stages[k])
     }
 
+    /// Frames recorded.
+    pub fn frames(&self) -> u64 {
+        self.frames
+    }
+
     /// Mean substeps per frame (0 without frames).
     pub fn mean_substeps(&self) -> f64 {
         if self.frames == 0 {

@@ -60,7 +60,9 @@ impl Bucket {
         let mut mid = [self.low, self.high];
         mid.sort_by(|a, b| a.0.total_cmp(&b.0));
         for p in [self.first, mid[0], mid[1], self.last] {
-            if out.last().is_none_or(|q: &(f64, f64)| q.0 != p.0 || q.1.to_bits() != p.1.to_bits())
+            if out
+                .last()
+                .is_none_or(|q: &(f64, f64)| q.0 != p.0 || q.1.to_bits() != p.1.to_bits())
             {
                 out.push(p);
             }
@@ -182,14 +184,20 @@ mod tests {
         let rest = p.iter().filter(|q| q.1.abs() < 2.0);
         let hi = rest.clone().map(|q| q.1).fold(f64::MIN, f64::max);
         let lo = rest.map(|q| q.1).fold(f64::MAX, f64::min);
-        assert!((hi - 1.0).abs() < 1e-6 && (lo + 1.0).abs() < 1e-6, "{lo} {hi}");
+        assert!(
+            (hi - 1.0).abs() < 1e-6 && (lo + 1.0).abs() < 1e-6,
+            "{lo} {hi}"
+        );
         assert_eq!(s.seen(), n);
     }
 
     #[test]
     fn a_non_finite_point_never_hides_an_extreme() {
         let mut s = M4Series::new(2);
-        for (k, y) in [1.0, f64::NAN, 3.0, 2.0, 0.5, 1.5, 1.0, 1.0].into_iter().enumerate() {
+        for (k, y) in [1.0, f64::NAN, 3.0, 2.0, 0.5, 1.5, 1.0, 1.0]
+            .into_iter()
+            .enumerate()
+        {
             s.push(k as f64, y);
         }
         let p = s.points();
