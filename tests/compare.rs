@@ -232,3 +232,58 @@ fn compare_on_the_gpu_backend_writes_every_output() {
         assert!(out.join(f).exists(), "{f} missing");
     }
 }
+
+/// SIGTERM (a `kill`, a scheduler's time limit) stops a comparison as Ctrl-C does: exit 130
+/// with every output written from the frames done, `compare.csv` counting them; a GIF of
+/// more than 10 000 frames is announced before the run starts.
+#[test]
+fn a_signal_stops_a_comparison_with_everything_written() {
+    use std::time::{Duration, Instant};
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("c");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_wavetank"))
+        .args(["compare", "still", "--grid", "8", "--methods", "pic,sl"])
+        .args(["--steps", "100000000", "--gif-every", "1000", "--out"])
+        .arg(&out)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let rows = |m: &str| {
+        std::fs::read_to_string(out.join(format!("metrics-{m}.csv")))
+            .map(|t| t.lines().count())
+            .unwrap_or(0)
+    };
+    let t0 = Instant::now();
+    while rows("sl") < 300 {
+        if t0.elapsed() > Duration::from_secs(120) || child.try_wait().unwrap().is_some() {
+            let _ = child.kill();
+            panic!("the comparison did not get to 300 frames (or ended on its own)");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let killed = std::process::Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let done = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&done.stderr);
+    assert_eq!(done.status.code(), Some(130), "stderr:\n{err}");
+    assert!(
+        err.contains("note: the side-by-side GIF will have 100001 frames (one every 1000 frames)"),
+        "{err}"
+    );
+    let table = std::fs::read_to_string(out.join("compare.csv")).unwrap();
+    let lines: Vec<&str> = table.lines().collect();
+    assert_eq!(lines.len(), 3, "{table}");
+    for (line, m) in lines[1..].iter().zip(["pic", "sl"]) {
+        let frames: usize = line.split(',').nth(4).unwrap().parse().unwrap();
+        assert_eq!(rows(m), frames + 2, "{m}: header + frames 0..=N in its CSV");
+    }
+    for f in ["compare.gif", "contact-sheet.png", "volume.svg", "energy.png"] {
+        assert!(out.join(f).is_file(), "missing {f}");
+    }
+    let gif = std::fs::read(out.join("compare.gif")).unwrap();
+    assert_eq!(gif.last(), Some(&0x3b), "the GIF has its trailer");
+}

@@ -185,6 +185,14 @@ pub fn execute(a: CompareArgs) -> Result<ExitCode, CmdError> {
                     .join(", ")
             );
         }
+        let gif_frames = frames / a.gif_every + 1 + u64::from(frames % a.gif_every != 0);
+        if !a.quiet && gif_frames > super::run::MANY_IMAGES {
+            eprintln!(
+                "note: the side-by-side GIF will have {gif_frames} frames (one every {} \
+                 frames); --gif-every K writes fewer",
+                a.gif_every
+            );
+        }
         let opts = CompareOptions {
             out_dir: out.clone(),
             frames,

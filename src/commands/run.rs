@@ -64,7 +64,7 @@ pub struct SceneArgs {
 
 /// Above this many frame images a run says so before it starts (a long run at the default
 /// `--frames-every 3` would otherwise fill a disk with PNGs and one huge GIF unasked).
-const MANY_IMAGES: u64 = 10_000;
+pub(crate) const MANY_IMAGES: u64 = 10_000;
 
 /// Arguments of `wavetank run`.
 #[derive(Args, Debug)]
