@@ -78,7 +78,8 @@ pub struct MethodRun {
     pub max_volume_excursion_pct: f64,
     /// Most particles in one cell in any frame.
     pub max_particles_per_cell: usize,
-    /// What the failure detector saw, in order of first occurrence.
+    /// What the failure detector saw, in order of first occurrence (filled in when the
+    /// comparison ends).
     pub failures: Vec<Failure>,
     /// Wall time per frame and stage.
     pub timings: TimingLog,
