@@ -469,6 +469,7 @@ pub fn compare_on(
     let mut runs: Vec<MethodRun> = methods.iter().map(|&m| MethodRun::new(m, scene)).collect();
     let start = Instant::now();
     let mut interrupted = false;
+    let bar = crate::run::terminal_bar(opts.progress, opts.frames, "{pos}/{len} frames");
     for k in 0..=opts.frames {
         if k > 0 && interrupt.load(Ordering::SeqCst) {
             interrupted = true;
@@ -497,16 +498,12 @@ pub fn compare_on(
                 sheet_rows.push(row);
             }
         }
-        if opts.progress && k > 0 && (k % (opts.frames / 10).max(1) == 0 || k == opts.frames) {
-            eprintln!(
-                "frame {k}/{}: {}",
-                opts.frames,
-                runs.iter()
-                    .map(|r| format!("{} {:+.2} %", r.method, r.last.volume_change_pct))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            );
+        if k > 0 {
+            report_progress(&bar, opts, k, &runs);
         }
+    }
+    if let Some(b) = &bar {
+        b.finish_and_clear();
     }
     gif.finish().map_err(|e| out_err(&gif_path, e))?;
     // an interrupted run ends its sheet at the last frame done
@@ -569,6 +566,34 @@ pub fn compare_on(
         files,
         interrupted,
     })
+}
+
+/// Frame `k`'s progress: the bar's position and each method's volume change, or on a
+/// stream that is not a terminal a plain line every tenth of the run.
+fn report_progress(
+    bar: &Option<indicatif::ProgressBar>,
+    opts: &CompareOptions,
+    k: u64,
+    runs: &[MethodRun],
+) {
+    let msg = || {
+        runs.iter()
+            .map(|r| format!("{} {:+.2} %", r.method, r.last.volume_change_pct))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    match bar {
+        Some(b) => {
+            b.set_position(k);
+            b.set_message(msg());
+        }
+        None if opts.progress
+            && (k.is_multiple_of((opts.frames / 10).max(1)) || k == opts.frames) =>
+        {
+            eprintln!("frame {k}/{}: {}", opts.frames, msg());
+        }
+        None => {}
+    }
 }
 
 /// `volume.{png,svg}` and `energy.{png,svg}`.

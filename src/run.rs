@@ -508,13 +508,23 @@ pub fn run(
 }
 
 fn progress_bar(opts: &RunOptions) -> Option<indicatif::ProgressBar> {
-    if !opts.progress || !std::io::stderr().is_terminal() {
+    terminal_bar(opts.progress, opts.frames, "{pos}/{len} frames")
+}
+
+/// A progress bar on stderr of `len` steps, counted as `count` (an indicatif template
+/// piece such as `{pos}/{len} frames` or `{percent:>3}%`), followed by a message and the
+/// ETA; `None` when `wanted` is false or stderr is not a terminal (the commands then
+/// print plain progress lines).
+pub fn terminal_bar(wanted: bool, len: u64, count: &str) -> Option<indicatif::ProgressBar> {
+    if !wanted || !std::io::stderr().is_terminal() {
         return None;
     }
-    let b = indicatif::ProgressBar::new(opts.frames);
+    let b = indicatif::ProgressBar::new(len);
     b.set_style(
-        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames  {msg}  eta {eta}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        indicatif::ProgressStyle::with_template(&format!(
+            "{{bar:40}} {count}  {{msg}}  eta {{eta}}"
+        ))
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     Some(b)
 }

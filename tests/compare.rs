@@ -281,7 +281,12 @@ fn a_signal_stops_a_comparison_with_everything_written() {
         let frames: usize = line.split(',').nth(4).unwrap().parse().unwrap();
         assert_eq!(rows(m), frames + 2, "{m}: header + frames 0..=N in its CSV");
     }
-    for f in ["compare.gif", "contact-sheet.png", "volume.svg", "energy.png"] {
+    for f in [
+        "compare.gif",
+        "contact-sheet.png",
+        "volume.svg",
+        "energy.png",
+    ] {
         assert!(out.join(f).is_file(), "missing {f}");
     }
     let gif = std::fs::read(out.join("compare.gif")).unwrap();

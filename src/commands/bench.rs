@@ -4,7 +4,6 @@ use super::compare::parse_methods;
 use super::CmdError;
 use clap::Args;
 use std::collections::HashMap;
-use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -248,14 +247,7 @@ pub fn execute(a: BenchArgs) -> Result<ExitCode, CmdError> {
         );
     }
     let total: u64 = points.iter().map(bench::work).sum();
-    let bar = (!a.quiet && std::io::stderr().is_terminal()).then(|| {
-        let b = indicatif::ProgressBar::new(total);
-        b.set_style(
-            indicatif::ProgressStyle::with_template("{bar:40} {percent:>3}%  {msg}  eta {eta}")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
-        b
-    });
+    let bar = wavetank::run::terminal_bar(!a.quiet, total, "{percent:>3}%");
     let start = Instant::now();
     let mut refs = HashMap::new();
     let mut rows = Vec::new();

@@ -4,7 +4,6 @@
 use super::compare::parse_methods;
 use super::CmdError;
 use clap::Args;
-use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -100,16 +99,7 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
         let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
     }
     let points = plan.points();
-    let bar = (!a.quiet && std::io::stderr().is_terminal()).then(|| {
-        let b = indicatif::ProgressBar::new(points.len() as u64);
-        b.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{bar:40} {pos}/{len} points  {msg}  eta {eta}",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
-        b
-    });
+    let bar = wavetank::run::terminal_bar(!a.quiet, points.len() as u64, "{pos}/{len} points");
     let mut outcomes = vec![];
     let mut interrupted = false;
     for (k, p) in points.iter().enumerate() {
