@@ -308,8 +308,9 @@ pub struct Summary {
     /// Whether the run was stopped by Ctrl-C.
     pub interrupted: bool,
     /// Why the run stopped early on its own, if it did: `non_finite` (the state went
-    /// non-finite) or `device_fault: <message>` (the GPU backend failed, e.g. a lost
-    /// device or a wait past `WAVETANK_DEVICE_TIMEOUT_S`).
+    /// non-finite), `device_fault: <message>` (the GPU backend failed, e.g. a lost
+    /// device or a wait past `WAVETANK_DEVICE_TIMEOUT_S`) or `output_error: <message>`
+    /// (an output file could not be written).
     pub stopped_by: Option<String>,
     /// Stability fixes in use.
     pub fixes: FixesSummary,

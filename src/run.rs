@@ -429,6 +429,9 @@ pub fn run(
     let bar = progress_bar(opts);
     let mut interrupted = false;
     let mut fault = None;
+    // an output that cannot be written stops the run; what can still be written (the
+    // queued images, the GIF's trailer, summary.json) is, and the error is returned last
+    let mut output_error: Option<RunError> = None;
     for k in 1..=opts.frames {
         if interrupt.load(Ordering::SeqCst) {
             interrupted = true;
@@ -437,7 +440,7 @@ pub fn run(
             let done = k - 1;
             if let Some(w) = &mut images {
                 if done > 0 && done % opts.frames_every != 0 {
-                    w.send(frame_job(sim))?;
+                    output_error = w.send(frame_job(sim)).err();
                 }
             }
             break;
@@ -452,24 +455,30 @@ pub fn run(
             });
             break;
         }
-        if opts.timings {
+        let row = if opts.timings {
             csv.write(&f, start.elapsed().as_secs_f64() * 1e3)
         } else {
             let mut z = f.clone();
             z.step_ms = 0.0;
             z.stages = Default::default();
             csv.write(&z, 0.0)
+        };
+        if let Err(e) = row {
+            output_error = Some(out_err(&csv_path, e));
+            break;
         }
-        .map_err(|e| out_err(&csv_path, e))?;
         summary.add(&f);
+        timings.add(&f);
         if let Some(w) = &mut images {
             if k % opts.frames_every == 0 || k == opts.frames {
-                w.send(frame_job(sim))?;
+                if let Err(e) = w.send(frame_job(sim)) {
+                    output_error = Some(e);
+                    break;
+                }
             }
         }
         report_progress(&bar, opts, k, &f);
         let broken = f.failures.contains(&crate::failure::names::NON_FINITE);
-        timings.add(&f);
         if broken {
             // nothing after a NaN means anything: stop, keep everything written so far
             summary.stopped_by = Some(crate::failure::names::NON_FINITE.to_string());
@@ -487,7 +496,13 @@ pub fn run(
         b.finish_and_clear();
     }
     if let Some(mut w) = images.take() {
-        w.finish()?;
+        let finished = w.finish();
+        if output_error.is_none() {
+            output_error = finished.err();
+        }
+    }
+    if let Some(e) = &output_error {
+        summary.stopped_by = Some(format!("output_error: {e}"));
     }
     summary.interrupted = interrupted;
     summary.wall_time_s = start.elapsed().as_secs_f64();
@@ -495,9 +510,26 @@ pub fn run(
     summary.failures = sim.failures().to_vec();
     summary.files = files;
     let sum_path = opts.out_dir.join("summary.json");
-    summary
-        .write(&sum_path)
-        .map_err(|e| out_err(&sum_path, e))?;
+    let written = summary.write(&sum_path).map_err(|e| out_err(&sum_path, e));
+    if let Some(e) = output_error {
+        let mut kept = vec!["metrics.csv"];
+        if written.is_ok() {
+            kept.push("summary.json (stopped_by)");
+        }
+        if opts.frames_every > 0 && opts.images {
+            kept.push("the frame images and run.gif");
+        }
+        if opts.frames_every > 0 && opts.save_fields {
+            kept.push("the fields");
+        }
+        eprintln!(
+            "note: the run stopped after frame {} on the error below; {} hold the frames done",
+            summary.steps,
+            kept.join(", ")
+        );
+        return Err(e);
+    }
+    written?;
     if let Some(e) = fault {
         return Err(e);
     }

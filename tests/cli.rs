@@ -794,3 +794,49 @@ fn the_substep_plan_is_chosen_and_reported() {
         }
     }
 }
+
+/// An output that cannot be written mid-run (here frame 6's PNG path is a folder) stops
+/// the run with exit 1 and the file named, and what can still be written is: the frames'
+/// rows in `metrics.csv`, `summary.json` saying why it stopped, the GIF with its trailer.
+#[test]
+fn an_unwritable_output_stops_the_run_with_the_rest_written() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("out");
+    std::fs::create_dir_all(out.join("frames/frame_00006.png")).unwrap();
+    let done = std::process::Command::new(env!("CARGO_BIN_EXE_wavetank"))
+        .args([
+            "run",
+            "still",
+            "--grid",
+            "16",
+            "--steps",
+            "60",
+            "--frames-every",
+            "3",
+        ])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&done.stderr);
+    assert_eq!(done.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("cannot write") && err.contains("frame_00006.png"),
+        "{err}"
+    );
+    assert!(err.contains("note: the run stopped after frame"), "{err}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let why = summary["stopped_by"].as_str().unwrap();
+    assert!(why.starts_with("output_error: cannot write"), "{why}");
+    let steps = summary["steps"].as_u64().unwrap();
+    assert!((6..60).contains(&steps), "stopped at frame {steps}");
+    let rows = std::fs::read_to_string(out.join("metrics.csv"))
+        .unwrap()
+        .lines()
+        .count() as u64;
+    assert_eq!(rows, steps + 2, "header + frames 0..=steps");
+    assert!(out.join("frames/frame_00003.png").is_file());
+    let gif = std::fs::read(out.join("run.gif")).unwrap();
+    assert_eq!(gif.last(), Some(&0x3b), "the GIF has its trailer");
+}
