@@ -15,7 +15,6 @@ use crate::series::M4Series;
 use crate::sim::{FrameMetrics, SimConfig, Simulation};
 use crate::surge_front;
 use image::RgbImage;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
@@ -37,6 +36,9 @@ pub enum CompareError {
     /// The simulation could not start.
     #[error("{0}")]
     Sim(String),
+    /// A chart could not be drawn or written (the error names the file).
+    #[error(transparent)]
+    Chart(#[from] charts::ChartError),
 }
 
 fn out_err(path: &Path, e: impl std::fmt::Display) -> CompareError {
@@ -469,6 +471,9 @@ pub fn compare_on(
     let mut runs: Vec<MethodRun> = methods.iter().map(|&m| MethodRun::new(m, scene)).collect();
     let start = Instant::now();
     let mut interrupted = false;
+    // an output that cannot be written stops the comparison; every other output is still
+    // written from the frames done, and the first such error is returned at the end
+    let mut output_error: Option<CompareError> = None;
     let bar = crate::run::terminal_bar(opts.progress, opts.frames, "{pos}/{len} frames");
     for k in 0..=opts.frames {
         if k > 0 && interrupt.load(Ordering::SeqCst) {
@@ -481,9 +486,13 @@ pub fn compare_on(
             } else {
                 sim.step_frame()
             };
-            csv.write(&f, start.elapsed().as_secs_f64() * 1e3)
-                .map_err(|e| out_err(csv.path(), e))?;
+            if let Err(e) = csv.write(&f, start.elapsed().as_secs_f64() * 1e3) {
+                output_error.get_or_insert(out_err(csv.path(), e));
+            }
             run.add(f);
+        }
+        if output_error.is_some() {
+            break;
         }
         let want_gif = k % opts.gif_every.max(1) == 0 || k == opts.frames;
         let want_sheet = sheet_frames.contains(&k) && sheet_rows.len() < instants;
@@ -492,7 +501,10 @@ pub fn compare_on(
                 sims.iter().map(|s| panel(s, colour_max)).collect();
             let row = tile(&panels?, true, 4);
             if want_gif {
-                gif.add_frame(&row).map_err(|e| out_err(&gif_path, e))?;
+                if let Err(e) = gif.add_frame(&row) {
+                    output_error = Some(out_err(&gif_path, e));
+                    break;
+                }
             }
             if want_sheet {
                 sheet_rows.push(row);
@@ -505,16 +517,26 @@ pub fn compare_on(
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
-    gif.finish().map_err(|e| out_err(&gif_path, e))?;
-    // an interrupted run ends its sheet at the last frame done
-    if interrupted || sheet_rows.is_empty() {
+    let stopped = output_error.is_some();
+    keep_first(
+        &mut output_error,
+        gif.finish().map_err(|e| out_err(&gif_path, e)),
+    );
+    // an interrupted (or stopped) run ends its sheet at the last frame done
+    if interrupted || stopped || sheet_rows.is_empty() {
         let panels: Result<Vec<RgbImage>, _> = sims.iter().map(|s| panel(s, colour_max)).collect();
         sheet_rows.push(tile(&panels?, true, 4));
     }
     let sheet_path = dir.join("contact-sheet.png");
-    render::save_png(&tile(&sheet_rows, false, 4), &sheet_path)
-        .map_err(|e| out_err(&sheet_path, e))?;
-    files.push("contact-sheet.png".into());
+    if keep_first(
+        &mut output_error,
+        render::save_png(&tile(&sheet_rows, false, 4), &sheet_path)
+            .map_err(|e| out_err(&sheet_path, e)),
+    )
+    .is_some()
+    {
+        files.push("contact-sheet.png".into());
+    }
     for (run, sim) in runs.iter_mut().zip(&sims) {
         run.summary.set_timings(&run.timings);
         run.failures = sim.failures().to_vec();
@@ -534,19 +556,24 @@ pub fn compare_on(
             scene.name
         );
     }
-    files.extend(write_charts(scene, &runs, seed_for_scene, dir)?);
+    if let Some(charts) = keep_first(
+        &mut output_error,
+        write_charts(scene, &runs, seed_for_scene, dir),
+    ) {
+        files.extend(charts);
+    }
     let rows: Vec<CompareRow> = runs.iter().map(CompareRow::of).collect();
     let csv_path = dir.join("compare.csv");
     let mut text = String::from(CSV_HEADER);
     text.push('\n');
-    for (r, sim) in rows.iter().zip(&sims) {
+    for (r, run) in rows.iter().zip(&runs) {
         text.push_str(&format!(
             "{},{},{},{},{},{:.4},{:.6},{:.6},{:.6},{:.6},{},\"{}\"\n",
             scene.name,
             r.method,
-            sim.grid().nx,
-            sim.grid().ny,
-            sim.frame(),
+            run.summary.grid[0],
+            run.summary.grid[1],
+            run.last.step,
             r.ms_per_frame,
             r.volume_end_pct,
             r.volume_max_excursion_pct,
@@ -556,16 +583,40 @@ pub fn compare_on(
             r.failures.join("; ").replace('"', "'"),
         ));
     }
-    let mut f = std::fs::File::create(&csv_path).map_err(|e| out_err(&csv_path, e))?;
-    f.write_all(text.as_bytes())
-        .map_err(|e| out_err(&csv_path, e))?;
-    files.push("compare.csv".into());
+    if keep_first(
+        &mut output_error,
+        std::fs::write(&csv_path, text).map_err(|e| out_err(&csv_path, e)),
+    )
+    .is_some()
+    {
+        files.push("compare.csv".into());
+    }
+    if let Some(e) = output_error {
+        let last = runs.first().map_or(0, |r| r.last.step);
+        if stopped {
+            eprintln!("note: the comparison stopped after frame {last} on the error below; the other outputs hold the frames done");
+        } else {
+            eprintln!("note: the comparison ran to frame {last}; the outputs other than the one below were written");
+        }
+        return Err(e);
+    }
     Ok(CompareReport {
         runs,
         rows,
         files,
         interrupted,
     })
+}
+
+/// `r`'s value, or `None` with its error kept in `first` unless an earlier one is there.
+fn keep_first<T>(first: &mut Option<CompareError>, r: Result<T, CompareError>) -> Option<T> {
+    match r {
+        Ok(v) => Some(v),
+        Err(e) => {
+            first.get_or_insert(e);
+            None
+        }
+    }
 }
 
 /// Frame `k`'s progress: the bar's position and each method's volume change, or on a
@@ -603,10 +654,6 @@ fn write_charts(
     seed: &[SeedSeries],
     dir: &Path,
 ) -> Result<Vec<String>, CompareError> {
-    let cerr = |e: charts::ChartError| CompareError::Output {
-        path: dir.to_path_buf(),
-        msg: e.to_string(),
-    };
     let n = runs.len();
     let mut vol = Vec::new();
     let mut en = Vec::new();
@@ -696,8 +743,7 @@ fn write_charts(
             lines: vol,
         },
         &dir.join("volume"),
-    )
-    .map_err(cerr)?;
+    )?;
     files.extend(["volume.png".to_string(), "volume.svg".to_string()]);
     charts::write_chart(
         &LineChart {
@@ -710,8 +756,7 @@ fn write_charts(
             lines: en,
         },
         &dir.join("energy"),
-    )
-    .map_err(cerr)?;
+    )?;
     files.extend(["energy.png".to_string(), "energy.svg".to_string()]);
     if let Some(column) = surge_front::Column::of(scene) {
         files.extend(write_front_chart(&column, runs, &grid, dir)?);
@@ -787,11 +832,7 @@ fn write_front_chart(
             lines,
         },
         &dir.join("front"),
-    )
-    .map_err(|e| CompareError::Output {
-        path: dir.to_path_buf(),
-        msg: e.to_string(),
-    })?;
+    )?;
     Ok(vec!["front.png".to_string(), "front.svg".to_string()])
 }
 

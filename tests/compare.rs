@@ -292,3 +292,47 @@ fn a_signal_stops_a_comparison_with_everything_written() {
     let gif = std::fs::read(out.join("compare.gif")).unwrap();
     assert_eq!(gif.last(), Some(&0x3b), "the GIF has its trailer");
 }
+
+/// An output that cannot be written (here `volume.png` is a folder) ends a comparison with
+/// exit 1 and the file named, after every other output has been written.
+#[test]
+fn an_unwritable_output_still_leaves_the_others_written() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("c");
+    std::fs::create_dir_all(out.join("volume.png")).unwrap();
+    let done = std::process::Command::new(env!("CARGO_BIN_EXE_wavetank"))
+        .args([
+            "compare",
+            "still",
+            "--grid",
+            "8",
+            "--steps",
+            "20",
+            "--methods",
+            "pic,sl",
+            "-q",
+        ])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&done.stderr);
+    assert_eq!(done.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("cannot write") && err.contains("volume.png"),
+        "{err}"
+    );
+    assert!(err.contains("ran to frame 20"), "{err}");
+    let table = std::fs::read_to_string(out.join("compare.csv")).unwrap();
+    assert_eq!(table.lines().count(), 3, "{table}");
+    for f in [
+        "metrics-pic.csv",
+        "metrics-sl.csv",
+        "contact-sheet.png",
+        "compare.gif",
+    ] {
+        assert!(out.join(f).is_file(), "missing {f}");
+    }
+    let gif = std::fs::read(out.join("compare.gif")).unwrap();
+    assert_eq!(gif.last(), Some(&0x3b), "the GIF has its trailer");
+}
