@@ -556,12 +556,13 @@ pub fn compare_on(
             scene.name
         );
     }
-    if let Some(charts) = keep_first(
+    files.extend(write_charts(
+        scene,
+        &runs,
+        seed_for_scene,
+        dir,
         &mut output_error,
-        write_charts(scene, &runs, seed_for_scene, dir),
-    ) {
-        files.extend(charts);
-    }
+    ));
     let rows: Vec<CompareRow> = runs.iter().map(CompareRow::of).collect();
     let csv_path = dir.join("compare.csv");
     let mut text = String::from(CSV_HEADER);
@@ -647,13 +648,16 @@ fn report_progress(
     }
 }
 
-/// `volume.{png,svg}` and `energy.{png,svg}`.
+/// `volume.{png,svg}`, `energy.{png,svg}` and for a dam break `front.{png,svg}`; the
+/// files written. A chart that cannot be written leaves its error in `error` (unless an
+/// earlier one is there) and the others are still written.
 fn write_charts(
     scene: &Scene,
     runs: &[MethodRun],
     seed: &[SeedSeries],
     dir: &Path,
-) -> Result<Vec<String>, CompareError> {
+    error: &mut Option<CompareError>,
+) -> Vec<String> {
     let n = runs.len();
     let mut vol = Vec::new();
     let mut en = Vec::new();
@@ -728,7 +732,7 @@ fn write_charts(
         .map(|r| format!("{}x{}", r.summary.grid[0], r.summary.grid[1]))
         .unwrap_or_default();
     let mut files = Vec::new();
-    charts::write_chart(
+    let volume = charts::write_chart(
         &LineChart {
             title: if seed.is_empty() {
                 format!("{}: volume change, {grid}", scene.name)
@@ -743,9 +747,11 @@ fn write_charts(
             lines: vol,
         },
         &dir.join("volume"),
-    )?;
-    files.extend(["volume.png".to_string(), "volume.svg".to_string()]);
-    charts::write_chart(
+    );
+    if keep_first(error, volume.map_err(CompareError::from)).is_some() {
+        files.extend(["volume.png".to_string(), "volume.svg".to_string()]);
+    }
+    let energy = charts::write_chart(
         &LineChart {
             title: format!(
                 "{}: total energy (kinetic + potential), {grid}; dashed: particles",
@@ -756,12 +762,16 @@ fn write_charts(
             lines: en,
         },
         &dir.join("energy"),
-    )?;
-    files.extend(["energy.png".to_string(), "energy.svg".to_string()]);
-    if let Some(column) = surge_front::Column::of(scene) {
-        files.extend(write_front_chart(&column, runs, &grid, dir)?);
+    );
+    if keep_first(error, energy.map_err(CompareError::from)).is_some() {
+        files.extend(["energy.png".to_string(), "energy.svg".to_string()]);
     }
-    Ok(files)
+    if let Some(column) = surge_front::Column::of(scene) {
+        files.extend(
+            keep_first(error, write_front_chart(&column, runs, &grid, dir)).unwrap_or_default(),
+        );
+    }
+    files
 }
 
 /// `front.{png,svg}` for a Martin & Moyce column ([`surge_front::Column::of`]): each
