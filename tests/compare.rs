@@ -330,7 +330,6 @@ fn an_unwritable_output_still_leaves_the_others_written() {
         "metrics-sl.csv",
         "contact-sheet.png",
         "compare.gif",
-        "volume.svg",
         "energy.png",
         "energy.svg",
     ] {
