@@ -84,6 +84,9 @@ pub enum BenchError {
     /// A simulation could not start.
     #[error("{0}")]
     Sim(String),
+    /// A chart could not be drawn or written (the error names the file).
+    #[error(transparent)]
+    Chart(#[from] charts::ChartError),
 }
 
 fn out_err(path: &Path, e: impl std::fmt::Display) -> BenchError {
@@ -683,17 +686,18 @@ fn label(p: &BenchPoint) -> String {
 }
 
 /// Draws every chart of a sweep into `dir`; returns the file names written.
-pub fn write_charts(rows: &[BenchRow], dir: &Path) -> Result<Vec<String>, BenchError> {
-    let cerr = |e: charts::ChartError| BenchError::Output {
-        path: dir.to_path_buf(),
-        msg: e.to_string(),
-    };
+pub fn write_charts(rows: &[BenchRow], dir: &Path) -> (Vec<String>, Option<BenchError>) {
     let mut files = Vec::new();
-    let mut emit = |name: &str, res: Result<Vec<PathBuf>, charts::ChartError>| {
-        res.map_err(cerr)?;
-        files.push(format!("{name}.png"));
-        files.push(format!("{name}.svg"));
-        Ok::<(), BenchError>(())
+    let mut error = None;
+    // a chart that cannot be written keeps the first error; the others are still written
+    let mut emit = |name: &str, res: Result<Vec<PathBuf>, charts::ChartError>| match res {
+        Ok(_) => {
+            files.push(format!("{name}.png"));
+            files.push(format!("{name}.svg"));
+        }
+        Err(e) => {
+            error.get_or_insert(BenchError::Chart(e));
+        }
     };
     let tradeoff = |err: &dyn Fn(&BenchRow) -> Option<f64>| -> Vec<TradeoffPoint> {
         rows.iter()
@@ -723,7 +727,7 @@ pub fn write_charts(rows: &[BenchRow], dir: &Path) -> Result<Vec<String>, BenchE
             },
             &dir.join("speed_vs_volume_drift"),
         ),
-    )?;
+    );
     emit(
         "speed_vs_self_convergence",
         charts::write_chart(
@@ -738,7 +742,7 @@ pub fn write_charts(rows: &[BenchRow], dir: &Path) -> Result<Vec<String>, BenchE
             },
             &dir.join("speed_vs_self_convergence"),
         ),
-    )?;
+    );
     emit(
         "speed_vs_still_water",
         charts::write_chart(
@@ -749,7 +753,7 @@ pub fn write_charts(rows: &[BenchRow], dir: &Path) -> Result<Vec<String>, BenchE
             },
             &dir.join("speed_vs_still_water"),
         ),
-    )?;
+    );
     // stage breakdown at 128² when swept, else at the largest grid
     let grid = if rows.iter().any(|r| r.point.grid == 128) {
         128
@@ -782,7 +786,7 @@ pub fn write_charts(rows: &[BenchRow], dir: &Path) -> Result<Vec<String>, BenchE
             },
             &dir.join("stage_breakdown"),
         ),
-    )?;
+    );
     let mut groups: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
     for r in rows {
         let name = format!("{} {}", label(&r.point), r.point.method);
@@ -803,8 +807,8 @@ pub fn write_charts(rows: &[BenchRow], dir: &Path) -> Result<Vec<String>, BenchE
             },
             &dir.join("scaling"),
         ),
-    )?;
-    Ok(files)
+    );
+    (files, error)
 }
 
 #[cfg(test)]

@@ -253,6 +253,7 @@ pub fn execute(a: BenchArgs) -> Result<ExitCode, CmdError> {
     let mut rows = Vec::new();
     let mut done = 0u64;
     let mut interrupted = false;
+    let mut output_error: Option<CmdError> = None;
     for (k, p) in points.iter().enumerate() {
         let name = format!("{} {}/{} {}²", p.method, p.backend, p.solver, p.grid);
         if let Some(b) = &bar {
@@ -279,7 +280,12 @@ pub fn execute(a: BenchArgs) -> Result<ExitCode, CmdError> {
             interrupted = true;
             break;
         };
-        csv.write(&machine, &settings, &row).map_err(fail)?;
+        if let Err(e) = csv.write(&machine, &settings, &row) {
+            // the rows done still get their charts and table; the error ends the command
+            output_error = Some(fail(e));
+            rows.push(row);
+            break;
+        }
         done += bench::work(p);
         match &bar {
             Some(b) => b.set_position(done),
@@ -306,7 +312,11 @@ pub fn execute(a: BenchArgs) -> Result<ExitCode, CmdError> {
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
-    let files = bench::write_charts(&rows, &a.out).map_err(fail)?;
+    let (mut files, chart_error) = bench::write_charts(&rows, &a.out);
+    if let Some(e) = chart_error {
+        output_error.get_or_insert(fail(e));
+    }
+    files.insert(0, "bench.csv".into());
     say!(
         "{:<5} {:<10} {:>5} {:>9} {:>11} {:>10} {:>10} {:>10}  failures",
         "meth",
@@ -339,7 +349,7 @@ pub fn execute(a: BenchArgs) -> Result<ExitCode, CmdError> {
     }
     let out = a.out.display();
     say!(
-        "{} in {:.1} s; wrote {out}/bench.csv, {}",
+        "{} in {:.1} s; wrote {}",
         wavetank::run::count(rows.len() as u64, "row"),
         start.elapsed().as_secs_f64(),
         files
@@ -348,6 +358,14 @@ pub fn execute(a: BenchArgs) -> Result<ExitCode, CmdError> {
             .collect::<Vec<_>>()
             .join(", ")
     );
+    if let Some(e) = output_error {
+        eprintln!(
+            "note: {} of {} configurations done; the outputs other than the one below were written",
+            rows.len(),
+            points.len()
+        );
+        return Err(e);
+    }
     if interrupted {
         eprintln!(
             "interrupted: {} of {} configurations finished, their rows are in {out}/bench.csv",

@@ -102,14 +102,20 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
     let bar = wavetank::run::terminal_bar(!a.quiet, points.len() as u64, "{pos}/{len} points");
     let mut outcomes = vec![];
     let mut interrupted = false;
+    // a file that cannot be written stops the sweep; the maps are still drawn from the
+    // points done, and the first such error ends the command (exit 1)
+    let mut output_error: Option<String> = None;
     for (k, p) in points.iter().enumerate() {
         if interrupt.load(Ordering::SeqCst) {
             interrupted = true;
             break;
         }
         let o = run_point(p, &plan).map_err(|e| CmdError::Failed(e.to_string()))?;
-        csv.write(&o)
-            .map_err(|e| CmdError::Failed(format!("cannot write {}: {e}", csv_path.display())))?;
+        if let Err(e) = csv.write(&o) {
+            output_error = Some(format!("cannot write {}: {e}", csv_path.display()));
+            outcomes.push(o);
+            break;
+        }
         let msg = format!(
             "{} fixes {} {:?}: {}",
             p.method,
@@ -142,8 +148,11 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
             note: note.clone(),
         };
         let stem = a.out.join(format!("stability-{m}"));
-        for f in write_chart(&map, &stem).map_err(|e| CmdError::Failed(e.to_string()))? {
-            files.push(f.display().to_string());
+        match write_chart(&map, &stem) {
+            Ok(written) => files.extend(written.iter().map(|f| f.display().to_string())),
+            Err(e) => {
+                output_error.get_or_insert(e.to_string());
+            }
         }
     }
     println!(
@@ -169,6 +178,14 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
     }
     for f in &files {
         println!("wrote {f}");
+    }
+    if let Some(e) = output_error {
+        eprintln!(
+            "note: {} of {} points done; the outputs other than the one below were written",
+            outcomes.len(),
+            points.len()
+        );
+        return Err(CmdError::Failed(e));
     }
     if interrupted {
         eprintln!("interrupted: the finished points are written");
