@@ -23,7 +23,7 @@
 //! Keepers only help a frame that has the machine's cores to itself. When another frame
 //! runs in the same process at the same time (the test harness runs simulations side by
 //! side; a program may step several), a keeper would spin on a core that the other
-//! frame's threads need. So every frame counts itself in [`FRAMES_RUNNING`] while it
+//! frame's threads need. So every frame counts itself in `FRAMES_RUNNING` while it
 //! runs, a frame starts keepers only while it is the only one, and running keepers return
 //! as soon as a second frame starts; the workers then sleep between loops as rayon's do.
 

@@ -12,7 +12,7 @@
 //! * The factorisation (once per solve) visits the wavefront entry by entry, which keeps
 //!   four square-root-and-division recurrences in flight instead of one.
 //! * The substitutions (twice per CG iteration) store the wavefront in a skewed layout
-//!   ([`SkewGroup`]): one 4-lane vector per step, so a step is one lane-wise expression the
+//!   (`SkewGroup`): one 4-lane vector per step, so a step is one lane-wise expression the
 //!   compiler vectorises; `r` is gathered into that layout before the sweeps and `z`
 //!   scattered back after them.
 //!
@@ -31,7 +31,7 @@ type Lanes = [f64; MIC_ROWS];
 impl Poisson {
     /// The MIC(0) factorisation: `1/√e` per entry (Bridson Figure 5.7), 0 off the unknowns.
     ///
-    /// The rows are factored [`MIC_ROWS`] at a time ([`upward_sweep`]), over the columns
+    /// The rows are factored [`MIC_ROWS`] at a time (`upward_sweep`), over the columns
     /// between the group's first and last unknown: the same expression per entry as the
     /// row-major loop, in an order that keeps four recurrences in flight.
     pub fn mic0(&self, tau: f64, sigma: f64) -> Vec<f64> {
@@ -152,7 +152,7 @@ impl SkewGroup {
 /// `z_k = (pc_k q_k − uy_k z_{k+w}) − ux_k z_{k+1}`, where `lx_k = (A_{k−1,k} pc_{k−1}) pc_k`,
 /// `ly_k = (A_{k−w,k} pc_{k−w}) pc_k`, `ux_k = (A_{k,k+1} pc_k) pc_k` and
 /// `uy_k = (A_{k,k+w} pc_k) pc_k`, all stored per step of the skewed layout
-/// ([`SkewGroup`]; zeros off the unknowns, so the sweeps need no branch), with the
+/// (`SkewGroup`; zeros off the unknowns, so the sweeps need no branch), with the
 /// substitutions' scratch vectors.
 #[derive(Clone, Debug)]
 pub struct MicFactors {

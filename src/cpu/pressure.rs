@@ -166,7 +166,7 @@ pub struct Poisson {
     /// Number of liquid cells.
     pub unknowns: usize,
     /// Per padded row, the first and last column holding an unknown (`(1, 0)`, `lo > hi`:
-    /// none) — [`row_spans`] of `diag`, found once at assembly for the solver's kernels.
+    /// none) — `row_spans` of `diag`, found once at assembly for the solver's kernels.
     pub spans: Vec<(usize, usize)>,
 }
 
