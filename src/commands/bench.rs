@@ -17,6 +17,12 @@ use wavetank::cpu::pressure::PressureSolver;
 
 /// Arguments of `wavetank bench`.
 #[derive(Args, Debug)]
+#[command(
+    after_help = "Ctrl-C, or SIGTERM / SIGHUP (a `kill`, a job scheduler's time limit), \
+stops after the current frame (the configuration in progress is left out), writes bench.csv's finished rows, the table and the charts drawn from them and \
+exits 130. Bad input exits 2; a file that cannot be written exits 1, after every other \
+output has been written."
+)]
 pub struct BenchArgs {
     /// Smoke-test sweep (well under 2 minutes on 2 cores): grids 16,32,64, every method,
     /// 30 frames, 3 warm-up frames. Flags given explicitly still win.

@@ -16,6 +16,12 @@ pub const PAPER_SCENES: [&str; 2] = ["tilted", "shake"];
 
 /// Arguments of `wavetank compare`.
 #[derive(Args, Debug)]
+#[command(
+    after_help = "Ctrl-C, or SIGTERM / SIGHUP (a `kill`, a job scheduler's time limit), \
+finishes the frame in progress, writes every output from the frames done (compare.csv counts them) and \
+exits 130. Bad input exits 2; a file that cannot be written exits 1, after every other \
+output has been written."
+)]
 pub struct CompareArgs {
     /// A built-in scene name or a scene .toml file [default: the paper's experiment, `tilted`
     /// and `shake`, each into its own subfolder of --out].

@@ -13,6 +13,12 @@ use wavetank::stability::{run_point, CsvOut, StabilityMap, SweepPlan};
 
 /// Arguments of `wavetank stability`.
 #[derive(Args, Debug)]
+#[command(
+    after_help = "Ctrl-C, or SIGTERM / SIGHUP (a `kill`, a job scheduler's time limit), \
+finishes the point in progress, writes stability.csv's finished points, the table and the maps drawn from them and \
+exits 130. Bad input exits 2; a file that cannot be written exits 1, after every other \
+output has been written."
+)]
 pub struct StabilityArgs {
     /// Methods, comma separated: sl, pic, flip, apic [default: all].
     #[arg(long, value_name = "LIST", default_value = "sl,pic,flip,apic")]
