@@ -1,6 +1,8 @@
 //! `wavetank bench`: the quick sweep writes every file with finite figures; bad flags exit 2
 //! naming the flag and value.
 
+mod common;
+
 use assert_cmd::Command;
 use predicates::str::contains;
 
@@ -148,18 +150,8 @@ fn bench_bad_flags_exit_2_naming_flag_and_value() {
 fn an_unwritable_chart_still_leaves_the_others_written() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("b");
-    std::fs::create_dir_all(out.join("scaling.png")).unwrap();
-    let done = std::process::Command::new(env!("CARGO_BIN_EXE_wavetank"))
-        .args(["bench", "--quick", "-q", "--methods", "pic", "--out"])
-        .arg(&out)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&done.stderr);
-    assert_eq!(done.status.code(), Some(1), "{err}");
-    assert!(
-        err.contains("cannot write") && err.contains("scaling.png"),
-        "{err}"
-    );
+    let args = ["bench", "--quick", "-q", "--methods", "pic"];
+    common::run_with_a_blocked_output(&args, &out, "scaling.png");
     let csv = std::fs::read_to_string(out.join("bench.csv")).unwrap();
     assert_eq!(csv.lines().count(), 4, "header + 3 grids:\n{csv}");
     for f in FIGURES.iter().filter(|f| !f.starts_with("scaling")) {

@@ -1,6 +1,8 @@
 //! The command line: outputs of a run, byte-identical metrics for any thread count, and a
 //! table of bad inputs, each with the exit code 2 and the message it must give.
 
+mod common;
+
 use assert_cmd::Command;
 use predicates::str::contains;
 use std::path::Path;
@@ -802,28 +804,17 @@ fn the_substep_plan_is_chosen_and_reported() {
 fn an_unwritable_output_stops_the_run_with_the_rest_written() {
     let d = tempfile::tempdir().unwrap();
     let out = d.path().join("out");
-    std::fs::create_dir_all(out.join("frames/frame_00006.png")).unwrap();
-    let done = std::process::Command::new(env!("CARGO_BIN_EXE_wavetank"))
-        .args([
-            "run",
-            "still",
-            "--grid",
-            "16",
-            "--steps",
-            "60",
-            "--frames-every",
-            "3",
-        ])
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&done.stderr);
-    assert_eq!(done.status.code(), Some(1), "{err}");
-    assert!(
-        err.contains("cannot write") && err.contains("frame_00006.png"),
-        "{err}"
-    );
+    let args = [
+        "run",
+        "still",
+        "--grid",
+        "16",
+        "--steps",
+        "60",
+        "--frames-every",
+        "3",
+    ];
+    let (_, err) = common::run_with_a_blocked_output(&args, &out, "frames/frame_00006.png");
     assert!(err.contains("note: the run stopped after frame"), "{err}");
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();

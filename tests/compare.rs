@@ -1,5 +1,7 @@
 //! `wavetank compare`: every output on a tiny run, the seed series in the charts, bad flags.
 
+mod common;
+
 use assert_cmd::Command;
 use predicates::str::contains;
 use std::path::Path;
@@ -299,29 +301,18 @@ fn a_signal_stops_a_comparison_with_everything_written() {
 fn an_unwritable_output_still_leaves_the_others_written() {
     let d = tempfile::tempdir().unwrap();
     let out = d.path().join("c");
-    std::fs::create_dir_all(out.join("volume.png")).unwrap();
-    let done = std::process::Command::new(env!("CARGO_BIN_EXE_wavetank"))
-        .args([
-            "compare",
-            "still",
-            "--grid",
-            "8",
-            "--steps",
-            "20",
-            "--methods",
-            "pic,sl",
-            "-q",
-        ])
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&done.stderr);
-    assert_eq!(done.status.code(), Some(1), "{err}");
-    assert!(
-        err.contains("cannot write") && err.contains("volume.png"),
-        "{err}"
-    );
+    let args = [
+        "compare",
+        "still",
+        "--grid",
+        "8",
+        "--steps",
+        "20",
+        "--methods",
+        "pic,sl",
+        "-q",
+    ];
+    let (_, err) = common::run_with_a_blocked_output(&args, &out, "volume.png");
     assert!(err.contains("ran to frame 20"), "{err}");
     let table = std::fs::read_to_string(out.join("compare.csv")).unwrap();
     assert_eq!(table.lines().count(), 3, "{table}");

@@ -228,19 +228,9 @@ fn a_frame_that_outruns_its_substeps_is_redone() {
 fn an_unwritable_map_still_leaves_the_others_written() {
     let d = tempfile::tempdir().unwrap();
     let out = d.path().join("s");
-    std::fs::create_dir_all(out.join("stability-pic.png")).unwrap();
-    let done = std::process::Command::new(env!("CARGO_BIN_EXE_wavetank"))
-        .args(["stability", "--quick", "-q", "--methods", "pic,sl", "--out"])
-        .arg(&out)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&done.stderr);
-    assert_eq!(done.status.code(), Some(1), "{err}");
-    assert!(
-        err.contains("cannot write") && err.contains("stability-pic.png"),
-        "{err}"
-    );
-    assert!(String::from_utf8_lossy(&done.stdout).contains("passed"));
+    let args = ["stability", "--quick", "-q", "--methods", "pic,sl"];
+    let (stdout, _) = common::run_with_a_blocked_output(&args, &out, "stability-pic.png");
+    assert!(stdout.contains("passed"), "{stdout}");
     let rows = std::fs::read_to_string(out.join("stability.csv")).unwrap();
     assert_eq!(rows.lines().count(), 13, "header + 12 points:\n{rows}");
     assert!(out.join("stability-sl.png").is_file() && out.join("stability-sl.svg").is_file());

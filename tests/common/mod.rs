@@ -136,3 +136,29 @@ pub fn assert_bottom_pressure_hydrostatic(st: &State, density: f64, depth: f64, 
         );
     }
 }
+
+/// Runs `wavetank ARGS --out OUT` with `OUT/BLOCKED` made a folder first, so that writing
+/// the file `BLOCKED` fails; asserts exit 1 and an error naming that file, and returns the
+/// command's stdout and stderr.
+pub fn run_with_a_blocked_output(
+    args: &[&str],
+    out: &std::path::Path,
+    blocked: &str,
+) -> (String, String) {
+    std::fs::create_dir_all(out.join(blocked)).unwrap();
+    let done = std::process::Command::new(env!("CARGO_BIN_EXE_wavetank"))
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&done.stderr).into_owned();
+    assert_eq!(done.status.code(), Some(1), "{err}");
+    let name = std::path::Path::new(blocked)
+        .file_name()
+        .unwrap()
+        .to_str()
+        .unwrap();
+    assert!(err.contains("cannot write") && err.contains(name), "{err}");
+    (String::from_utf8_lossy(&done.stdout).into_owned(), err)
+}
