@@ -117,7 +117,7 @@ pub fn write_chart(chart: &impl Chart, stem: &Path) -> Result<Vec<PathBuf>, Char
     let img = image::RgbImage::from_raw(w, h, buf).ok_or_else(|| derr("bad buffer".into()))?;
     crate::render::save_png(&img, &png).map_err(|e| ChartError::Io {
         path: png.clone(),
-        msg: e.to_string(),
+        msg: e.cause(),
     })?;
     let mut text = String::new();
     {

@@ -461,7 +461,8 @@ pub fn compare_on(
     let delay = (base.frame_dt * opts.gif_every.max(1) as f64 * 1000.0)
         .round()
         .max(20.0) as u32;
-    let mut gif = GifWriter::create(&gif_path, delay, 1024).map_err(|e| out_err(&gif_path, e))?;
+    let mut gif =
+        GifWriter::create(&gif_path, delay, 1024).map_err(|e| out_err(&gif_path, e.cause()))?;
     files.push("compare.gif".into());
     let instants = opts.sheet_instants.max(2);
     let sheet_frames: Vec<u64> = (0..instants)
@@ -502,7 +503,7 @@ pub fn compare_on(
             let row = tile(&panels?, true, 4);
             if want_gif {
                 if let Err(e) = gif.add_frame(&row) {
-                    output_error = Some(out_err(&gif_path, e));
+                    output_error = Some(out_err(&gif_path, e.cause()));
                     break;
                 }
             }
@@ -520,7 +521,7 @@ pub fn compare_on(
     let stopped = output_error.is_some();
     keep_first(
         &mut output_error,
-        gif.finish().map_err(|e| out_err(&gif_path, e)),
+        gif.finish().map_err(|e| out_err(&gif_path, e.cause())),
     );
     // an interrupted (or stopped) run ends its sheet at the last frame done
     if interrupted || stopped || sheet_rows.is_empty() {
@@ -531,7 +532,7 @@ pub fn compare_on(
     if keep_first(
         &mut output_error,
         render::save_png(&tile(&sheet_rows, false, 4), &sheet_path)
-            .map_err(|e| out_err(&sheet_path, e)),
+            .map_err(|e| out_err(&sheet_path, e.cause())),
     )
     .is_some()
     {

@@ -41,6 +41,19 @@ pub enum RenderError {
     BadInput(String),
 }
 
+impl RenderError {
+    /// What went wrong without the file's path, for callers whose own message names the
+    /// file already ("cannot write P: Is a directory", not "cannot write P: I/O error on
+    /// P: Is a directory").
+    pub fn cause(&self) -> String {
+        match self {
+            RenderError::Io { source, .. } => source.to_string(),
+            RenderError::Image { source, .. } => format!("image encoding error: {source}"),
+            RenderError::BadInput(m) => format!("bad input: {m}"),
+        }
+    }
+}
+
 fn io_err(path: &Path) -> impl FnOnce(io::Error) -> RenderError + '_ {
     move |source| RenderError::Io {
         path: path.to_path_buf(),
@@ -833,7 +846,8 @@ mod tests {
         let p = Path::new("/nonexistent_dir_wt/x.png");
         match save_png(&RgbImage::new(2, 2), p) {
             Err(e @ RenderError::Io { .. }) => {
-                assert!(e.to_string().contains("nonexistent_dir_wt"))
+                assert!(e.to_string().contains("nonexistent_dir_wt"));
+                assert!(!e.cause().contains("nonexistent_dir_wt"), "{}", e.cause());
             }
             other => panic!("{other:?}"),
         }

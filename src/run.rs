@@ -220,10 +220,10 @@ impl FrameOutput {
         let img = render::try_render_frame(&view, &RenderOptions::default())
             .map_err(|e| out_err(dir, e))?;
         let path = dir.join(format!("frame_{frame:05}.png"));
-        render::save_png(&img, &path).map_err(|e| out_err(&path, e))?;
+        render::save_png(&img, &path).map_err(|e| out_err(&path, e.cause()))?;
         if let Some(gif) = &mut self.gif {
             gif.add_frame(&img)
-                .map_err(|e| out_err(&self.gif_path, e))?;
+                .map_err(|e| out_err(&self.gif_path, e.cause()))?;
         }
         Ok(())
     }
@@ -234,7 +234,7 @@ fn write_fields(st: &State, dir: &Path, frame: u64) -> Result<(), RunError> {
     let g = st.grid;
     let npy = |name: &str, data: &[f32], rows: usize, cols: usize| -> Result<(), RunError> {
         let p = dir.join(format!("{name}_{frame:05}.npy"));
-        render::write_npy_f32_2d(&p, data, rows, cols).map_err(|e| out_err(&p, e))
+        render::write_npy_f32_2d(&p, data, rows, cols).map_err(|e| out_err(&p, e.cause()))
     };
     npy("phi", &st.phi.data, g.ny, g.nx)?;
     npy("u", &st.vel.u.data, g.ny, g.nx + 1)?;
@@ -287,7 +287,8 @@ impl FrameWriter {
                     out.write(&job.state, job.frame, &job.label, draw_particles)?;
                 }
                 if let Some(gif) = out.gif.take() {
-                    gif.finish().map_err(|e| out_err(&out.gif_path, e))?;
+                    gif.finish()
+                        .map_err(|e| out_err(&out.gif_path, e.cause()))?;
                 }
                 Ok(())
             })
@@ -362,7 +363,10 @@ pub fn run(
             .max(20.0) as u32;
         let gif = if opts.images {
             files.push("run.gif".into());
-            Some(GifWriter::create(&gif_path, delay, 512).map_err(|e| out_err(&gif_path, e))?)
+            Some(
+                GifWriter::create(&gif_path, delay, 512)
+                    .map_err(|e| out_err(&gif_path, e.cause()))?,
+            )
         } else {
             None
         };

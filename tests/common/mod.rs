@@ -160,5 +160,6 @@ pub fn run_with_a_blocked_output(
         .to_str()
         .unwrap();
     assert!(err.contains("cannot write") && err.contains(name), "{err}");
+    assert_eq!(err.matches(name).count(), 1, "the file named once: {err}");
     (String::from_utf8_lossy(&done.stdout).into_owned(), err)
 }
