@@ -95,7 +95,9 @@ fn draw_err<E: std::fmt::Display>(e: E) -> String {
     e.to_string()
 }
 
-/// Writes `chart` as `<stem>.png` and `<stem>.svg`; returns both paths.
+/// Writes `chart` as `<stem>.png` and `<stem>.svg`; returns both paths. Both images are
+/// drawn before either is written, and a file that cannot be written does not keep the
+/// other from being written: the error names the first file that failed.
 pub fn write_chart(chart: &impl Chart, stem: &Path) -> Result<Vec<PathBuf>, ChartError> {
     register_fonts();
     let name = stem.display().to_string();
@@ -115,10 +117,6 @@ pub fn write_chart(chart: &impl Chart, stem: &Path) -> Result<Vec<PathBuf>, Char
         root.present().map_err(|e| derr(e.to_string()))?;
     }
     let img = image::RgbImage::from_raw(w, h, buf).ok_or_else(|| derr("bad buffer".into()))?;
-    crate::render::save_png(&img, &png).map_err(|e| ChartError::Io {
-        path: png.clone(),
-        msg: e.cause(),
-    })?;
     let mut text = String::new();
     {
         let root = SVGBackend::with_string(&mut text, (w, h)).into_drawing_area();
@@ -126,10 +124,16 @@ pub fn write_chart(chart: &impl Chart, stem: &Path) -> Result<Vec<PathBuf>, Char
         chart.draw(&root).map_err(derr)?;
         root.present().map_err(|e| derr(e.to_string()))?;
     }
-    std::fs::write(&svg, text).map_err(|e| ChartError::Io {
+    let png_written = crate::render::save_png(&img, &png).map_err(|e| ChartError::Io {
+        path: png.clone(),
+        msg: e.cause(),
+    });
+    let svg_written = std::fs::write(&svg, text).map_err(|e| ChartError::Io {
         path: svg.clone(),
         msg: e.to_string(),
-    })?;
+    });
+    png_written?;
+    svg_written?;
     Ok(vec![png, svg])
 }
 
@@ -885,6 +889,30 @@ mod tests {
             span < 0.95 * plot && top > 40 && bottom < CHART_SIZE.1 - 44,
             "line rows {top}..{bottom} (plot about {plot} px high)"
         );
+    }
+
+    /// A PNG that cannot be written (a folder stands where it should go) is named in the
+    /// error, and the SVG beside it is still written.
+    #[test]
+    fn a_blocked_png_still_gets_its_svg() {
+        let dir = tempfile::tempdir().unwrap();
+        let stem = dir.path().join("blocked");
+        std::fs::create_dir(stem.with_extension("png")).unwrap();
+        let chart = LineChart {
+            title: "blocked".into(),
+            x_label: "x".into(),
+            y_label: "y".into(),
+            lines: vec![Line {
+                label: "a".into(),
+                points: vec![(0.0, 1.0), (1.0, 2.0)],
+                colour: 0,
+                dashed: false,
+            }],
+        };
+        let err = write_chart(&chart, &stem).unwrap_err().to_string();
+        assert!(err.contains("blocked.png"), "{err}");
+        let svg = std::fs::read_to_string(stem.with_extension("svg")).unwrap();
+        assert!(svg.starts_with("<svg"), "not an SVG");
     }
 
     #[test]

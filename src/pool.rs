@@ -106,10 +106,14 @@ impl FramePool {
         self.keep.live.load(Ordering::Acquire)
     }
 
-    /// Starts keepers until every worker but the caller can have one (keepers of an
-    /// earlier frame that have not yet seen it end count).
+    /// Starts keepers until every worker but the caller can have one, at most one per
+    /// core beside the caller's (keepers of an earlier frame that have not yet seen it end
+    /// count). With more workers than cores a keeper for each would spin on a core the
+    /// frame's own jobs need: 1 000 workers on 2 cores ran 160× slower (session 26), so
+    /// the workers beyond the cores sleep between loops as rayon's do.
     fn start_keepers(&self) {
-        let want = self.pool.current_num_threads() - 1;
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let want = self.pool.current_num_threads().min(cores) - 1;
         while self.keep.live.load(Ordering::Acquire) < want {
             self.keep.live.fetch_add(1, Ordering::AcqRel);
             let keep = self.keep.clone();

@@ -107,7 +107,8 @@ fn split_csv(line: &str) -> Vec<&str> {
 #[test]
 fn bench_bad_flags_exit_2_naming_flag_and_value() {
     let dir = tempfile::tempdir().unwrap();
-    let cases: [(&[&str], &str); 8] = [
+    let cases: [(&[&str], &str); 9] = [
+        (&["--threads", "100000"], "--threads must be between 1 and"),
         (
             &["--backends", "tpu"],
             "--backends: unknown backend `tpu`; allowed: cpu, gpu",

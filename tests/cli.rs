@@ -513,7 +513,16 @@ fn bad_input_gets_exit_code_2_and_a_clear_message() {
                 "--threads".into(),
                 "0".into(),
             ],
-            "--threads must be at least 1",
+            "--threads must be between 1 and ",
+        ),
+        (
+            vec![
+                "run".into(),
+                "tilted".into(),
+                "--threads".into(),
+                "100000".into(),
+            ],
+            "(8 per core; this machine has",
         ),
         (
             vec![

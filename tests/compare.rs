@@ -154,7 +154,11 @@ fn compare_of_a_dam_break_charts_the_front_against_experiment() {
 #[test]
 fn compare_bad_flags_exit_2() {
     let dir = tempfile::tempdir().unwrap();
-    let cases: [(&[&str], &str); 6] = [
+    let cases: [(&[&str], &str); 7] = [
+        (
+            &["tilted", "--threads", "100000"],
+            "--threads must be between 1 and",
+        ),
         (
             &["tilted", "--methods", "sl,foo"],
             "--methods: unknown method `foo`",

@@ -14,6 +14,14 @@ fn alone() -> MutexGuard<'static, ()> {
     ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
 }
 
+/// The keepers a frame alone in the process gets on a pool of `threads` workers: one on
+/// every other worker, but never more than the cores beside its own (more would spin where
+/// its jobs must run).
+fn keepers_for(threads: usize) -> usize {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    threads.min(cores) - 1
+}
+
 /// Waits up to 5 s for `pool` to have `n` keepers; false if it does not.
 fn keepers_become(pool: &FramePool, n: usize) -> bool {
     let t0 = Instant::now();
@@ -29,12 +37,13 @@ fn keepers_become(pool: &FramePool, n: usize) -> bool {
 #[test]
 fn loops_give_the_same_sums_with_keepers_and_the_keepers_end() {
     let _one = alone();
-    for threads in [1, 2, 3] {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    for threads in [1, 2, 3, 4 * cores] {
         let pool = FramePool::new(threads).unwrap();
+        let keepers = keepers_for(threads);
         for round in 0..20u64 {
             let (sum, kept) = pool.run_frame(true, || {
-                // a frame alone in the process has a keeper on every other worker
-                let kept = keepers_become(&pool, threads - 1);
+                let kept = keepers_become(&pool, keepers);
                 // nested installs run in place, parallel loops complete
                 let a: u64 = pool.install(|| (0..10_000u64).into_par_iter().sum());
                 let b: u64 = (0..1000u32)
@@ -45,7 +54,10 @@ fn loops_give_the_same_sums_with_keepers_and_the_keepers_end() {
                 (a + b, kept)
             });
             assert_eq!(sum, 49_995_000 + 499_500 * round);
-            assert!(kept, "{threads} threads: the frame got no keepers");
+            assert!(
+                kept,
+                "{threads} threads: the frame did not get {keepers} keepers"
+            );
             // every keeper returns once its frame is over
             assert!(keepers_become(&pool, 0), "a keeper still spins");
         }
@@ -58,7 +70,7 @@ fn a_frame_that_panics_stops_its_keepers() {
     let pool = FramePool::new(2).unwrap();
     let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
         pool.run_frame(true, || -> u64 {
-            assert!(keepers_become(&pool, 1));
+            assert!(keepers_become(&pool, keepers_for(2)));
             let s: u64 = (0..1000u64).into_par_iter().sum();
             assert_eq!(s, 0, "a deliberate panic");
             s
@@ -71,7 +83,7 @@ fn a_frame_that_panics_stops_its_keepers() {
     );
     // and the pool still runs frames, with keepers
     let (s, kept) = pool.run_frame(true, || {
-        let kept = keepers_become(&pool, 1);
+        let kept = keepers_become(&pool, keepers_for(2));
         ((0..10u64).into_par_iter().sum::<u64>(), kept)
     });
     assert_eq!(s, 45);
@@ -89,7 +101,7 @@ fn keepers_step_aside_while_a_second_frame_runs() {
         let a = &a;
         let first = s.spawn(move || {
             a.run_frame(true, move || {
-                let kept = keepers_become(a, 1);
+                let kept = keepers_become(a, keepers_for(2));
                 started_tx.send(()).unwrap();
                 // until frame B has looked at A's keeper
                 end_rx.recv().unwrap();
@@ -112,7 +124,7 @@ fn keepers_step_aside_while_a_second_frame_runs() {
         assert_eq!(sum, 499_500);
     });
     // alone again: keepers again
-    let kept = b.run_frame(true, || keepers_become(&b, 1));
+    let kept = b.run_frame(true, || keepers_become(&b, keepers_for(2)));
     assert!(
         kept,
         "keepers did not come back once the process ran one frame again"

@@ -122,6 +122,10 @@ fn stability_rejects_bad_flags() {
         (vec!["--duration", "-1"], "--duration"),
         (vec!["--backend", "tpu"], "--backend"),
         (vec!["--threads", "0"], "--threads"),
+        (
+            vec!["--threads", "100000"],
+            "--threads must be between 1 and",
+        ),
     ] {
         let o = assert_cmd::Command::cargo_bin("wavetank")
             .unwrap()

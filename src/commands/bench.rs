@@ -55,7 +55,8 @@ pub struct BenchArgs {
     /// Leading frames left out of the speed median [default: 5; --quick: 3].
     #[arg(long, value_name = "N")]
     pub warmup: Option<u64>,
-    /// Worker threads [default: all cores].
+    /// Worker threads, 1 to 8 per core [default: all cores]; results are identical for any
+    /// count.
     #[arg(long, value_name = "N")]
     pub threads: Option<usize>,
     /// Output directory.
@@ -158,11 +159,7 @@ pub fn execute(a: BenchArgs) -> Result<ExitCode, CmdError> {
             "--frames ({frames}) must be larger than --warmup ({warmup})"
         )));
     }
-    if a.threads == Some(0) {
-        return Err(CmdError::Input(
-            "--threads must be at least 1 (got 0)".into(),
-        ));
-    }
+    super::run::check_threads(a.threads)?;
     // every scene at every grid must load before anything runs
     for s in &scenes {
         for &g in &grids {

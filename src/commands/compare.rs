@@ -65,7 +65,8 @@ pub struct CompareArgs {
     /// Instants (rows) of the contact sheet, evenly spaced over the run.
     #[arg(long, value_name = "N", default_value_t = 4)]
     pub instants: usize,
-    /// Worker threads [default: all cores].
+    /// Worker threads, 1 to 8 per core [default: all cores]; results are identical for any
+    /// count.
     #[arg(long, value_name = "N")]
     pub threads: Option<usize>,
     /// No progress output.
@@ -130,11 +131,7 @@ fn setup(a: &CompareArgs, name: &str) -> Result<(Scene, SimConfig, u64), CmdErro
 /// `wavetank compare ...`
 pub fn execute(a: CompareArgs) -> Result<ExitCode, CmdError> {
     let methods = parse_methods("--methods", &a.methods)?;
-    if a.threads == Some(0) {
-        return Err(CmdError::Input(
-            "--threads must be at least 1 (got 0)".into(),
-        ));
-    }
+    super::run::check_threads(a.threads)?;
     if a.gif_every == 0 {
         return Err(CmdError::Input(
             "--gif-every must be at least 1 (got 0)".into(),

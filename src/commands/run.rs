@@ -57,7 +57,8 @@ pub struct SceneArgs {
     /// Seed of the particle jitter [default: the scene's].
     #[arg(long, value_name = "N")]
     pub seed: Option<u64>,
-    /// Worker threads [default: all cores]; results are identical for any count.
+    /// Worker threads, 1 to 8 per core [default: all cores]; results are identical for any
+    /// count.
     #[arg(long, value_name = "N")]
     pub threads: Option<usize>,
 }
@@ -216,12 +217,37 @@ pub fn load_scene(scene: &str, s: &SceneArgs) -> Result<Scene, CmdError> {
         }
         scene.time.max_substeps = n;
     }
-    if s.threads == Some(0) {
-        return Err(CmdError::Input(
-            "--threads must be at least 1 (got 0)".into(),
-        ));
-    }
+    check_threads(s.threads)?;
     Ok(scene)
+}
+
+/// Worker threads allowed per core: more only slow a frame, and results are the same for
+/// any count. On this project's 2-core VM (session 26, `tilted` pic 128², one step per
+/// frame, median ms per frame of 900 frames, two rounds): 2 threads 2.79–2.89, 4 threads
+/// 2.88–3.02, 8 threads 2.94–3.08, 16 threads 3.03–3.32, 64 threads 8.2; 1 000 threads
+/// took 570 (200 frames).
+pub const THREADS_PER_CORE: usize = 8;
+
+/// Checks a `--threads` value: at least 1 and at most [`THREADS_PER_CORE`] per core of
+/// this machine (an error naming the limit otherwise); more threads than cores is allowed
+/// with a warning on stderr, since it can only slow the frames.
+pub fn check_threads(threads: Option<usize>) -> Result<(), CmdError> {
+    let Some(t) = threads else { return Ok(()) };
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let most = THREADS_PER_CORE * cores;
+    if t == 0 || t > most {
+        return Err(CmdError::Input(format!(
+            "--threads must be between 1 and {most} ({THREADS_PER_CORE} per core; this machine has \
+             {cores} cores) (got {t}); results are the same for any count"
+        )));
+    }
+    if t > cores {
+        eprintln!(
+            "warning: --threads {t} is more than this machine's {cores} cores: the results \
+             are the same for any count, but threads beyond the cores can only slow the frames"
+        );
+    }
+    Ok(())
 }
 
 /// Validates `scene` (named `arg` on the command line) and builds its default

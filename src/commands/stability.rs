@@ -36,7 +36,8 @@ pub struct StabilityArgs {
     /// Simulated seconds per point [default: 3].
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     pub duration: Option<f64>,
-    /// Worker threads [default: all cores].
+    /// Worker threads, 1 to 8 per core [default: all cores]; results are identical for any
+    /// count.
     #[arg(long, value_name = "N")]
     pub threads: Option<usize>,
     /// Output directory.
@@ -58,17 +59,12 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
         )))
         }
     }
-    let threads = match a.threads {
-        Some(0) => {
-            return Err(CmdError::Input(
-                "--threads must be at least 1 (got 0)".into(),
-            ))
-        }
-        Some(t) => t,
-        None => std::thread::available_parallelism()
+    super::run::check_threads(a.threads)?;
+    let threads = a.threads.unwrap_or_else(|| {
+        std::thread::available_parallelism()
             .map(|n| n.get())
-            .unwrap_or(1),
-    };
+            .unwrap_or(1)
+    });
     let mut plan = if a.quick {
         SweepPlan::quick(methods.clone(), threads)
     } else {
