@@ -159,7 +159,8 @@ fn projection_leaves_no_divergence() {
 
 /// The seed's experiment at its settings (128², dt = 0.033 s, 4 particles per cell, with
 /// CFL substepping and the stability fixes on): 900 frames of `hat`, `tilted`, `block` and
-/// `shake`; the volume ends within ±0.5 % (issue 5; issue 2 asks for 3 %) and the energy
+/// `shake`; the volume ends within ±0.5 % (issue 5; issue 2 asks for 3 %, which holds on
+/// every frame) and the energy
 /// of the scenes without work input never rises above 1.01× the start (grid energy per
 /// unit liquid area, and particle energy). About 12 minutes (idle)
 /// on 2 cores, so CI runs the 64² version below; run this one with
@@ -171,12 +172,15 @@ fn paper_scenes_hold_volume_and_energy_over_900_frames_128() {
 }
 
 /// The same 900-frame experiment at 64² (dx doubled), every method: volume within ±0.5 %
-/// at the end, energy never above 1.01× its start. (The seed loses or gains 13–29 % over
+/// at the end and ±3 % on every frame, energy never above 1.01× its start. (The seed loses or gains 13–29 % over
 /// 900 frames.)
 #[test]
 fn paper_scenes_hold_volume_and_energy_over_900_frames_64() {
     check_volume_and_energy(Some(64), 900, 0.5);
 }
+
+/// Issue 2's volume bound over the paper's 900 frames (%), asserted on every frame.
+const ON_THE_WAY_PCT: f64 = 3.0;
 
 fn check_volume_and_energy(cells: Option<usize>, frames: u64, bound_pct: f64) {
     let mut report = vec![];
@@ -210,6 +214,14 @@ fn check_volume_and_energy(cells: Option<usize>, frames: u64, bound_pct: f64) {
             if end.abs() > bound_pct {
                 failures.push(format!(
                     "{name} {m}: volume changed by {end:+.2} % (bound {bound_pct} %)"
+                ));
+            }
+            // issue 2's bound holds on every frame, not only at the end (issue 5's ±0.5 %
+            // on the way is not met: thin sheets and films drawn a cell thick swing the
+            // level-set area by up to 2.4 % at 64², 1.75 % at 128², for a frame or three)
+            if lo < -ON_THE_WAY_PCT || hi > ON_THE_WAY_PCT {
+                failures.push(format!(
+                    "{name} {m}: volume passed through {lo:+.2} … {hi:+.2} % (bound ±{ON_THE_WAY_PCT} % on every frame)"
                 ));
             }
             if !works && (emax > 1.01 * e0 || pmax > 1.01 * p0) {
