@@ -504,7 +504,16 @@ fn bad_input_gets_exit_code_2_and_a_clear_message() {
                 "--max-substeps".into(),
                 "0".into(),
             ],
-            "--max-substeps must be at least 1",
+            "'--max-substeps <N>': 0 is not in 1..=1000",
+        ),
+        (
+            vec![
+                "run".into(),
+                "tilted".into(),
+                "--max-substeps".into(),
+                "4294967296".into(),
+            ],
+            "'--max-substeps <N>': 4294967296 is not in 1..=1000",
         ),
         (
             vec![

@@ -52,7 +52,8 @@ pub struct SceneArgs {
     /// Cap on substeps per frame, 1..=1000 [default: the scene's, 32] (1 = one step per frame,
     /// as the seed paper); frames that would need more are reported (`cfl_exceeded`) with the
     /// count they needed.
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N",
+          value_parser = clap::value_parser!(u32).range(1..=i64::from(wavetank::scene::MAX_SUBSTEPS_LIMIT)))]
     pub max_substeps: Option<u32>,
     /// Seed of the particle jitter [default: the scene's].
     #[arg(long, value_name = "N")]
@@ -210,11 +211,7 @@ pub fn load_scene(scene: &str, s: &SceneArgs) -> Result<Scene, CmdError> {
         scene.time.cfl = positive("cfl", c, " of cells per substep")?;
     }
     if let Some(n) = s.max_substeps {
-        if n == 0 {
-            return Err(CmdError::Input(
-                "--max-substeps must be at least 1 (got 0)".into(),
-            ));
-        }
+        // 1..=MAX_SUBSTEPS_LIMIT, checked by clap
         scene.time.max_substeps = n;
     }
     check_threads(s.threads)?;
