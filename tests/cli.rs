@@ -509,6 +509,15 @@ fn bad_input_gets_exit_code_2_and_a_clear_message() {
         (
             vec![
                 "run".into(),
+                "still".into(),
+                "--dt".into(),
+                "1e-30".into(),
+            ],
+            "a duration of 10 s at a frame dt of 0.000000000000000000000000000001 s is 1.000e31 frames, more than the 1e9 a duration may ask for",
+        ),
+        (
+            vec![
+                "run".into(),
                 "tilted".into(),
                 "--max-substeps".into(),
                 "4294967296".into(),

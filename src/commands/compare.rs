@@ -123,7 +123,7 @@ fn setup(a: &CompareArgs, name: &str) -> Result<(Scene, SimConfig, u64), CmdErro
     let frames = match a.steps {
         Some(0) => return Err(CmdError::Input("--steps must be at least 1 (got 0)".into())),
         Some(n) => n,
-        None => (scene.time.duration / scene.time.dt).round().max(1.0) as u64,
+        None => super::run::frames_of_duration(&scene)?,
     };
     Ok((scene, cfg, frames))
 }

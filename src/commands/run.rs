@@ -320,9 +320,30 @@ pub fn resolve(a: &RunArgs) -> Result<(Scene, SimConfig, u64), CmdError> {
     }
     let frames = match a.steps {
         Some(n) => n,
-        None => (scene.time.duration / scene.time.dt).round().max(1.0) as u64,
+        None => frames_of_duration(&scene)?,
     };
     Ok((scene, cfg, frames))
+}
+
+/// Most frames a duration may ask for (`time.duration / time.dt`, rounded): 10⁹, days of
+/// running at a millisecond a frame. More is almost surely a mistaken `dt` (a frame of
+/// 1e-30 s made 3·10³¹ frames, which used to saturate to 2⁶⁴ − 1 without a word); `--steps`
+/// asks for any count.
+pub const MAX_DURATION_FRAMES: f64 = 1e9;
+
+/// The frames `scene`'s duration takes at its `dt` (at least 1), or an error naming both
+/// when that is more than [`MAX_DURATION_FRAMES`].
+pub fn frames_of_duration(scene: &Scene) -> Result<u64, CmdError> {
+    let (d, dt) = (scene.time.duration, scene.time.dt);
+    let frames = (d / dt).round().max(1.0);
+    if frames > MAX_DURATION_FRAMES {
+        return Err(CmdError::Input(format!(
+            "a duration of {d} s at a frame dt of {dt} s is {frames:.3e} frames, more than the \
+             {MAX_DURATION_FRAMES:.0e} a duration may ask for; raise --dt (time.dt), lower \
+             --duration (time.duration) or give the frames with --steps"
+        )));
+    }
+    Ok(frames as u64)
 }
 
 /// The simulation on the backend asked for: `gpu` on the adapter `--adapter` /
