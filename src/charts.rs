@@ -845,6 +845,21 @@ mod tests {
         assert!(svg.starts_with("<svg"), "not an SVG");
     }
 
+    /// A chart titled `title` with one solid line of `points` in the first colour.
+    fn one_line_chart(title: &str, points: Vec<(f64, f64)>) -> LineChart {
+        LineChart {
+            title: title.into(),
+            x_label: "x".into(),
+            y_label: "y".into(),
+            lines: vec![Line {
+                label: title.into(),
+                points,
+                colour: 0,
+                dashed: false,
+            }],
+        }
+    }
+
     /// A run of thousands of noisy frames is drawn inside its plot: no stroke of its
     /// colour above the highest value's row or below the lowest one's (a wide stroke
     /// through such a series shot spikes to the image's edges).
@@ -858,17 +873,7 @@ mod tests {
             let sign = if k.is_multiple_of(2) { 1.0 } else { -1.0 };
             sign * (0.8 + 0.2 * ((k * 7919) % 13) as f64 / 12.0)
         };
-        let chart = LineChart {
-            title: "dense".into(),
-            x_label: "x".into(),
-            y_label: "y".into(),
-            lines: vec![Line {
-                label: "zigzag".into(),
-                points: (0..9000).map(|k| (k as f64, zig(k))).collect(),
-                colour: 0,
-                dashed: false,
-            }],
-        };
+        let chart = one_line_chart("dense", (0..9000).map(|k| (k as f64, zig(k))).collect());
         let p = write_chart(&chart, &dir.path().join("dense")).unwrap();
         let img = image::open(&p[0]).unwrap().to_rgb8();
         let c = colour(0).rgb();
@@ -898,17 +903,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let stem = dir.path().join("blocked");
         std::fs::create_dir(stem.with_extension("png")).unwrap();
-        let chart = LineChart {
-            title: "blocked".into(),
-            x_label: "x".into(),
-            y_label: "y".into(),
-            lines: vec![Line {
-                label: "a".into(),
-                points: vec![(0.0, 1.0), (1.0, 2.0)],
-                colour: 0,
-                dashed: false,
-            }],
-        };
+        let chart = one_line_chart("blocked", vec![(0.0, 1.0), (1.0, 2.0)]);
         let err = write_chart(&chart, &stem).unwrap_err().to_string();
         assert!(err.contains("blocked.png"), "{err}");
         let svg = std::fs::read_to_string(stem.with_extension("svg")).unwrap();
