@@ -145,9 +145,7 @@ impl Machine {
             .unwrap_or_else(|| "unknown".to_string());
         Machine {
             cpu_model,
-            cores: std::thread::available_parallelism()
-                .map(|n| n.get())
-                .unwrap_or(1),
+            cores: crate::pool::cores(),
         }
     }
 }

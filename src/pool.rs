@@ -30,10 +30,19 @@
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Arc;
 
+/// Logical cores this process may run on (1 if that cannot be read): the default thread
+/// count, and the most keepers a frame runs beside its own thread.
+pub fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
 /// A rayon pool with [`Self::run_frame`] (see the module docs).
 pub struct FramePool {
     pool: rayon::ThreadPool,
     keep: Arc<Keep>,
+    /// Keepers a frame alone in the process starts: one per worker but the frame's own,
+    /// at most one per core beside it (see [`Self::start_keepers`]).
+    keepers: usize,
 }
 
 /// What a [`FramePool`]'s keepers share.
@@ -66,7 +75,12 @@ impl FramePool {
             live: AtomicUsize::new(0),
             caller: AtomicUsize::new(usize::MAX),
         });
-        Ok(Self { pool, keep })
+        let keepers = pool.current_num_threads().min(cores()) - 1;
+        Ok(Self {
+            pool,
+            keep,
+            keepers,
+        })
     }
 
     /// Runs `op` on one of the pool's threads (in place when called from one).
@@ -90,7 +104,7 @@ impl FramePool {
             }
             let alone = FRAMES_RUNNING.fetch_add(1, Ordering::AcqRel) == 0;
             let _stop = Stop(&self.keep);
-            if keep_awake && alone && self.pool.current_num_threads() >= 2 {
+            if keep_awake && alone && self.keepers > 0 {
                 let me = rayon::current_thread_index().unwrap_or(usize::MAX);
                 self.keep.caller.store(me, Ordering::Relaxed);
                 self.keep.active.store(true, Ordering::Release);
@@ -106,15 +120,13 @@ impl FramePool {
         self.keep.live.load(Ordering::Acquire)
     }
 
-    /// Starts keepers until every worker but the caller can have one, at most one per
-    /// core beside the caller's (keepers of an earlier frame that have not yet seen it end
-    /// count). With more workers than cores a keeper for each would spin on a core the
+    /// Starts keepers until `self.keepers` run: every worker but the caller can have one,
+    /// at most one per core beside the caller's (keepers of an earlier frame that have not
+    /// yet seen it end count). With more workers than cores a keeper for each would spin on a core the
     /// frame's own jobs need: 1 000 workers on 2 cores ran 160× slower (session 26), so
     /// the workers beyond the cores sleep between loops as rayon's do.
     fn start_keepers(&self) {
-        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-        let want = self.pool.current_num_threads().min(cores) - 1;
-        while self.keep.live.load(Ordering::Acquire) < want {
+        while self.keep.live.load(Ordering::Acquire) < self.keepers {
             self.keep.live.fetch_add(1, Ordering::AcqRel);
             let keep = self.keep.clone();
             self.pool.spawn(move || {

@@ -254,9 +254,7 @@ impl SimConfig {
                 particles_per_cell: scene.particles.per_cell as f64,
                 ..PressureParams::default()
             },
-            threads: std::thread::available_parallelism()
-                .map(|n| n.get())
-                .unwrap_or(1),
+            threads: crate::pool::cores(),
             seed: scene.particles.seed,
             fixes: Fixes::default(),
             detector: DetectorParams {

@@ -18,8 +18,7 @@ fn alone() -> MutexGuard<'static, ()> {
 /// every other worker, but never more than the cores beside its own (more would spin where
 /// its jobs must run).
 fn keepers_for(threads: usize) -> usize {
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    threads.min(cores) - 1
+    threads.min(wavetank::pool::cores()) - 1
 }
 
 /// Waits up to 5 s for `pool` to have `n` keepers; false if it does not.
@@ -37,8 +36,7 @@ fn keepers_become(pool: &FramePool, n: usize) -> bool {
 #[test]
 fn loops_give_the_same_sums_with_keepers_and_the_keepers_end() {
     let _one = alone();
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    for threads in [1, 2, 3, 4 * cores] {
+    for threads in [1, 2, 3, 4 * wavetank::pool::cores()] {
         let pool = FramePool::new(threads).unwrap();
         let keepers = keepers_for(threads);
         for round in 0..20u64 {

@@ -230,7 +230,7 @@ pub const THREADS_PER_CORE: usize = 8;
 /// with a warning on stderr, since it can only slow the frames.
 pub fn check_threads(threads: Option<usize>) -> Result<(), CmdError> {
     let Some(t) = threads else { return Ok(()) };
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let cores = wavetank::pool::cores();
     let most = THREADS_PER_CORE * cores;
     if t == 0 || t > most {
         return Err(CmdError::Input(format!(

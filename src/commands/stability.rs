@@ -60,11 +60,7 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
         }
     }
     super::run::check_threads(a.threads)?;
-    let threads = a.threads.unwrap_or_else(|| {
-        std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1)
-    });
+    let threads = a.threads.unwrap_or_else(wavetank::pool::cores);
     let mut plan = if a.quick {
         SweepPlan::quick(methods.clone(), threads)
     } else {
