@@ -67,34 +67,9 @@ pub fn make_cpu_sim(scene: &Scene, cfg: SimConfig, p: &BenchPoint) -> Result<Sim
     Simulation::new(scene, cfg).map_err(|e| e.to_string())
 }
 
-/// Why a sweep failed.
-#[derive(Debug, thiserror::Error)]
-pub enum BenchError {
-    /// Bad input.
-    #[error("{0}")]
-    Input(String),
-    /// An output could not be written.
-    #[error("cannot write {path}: {msg}")]
-    Output {
-        /// The path.
-        path: PathBuf,
-        /// The error.
-        msg: String,
-    },
-    /// A simulation could not start.
-    #[error("{0}")]
-    Sim(String),
-    /// A chart could not be drawn or written (the error names the file).
-    #[error(transparent)]
-    Chart(#[from] charts::ChartError),
-}
-
-fn out_err(path: &Path, e: impl std::fmt::Display) -> BenchError {
-    BenchError::Output {
-        path: path.to_path_buf(),
-        msg: e.to_string(),
-    }
-}
+use crate::sweep::out_err;
+/// Why a sweep could not finish (the sweeps' shared error).
+pub use crate::sweep::SweepError as BenchError;
 
 /// One configuration of the sweep.
 #[derive(Clone, Debug, PartialEq, Eq, Hash)]

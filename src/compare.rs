@@ -19,34 +19,9 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-/// Why a comparison could not finish.
-#[derive(Debug, thiserror::Error)]
-pub enum CompareError {
-    /// Bad input (seed data folder, methods).
-    #[error("{0}")]
-    Input(String),
-    /// An output could not be written.
-    #[error("cannot write {path}: {msg}")]
-    Output {
-        /// The path.
-        path: PathBuf,
-        /// The error.
-        msg: String,
-    },
-    /// The simulation could not start.
-    #[error("{0}")]
-    Sim(String),
-    /// A chart could not be drawn or written (the error names the file).
-    #[error(transparent)]
-    Chart(#[from] charts::ChartError),
-}
-
-fn out_err(path: &Path, e: impl std::fmt::Display) -> CompareError {
-    CompareError::Output {
-        path: path.to_path_buf(),
-        msg: e.to_string(),
-    }
-}
+use crate::sweep::out_err;
+/// Why a comparison could not finish (the sweeps' shared error).
+pub use crate::sweep::SweepError as CompareError;
 
 /// What to run and write.
 #[derive(Clone, Debug)]

@@ -37,6 +37,7 @@ pub mod sim;
 pub mod stability;
 pub mod state;
 pub mod surge_front;
+pub mod sweep;
 pub mod view;
 
 pub use scene::{MethodName as Method, Scene, SceneError};
