@@ -153,6 +153,8 @@ pub struct Outcome {
     pub ms_per_frame: f64,
     /// Frames run.
     pub frames: u64,
+    /// The backend that ran it: `cpu` or `gpu`.
+    pub backend: String,
 }
 
 /// Why a point could not be set up.
@@ -207,10 +209,33 @@ pub fn setup(p: &Point, plan: &SweepPlan) -> Result<(Scene, SimConfig, u64), Sta
     Ok((scene, cfg, frames))
 }
 
-/// Runs one point to its end (or to its first non-finite frame).
+/// Runs one point to its end (or to its first non-finite frame) on the CPU backend.
 pub fn run_point(p: &Point, plan: &SweepPlan) -> Result<Outcome, StabilityError> {
+    run_point_with(p, plan, &|scene, cfg| {
+        Simulation::new(scene, cfg).map_err(|e| e.to_string())
+    })
+}
+
+/// How a sweep builds each point's simulation from its scene and configuration: on the
+/// CPU ([`run_point`]), or on a GPU device shared by every point, with a chosen pressure
+/// solver (`wavetank stability --backend`, `--adapter`, `--pressure`).
+pub type MakeSimulation<'a> = &'a dyn Fn(&Scene, SimConfig) -> Result<Simulation, String>;
+
+/// [`run_point`] on the simulation `make` builds.
+pub fn run_point_with(
+    p: &Point,
+    plan: &SweepPlan,
+    make: MakeSimulation,
+) -> Result<Outcome, StabilityError> {
     let (scene, cfg, frames) = setup(p, plan)?;
-    let mut sim = Simulation::new(&scene, cfg).map_err(|e| StabilityError::Sim(e.to_string()))?;
+    let mut sim = make(&scene, cfg).map_err(StabilityError::Sim)?;
+    // "cpu" or "gpu" (the adapter and threads are in the maps' note)
+    let backend = sim
+        .backend_name()
+        .split_whitespace()
+        .next()
+        .unwrap_or_default()
+        .to_string();
     let f0 = sim.measure_now();
     let mut max_clump = f0.m.max_particles_per_cell;
     let mut max_exc = 0.0f64;
@@ -254,11 +279,12 @@ pub fn run_point(p: &Point, plan: &SweepPlan) -> Result<Outcome, StabilityError>
         max_clump,
         ms_per_frame: crate::metrics::median(&ms),
         frames: done,
+        backend,
     })
 }
 
 /// Header of `stability.csv`.
-pub const CSV_HEADER: &str = "sweep,method,fixes,a,dt,shake_amplitude,shake_period,pass,first_failure,first_failure_frame,failures_seen,volume_drift_pct,max_volume_excursion_pct,max_clump,ms_per_frame,frames";
+pub const CSV_HEADER: &str = "sweep,method,fixes,a,dt,shake_amplitude,shake_period,pass,first_failure,first_failure_frame,failures_seen,volume_drift_pct,max_volume_excursion_pct,max_clump,ms_per_frame,frames,backend";
 
 /// One CSV row.
 pub fn csv_row(o: &Outcome) -> String {
@@ -284,7 +310,7 @@ pub fn csv_row(o: &Outcome) -> String {
         None => (String::new(), String::new()),
     };
     format!(
-        "{sweep},{},{},{a},{dt},{amp},{per},{},{ff},{fff},{},{:.4},{:.4},{},{:.3},{}",
+        "{sweep},{},{},{a},{dt},{amp},{per},{},{ff},{fff},{},{:.4},{:.4},{},{:.3},{},{}",
         p.method,
         if p.fixes { "on" } else { "off" },
         if o.pass { "pass" } else { "fail" },
@@ -293,7 +319,8 @@ pub fn csv_row(o: &Outcome) -> String {
         o.max_volume_excursion_pct,
         o.max_clump,
         o.ms_per_frame,
-        o.frames
+        o.frames,
+        o.backend
     )
 }
 

@@ -132,3 +132,53 @@ fn check_passes_on_lavapipe() {
         .stdout(predicate::str::contains("solve_pressure"))
         .stdout(predicate::str::contains("FAIL").not());
 }
+
+/// `wavetank stability --backend gpu` runs every point on one lavapipe device: every output
+/// is written, every row says `gpu`, and each point passes or fails as on the CPU with the
+/// same first failure (the quick sweep's fixes-off points fail by a wide margin, its
+/// fixes-on points pass by one: within 1.6 % of their volume against the 5 % bound).
+#[test]
+fn stability_quick_on_lavapipe_agrees_with_the_cpu() {
+    if !lavapipe_present() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let sweep = |backend: &str| {
+        let out = dir.path().join(backend);
+        Command::cargo_bin("wavetank")
+            .unwrap()
+            .args(["stability", "--quick", "-q", "--methods", "pic"])
+            .args(["--backend", backend, "--adapter", "lavapipe", "--out"])
+            .arg(&out)
+            .assert()
+            .success();
+        for ext in ["png", "svg"] {
+            assert!(out.join(format!("stability-pic.{ext}")).is_file());
+        }
+        let csv = std::fs::read_to_string(out.join("stability.csv")).unwrap();
+        let mut lines = csv.lines();
+        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+        let col = |name: &str| header.iter().position(|&h| h == name).unwrap();
+        let (pass, first, be) = (col("pass"), col("first_failure"), col("backend"));
+        lines
+            .map(|l| {
+                let f: Vec<&str> = l.split(',').collect();
+                assert_eq!(f[be], backend, "{l}");
+                // the point (sweep, method, fixes, a, dt, amplitude, period), its result
+                (f[..7].join(","), f[pass].to_string(), f[first].to_string())
+            })
+            .collect::<Vec<_>>()
+    };
+    let (cpu, gpu) = (sweep("cpu"), sweep("gpu"));
+    assert_eq!(cpu.len(), 6);
+    assert_eq!(gpu, cpu);
+    // the paper's failure point fails with the fixes off and passes with them on
+    let at = |fixes: &str| {
+        gpu.iter()
+            .find(|(p, _, _)| p.starts_with(&format!("tilted,pic,{fixes},15,0.033")))
+            .unwrap()
+            .1
+            .clone()
+    };
+    assert_eq!((at("off").as_str(), at("on").as_str()), ("fail", "pass"));
+}

@@ -121,6 +121,11 @@ fn stability_rejects_bad_flags() {
         (vec!["--grid", "2"], "--grid"),
         (vec!["--duration", "-1"], "--duration"),
         (vec!["--backend", "tpu"], "--backend"),
+        (vec!["--pressure", "sor"], "--pressure"),
+        (
+            vec!["--backend", "gpu", "--adapter", "no-such-card"],
+            "--backend gpu",
+        ),
         (vec!["--threads", "0"], "--threads"),
         (
             vec!["--threads", "100000"],

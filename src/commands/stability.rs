@@ -2,6 +2,7 @@
 //! [`wavetank::stability`]).
 
 use super::compare::parse_methods;
+use super::run::BackendChoice;
 use super::CmdError;
 use clap::Args;
 use std::path::PathBuf;
@@ -9,7 +10,7 @@ use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use wavetank::charts::write_chart;
-use wavetank::stability::{run_point, CsvOut, StabilityMap, SweepPlan};
+use wavetank::stability::{run_point_with, CsvOut, StabilityMap, SweepPlan};
 
 /// Arguments of `wavetank stability`.
 #[derive(Args, Debug)]
@@ -23,9 +24,18 @@ pub struct StabilityArgs {
     /// Methods, comma separated: sl, pic, flip, apic [default: all].
     #[arg(long, value_name = "LIST", default_value = "sl,pic,flip,apic")]
     pub methods: String,
-    /// Backend (today: cpu).
-    #[arg(long, value_name = "NAME", default_value = "cpu")]
-    pub backend: String,
+    /// Backend: cpu (the reference, whose maps the README shows), gpu (every point on one
+    /// device; see `--adapter`), or auto (a hardware GPU if there is one, else the CPU).
+    #[arg(long, value_enum, default_value_t = BackendChoice::Cpu)]
+    pub backend: BackendChoice,
+    /// GPU adapter for `--backend gpu`: hardware (default) | lavapipe | a name filter [env:
+    /// WAVETANK_ADAPTER].
+    #[arg(long, value_name = "ADAPTER")]
+    pub adapter: Option<String>,
+    /// Pressure solver: miccg (CPU default; CPU only) | mgpcg (GPU default) | jpcg |
+    /// jacobi:N (approximate).
+    #[arg(long, value_name = "SOLVER")]
+    pub pressure: Option<String>,
     /// CI smoke sweep: the paper's failure point (15 m/s², 0.033 s) and a calm point, one
     /// shake point, 32², 3 s each.
     #[arg(long)]
@@ -51,14 +61,6 @@ pub struct StabilityArgs {
 /// `wavetank stability ...`
 pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
     let methods = parse_methods("--methods", &a.methods)?;
-    match a.backend.as_str() {
-        "cpu" | "auto" => {}
-        other => {
-            return Err(CmdError::Input(format!(
-            "--backend {other}: unknown or not available for stability sweeps (allowed: cpu, auto)"
-        )))
-        }
-    }
     super::run::check_threads(a.threads)?;
     let threads = a.threads.unwrap_or_else(wavetank::pool::cores);
     let mut plan = if a.quick {
@@ -81,6 +83,40 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
             )));
         }
         plan.duration = d;
+    }
+    // the backend and solver asked for, checked on a small probe before anything runs (a
+    // missing adapter or a solver the backend lacks is an input error, not a failure
+    // halfway); the GPU's points then share one device (a device per point would be
+    // hundreds in one process)
+    let (use_gpu, backend_name) = probe_backend(&a)?;
+    let gpu_ctx = if use_gpu {
+        Some(
+            wavetank::gpu::GpuContext::new(&wavetank::gpu::AdapterChoice::resolve(
+                a.adapter.as_deref(),
+            ))
+            .map_err(|e| super::run::gpu_error("--backend gpu", e))?,
+        )
+    } else {
+        None
+    };
+    let backend = if use_gpu {
+        BackendChoice::Gpu
+    } else {
+        BackendChoice::Cpu
+    };
+    let make = |scene: &wavetank::Scene, cfg: wavetank::SimConfig| {
+        super::run::make_simulation_on(
+            scene,
+            cfg,
+            backend,
+            a.adapter.as_deref(),
+            a.pressure.as_deref(),
+            gpu_ctx.as_ref(),
+        )
+        .map_err(|e| e.to_string())
+    };
+    if !a.quiet {
+        eprintln!("wavetank stability: backend {backend_name}");
     }
     wavetank::run::prepare_out_dir(&a.out).map_err(|e| CmdError::Input(e.to_string()))?;
     // an earlier sweep's maps go first (one over more methods left maps this one does not
@@ -108,7 +144,7 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
             interrupted = true;
             break;
         }
-        let o = run_point(p, &plan).map_err(|e| CmdError::Failed(e.to_string()))?;
+        let o = run_point_with(p, &plan, &make).map_err(|e| CmdError::Failed(e.to_string()))?;
         if let Err(e) = csv.write(&o) {
             output_error = Some(format!("cannot write {}: {e}", csv_path.display()));
             outcomes.push(o);
@@ -134,10 +170,17 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
-    let note = format!(
-        "{}x{} cells, {} s per point, {} threads",
-        plan.cells, plan.cells, plan.duration, threads
-    );
+    let note = if use_gpu {
+        format!(
+            "{}x{} cells, {} s per point, {backend_name}",
+            plan.cells, plan.cells, plan.duration
+        )
+    } else {
+        format!(
+            "{}x{} cells, {} s per point, {} threads",
+            plan.cells, plan.cells, plan.duration, threads
+        )
+    };
     let mut files = vec![csv_path.display().to_string()];
     for &m in &methods {
         let map = StabilityMap {
@@ -190,4 +233,23 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
         return Ok(ExitCode::from(130));
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Whether the sweep runs on the GPU, and the backend's name, from a 16-cell `tilted` built
+/// with the backend, adapter and solver asked for: the same checks as every point's.
+fn probe_backend(a: &StabilityArgs) -> Result<(bool, String), CmdError> {
+    let probe = wavetank::Scene::builtin("tilted")
+        .ok_or_else(|| CmdError::Failed("built-in scene tilted missing".into()))?
+        .with_cells_x(16)
+        .map_err(|e| CmdError::Failed(e.to_string()))?;
+    let cfg = wavetank::SimConfig::from_scene(&probe);
+    let sim = super::run::make_simulation(
+        &probe,
+        cfg,
+        a.backend,
+        a.adapter.as_deref(),
+        a.pressure.as_deref(),
+    )?;
+    let name = sim.backend_name();
+    Ok((name.starts_with("gpu"), name))
 }
