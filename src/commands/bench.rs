@@ -202,14 +202,7 @@ pub fn execute(a: BenchArgs) -> Result<ExitCode, CmdError> {
     let mut gpu_ctx: Option<wavetank::gpu::GpuContext> = None;
     if points.iter().any(|p| p.backend == "gpu") {
         // a missing adapter is an input error before anything runs
-        let probe = wavetank::scene::Scene::builtin("tilted")
-            .ok_or_else(|| CmdError::Failed("built-in scene tilted missing".into()))?
-            .with_cells_x(16)
-            .map_err(|e| CmdError::Failed(e.to_string()))?;
-        let cfg = wavetank::SimConfig::from_scene(&probe);
-        let sim = super::run::make_simulation(
-            &probe,
-            cfg,
+        let sim = super::run::probe_simulation(
             super::run::BackendChoice::Gpu,
             a.adapter.as_deref(),
             Some("mgpcg"),

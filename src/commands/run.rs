@@ -359,6 +359,22 @@ pub fn make_simulation(
     make_simulation_on(scene, cfg, backend, adapter, pressure, None)
 }
 
+/// A 16-cell `tilted` on the backend, adapter and solver asked for: the checks a sweep's
+/// every run would make (a missing adapter, a solver the backend lacks), made once before
+/// the sweep starts, and the backend's name.
+pub fn probe_simulation(
+    backend: BackendChoice,
+    adapter: Option<&str>,
+    pressure: Option<&str>,
+) -> Result<Simulation, CmdError> {
+    let probe = Scene::builtin("tilted")
+        .ok_or_else(|| CmdError::Failed("built-in scene tilted missing".into()))?
+        .with_cells_x(16)
+        .map_err(|e| CmdError::Failed(e.to_string()))?;
+    let cfg = SimConfig::from_scene(&probe);
+    make_simulation(&probe, cfg, backend, adapter, pressure)
+}
+
 /// [`make_simulation`], with the GPU backend on an existing device when `ctx` is given.
 pub fn make_simulation_on(
     scene: &Scene,

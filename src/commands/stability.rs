@@ -235,21 +235,10 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Whether the sweep runs on the GPU, and the backend's name, from a 16-cell `tilted` built
-/// with the backend, adapter and solver asked for: the same checks as every point's.
+/// Whether the sweep runs on the GPU, and the backend's name
+/// ([`super::run::probe_simulation`]: the same checks as every point's).
 fn probe_backend(a: &StabilityArgs) -> Result<(bool, String), CmdError> {
-    let probe = wavetank::Scene::builtin("tilted")
-        .ok_or_else(|| CmdError::Failed("built-in scene tilted missing".into()))?
-        .with_cells_x(16)
-        .map_err(|e| CmdError::Failed(e.to_string()))?;
-    let cfg = wavetank::SimConfig::from_scene(&probe);
-    let sim = super::run::make_simulation(
-        &probe,
-        cfg,
-        a.backend,
-        a.adapter.as_deref(),
-        a.pressure.as_deref(),
-    )?;
+    let sim = super::run::probe_simulation(a.backend, a.adapter.as_deref(), a.pressure.as_deref())?;
     let name = sim.backend_name();
     Ok((name.starts_with("gpu"), name))
 }
