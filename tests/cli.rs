@@ -858,3 +858,40 @@ fn an_unwritable_output_stops_the_run_with_the_rest_written() {
     let gif = std::fs::read(out.join("run.gif")).unwrap();
     assert_eq!(gif.last(), Some(&0x3b), "the GIF has its trailer");
 }
+
+/// `--adapter` with `--backend cpu` picks nothing: `run`, `compare` and `stability` say so
+/// once and run on the CPU.
+#[test]
+fn an_adapter_with_the_cpu_backend_is_said_to_be_ignored() {
+    let d = tempfile::tempdir().unwrap();
+    for args in [
+        vec!["run", "still", "--grid", "8", "--steps", "2", "--no-frames"],
+        vec![
+            "compare",
+            "still",
+            "--methods",
+            "pic",
+            "--grid",
+            "8",
+            "--steps",
+            "2",
+        ],
+        vec!["stability", "--quick", "--methods", "pic", "--grid", "8"],
+    ] {
+        let out = d.path().join(args[0]);
+        let o = wavetank()
+            .args(&args)
+            .args(["--backend", "cpu", "--adapter", "lavapipe", "-q", "--out"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{args:?}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(
+            err.matches("--adapter lavapipe is ignored with --backend cpu")
+                .count(),
+            1,
+            "{args:?}: {err}"
+        );
+    }
+}

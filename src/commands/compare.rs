@@ -164,6 +164,7 @@ pub fn execute(a: CompareArgs) -> Result<ExitCode, CmdError> {
         let (scene, cfg, frames) = setup(&a, &name)?;
         prepared.push((scene, cfg, frames, out));
     }
+    super::run::warn_unused_adapter(a.backend, a.adapter.as_deref());
     let interrupt = Arc::new(AtomicBool::new(false));
     {
         let flag = interrupt.clone();

@@ -359,6 +359,15 @@ pub fn make_simulation(
     make_simulation_on(scene, cfg, backend, adapter, pressure, None)
 }
 
+/// Says on stderr that `--adapter` does nothing with `--backend cpu` (once, before a
+/// command's runs; `WAVETANK_ADAPTER` in the environment is not mentioned: it is meant for
+/// whatever runs on a GPU).
+pub fn warn_unused_adapter(backend: BackendChoice, adapter: Option<&str>) {
+    if let (BackendChoice::Cpu, Some(name)) = (backend, adapter) {
+        eprintln!("warning: --adapter {name} is ignored with --backend cpu");
+    }
+}
+
 /// A 16-cell `tilted` on the backend, adapter and solver asked for: the checks a sweep's
 /// every run would make (a missing adapter, a solver the backend lacks), made once before
 /// the sweep starts, and the backend's name.
@@ -456,6 +465,7 @@ pub fn execute(a: RunArgs) -> Result<ExitCode, CmdError> {
         timings: !a.no_timings,
     };
     wavetank::run::prepare_out_dir(&opts.out_dir).map_err(|e| CmdError::Input(e.to_string()))?;
+    warn_unused_adapter(a.backend, a.adapter.as_deref());
     let interrupt = Arc::new(AtomicBool::new(false));
     {
         let flag = interrupt.clone();

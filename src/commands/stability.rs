@@ -88,6 +88,7 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
     // missing adapter or a solver the backend lacks is an input error, not a failure
     // halfway); the GPU's points then share one device (a device per point would be
     // hundreds in one process)
+    super::run::warn_unused_adapter(a.backend, a.adapter.as_deref());
     let (use_gpu, backend_name) = probe_backend(&a)?;
     let gpu_ctx = if use_gpu {
         Some(
