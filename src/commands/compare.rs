@@ -29,7 +29,8 @@ pub struct CompareArgs {
     /// Methods to compare, comma separated: sl, pic, flip, apic.
     #[arg(long, value_name = "LIST", default_value = "sl,pic,flip,apic")]
     pub methods: String,
-    /// Backend: auto (a hardware GPU if there is one, else the CPU), cpu, or gpu.
+    /// Backend: auto (the GPU when `--adapter` or WAVETANK_ADAPTER names an adapter or a
+    /// hardware GPU exists, else the CPU), cpu, or gpu.
     #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
     pub backend: BackendChoice,
     /// GPU adapter for `--backend gpu`: hardware (default) | lavapipe | a name filter (or WAVETANK_ADAPTER).

@@ -83,7 +83,8 @@ pub struct RunArgs {
     /// Scene overrides.
     #[command(flatten)]
     pub sim: SceneArgs,
-    /// Backend.
+    /// Backend; auto runs on the GPU when `--adapter` or WAVETANK_ADAPTER names an adapter
+    /// (lavapipe included) or a hardware GPU exists, else on the CPU.
     #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
     pub backend: BackendChoice,
     /// GPU adapter for `--backend gpu`: hardware (default) | lavapipe | a name filter

@@ -25,7 +25,8 @@ pub struct StabilityArgs {
     #[arg(long, value_name = "LIST", default_value = "sl,pic,flip,apic")]
     pub methods: String,
     /// Backend: cpu (the reference, whose maps the README shows), gpu (every point on one
-    /// device; see `--adapter`), or auto (a hardware GPU if there is one, else the CPU).
+    /// device; see `--adapter`), or auto (the GPU when `--adapter` or WAVETANK_ADAPTER names an
+    /// adapter or a hardware GPU exists, else the CPU).
     #[arg(long, value_enum, default_value_t = BackendChoice::Cpu)]
     pub backend: BackendChoice,
     /// GPU adapter for `--backend gpu`: hardware (default) | lavapipe | a name filter [env:
