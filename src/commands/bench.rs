@@ -201,22 +201,19 @@ pub fn execute(a: BenchArgs) -> Result<ExitCode, CmdError> {
     }
     let mut gpu_ctx: Option<wavetank::gpu::GpuContext> = None;
     if points.iter().any(|p| p.backend == "gpu") {
-        // a missing adapter is an input error before anything runs
+        // one device for every gpu run of the sweep; a missing adapter is an input error
+        // before anything runs
+        let ctx = super::run::sweep_device(a.adapter.as_deref(), "--backends gpu")?;
         let sim = super::run::probe_simulation(
             super::run::BackendChoice::Gpu,
             a.adapter.as_deref(),
             Some("mgpcg"),
+            Some(&ctx),
         )?;
-        // one device for every gpu run of the sweep
-        gpu_ctx = Some(
-            wavetank::gpu::GpuContext::new(&wavetank::gpu::AdapterChoice::resolve(
-                a.adapter.as_deref(),
-            ))
-            .map_err(|e| super::run::gpu_error("--backends gpu", e))?,
-        );
         if !a.quiet {
             eprintln!("gpu backend: {}", sim.backend_name());
         }
+        gpu_ctx = Some(ctx);
     }
     order_points(&mut points);
     wavetank::run::prepare_out_dir(&a.out).map_err(|e| CmdError::Input(e.to_string()))?;

@@ -369,20 +369,47 @@ pub fn warn_unused_adapter(backend: BackendChoice, adapter: Option<&str>) {
     }
 }
 
-/// A 16-cell `tilted` on the backend, adapter and solver asked for: the checks a sweep's
-/// every run would make (a missing adapter, a solver the backend lacks), made once before
-/// the sweep starts, and the backend's name.
+/// A 16-cell `tilted` on the backend, adapter and solver asked for (on the device `ctx`
+/// when given): the checks a sweep's every run would make (a solver the backend lacks),
+/// made once before the sweep starts, and the backend's name.
 pub fn probe_simulation(
     backend: BackendChoice,
     adapter: Option<&str>,
     pressure: Option<&str>,
+    ctx: Option<&wavetank::gpu::GpuContext>,
 ) -> Result<Simulation, CmdError> {
     let probe = Scene::builtin("tilted")
         .ok_or_else(|| CmdError::Failed("built-in scene tilted missing".into()))?
         .with_cells_x(16)
         .map_err(|e| CmdError::Failed(e.to_string()))?;
     let cfg = SimConfig::from_scene(&probe);
-    make_simulation(&probe, cfg, backend, adapter, pressure)
+    make_simulation_on(&probe, cfg, backend, adapter, pressure, ctx)
+}
+
+/// Whether `backend` runs on the GPU: `gpu` always, `auto` when an adapter is named
+/// (`--adapter`, `WAVETANK_ADAPTER`) or a hardware GPU exists.
+pub fn uses_gpu(backend: BackendChoice, adapter: Option<&str>) -> bool {
+    use wavetank::gpu::context;
+    match backend {
+        BackendChoice::Cpu => false,
+        BackendChoice::Gpu => true,
+        BackendChoice::Auto => {
+            adapter.is_some()
+                || std::env::var_os(context::ADAPTER_ENV).is_some()
+                || context::hardware_present()
+        }
+    }
+}
+
+/// One device for every GPU run of a sweep, on the adapter `--adapter` names (a device per
+/// run would be hundreds in one process; lavapipe aborts after about 50). A missing
+/// adapter is bad input, named after `flag`.
+pub fn sweep_device(
+    adapter: Option<&str>,
+    flag: &str,
+) -> Result<wavetank::gpu::GpuContext, CmdError> {
+    wavetank::gpu::GpuContext::new(&wavetank::gpu::AdapterChoice::resolve(adapter))
+        .map_err(|e| gpu_error(flag, e))
 }
 
 /// [`make_simulation`], with the GPU backend on an existing device when `ctx` is given.
@@ -394,18 +421,9 @@ pub fn make_simulation_on(
     pressure: Option<&str>,
     ctx: Option<&wavetank::gpu::GpuContext>,
 ) -> Result<Simulation, CmdError> {
-    use wavetank::gpu::{context, AdapterChoice, GpuBackend, GpuSolver};
-    let use_gpu = match backend {
-        BackendChoice::Cpu => false,
-        BackendChoice::Gpu => true,
-        BackendChoice::Auto => {
-            adapter.is_some()
-                || std::env::var_os(context::ADAPTER_ENV).is_some()
-                || context::hardware_present()
-        }
-    };
+    use wavetank::gpu::{AdapterChoice, GpuBackend, GpuSolver};
     let mut cfg = cfg;
-    if !use_gpu {
+    if !uses_gpu(backend, adapter) {
         if let Some(p) = pressure {
             cfg.pressure.solver = p
                 .parse::<PressureSolver>()

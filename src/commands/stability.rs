@@ -90,14 +90,12 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
     // halfway); the GPU's points then share one device (a device per point would be
     // hundreds in one process)
     super::run::warn_unused_adapter(a.backend, a.adapter.as_deref());
-    let (use_gpu, backend_name) = probe_backend(&a)?;
+    let use_gpu = super::run::uses_gpu(a.backend, a.adapter.as_deref());
     let gpu_ctx = if use_gpu {
-        Some(
-            wavetank::gpu::GpuContext::new(&wavetank::gpu::AdapterChoice::resolve(
-                a.adapter.as_deref(),
-            ))
-            .map_err(|e| super::run::gpu_error("--backend gpu", e))?,
-        )
+        Some(super::run::sweep_device(
+            a.adapter.as_deref(),
+            "--backend gpu",
+        )?)
     } else {
         None
     };
@@ -106,6 +104,13 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
     } else {
         BackendChoice::Cpu
     };
+    let backend_name = super::run::probe_simulation(
+        backend,
+        a.adapter.as_deref(),
+        a.pressure.as_deref(),
+        gpu_ctx.as_ref(),
+    )?
+    .backend_name();
     let make = |scene: &wavetank::Scene, cfg: wavetank::SimConfig| {
         super::run::make_simulation_on(
             scene,
@@ -235,12 +240,4 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
         return Ok(ExitCode::from(130));
     }
     Ok(ExitCode::SUCCESS)
-}
-
-/// Whether the sweep runs on the GPU, and the backend's name
-/// ([`super::run::probe_simulation`]: the same checks as every point's).
-fn probe_backend(a: &StabilityArgs) -> Result<(bool, String), CmdError> {
-    let sim = super::run::probe_simulation(a.backend, a.adapter.as_deref(), a.pressure.as_deref())?;
-    let name = sim.backend_name();
-    Ok((name.starts_with("gpu"), name))
 }
