@@ -73,6 +73,10 @@ pub struct DeferredChecks {
 pub trait Backend: Send {
     /// Human-readable backend name (e.g. `cpu (2 threads)`).
     fn name(&self) -> String;
+    /// Which kind of backend this is, `"cpu"` or `"gpu"`: the word tables and CSVs
+    /// (`stability.csv`'s `backend` column) use, where [`Backend::name`] adds the adapter
+    /// or thread count.
+    fn kind(&self) -> &'static str;
     /// Whether the stages are parallel loops on the simulation's thread pool (the CPU
     /// backend), whose workers are then kept awake through a frame
     /// ([`crate::pool::FramePool::run_frame`]); a GPU backend's host threads mostly wait.

@@ -553,9 +553,13 @@ impl Simulation {
     pub fn frame(&self) -> u64 {
         self.frame
     }
-    /// Backend name.
+    /// Backend name, with its adapter or thread count (e.g. `cpu (2 threads)`).
     pub fn backend_name(&self) -> String {
         self.backend.name()
+    }
+    /// Backend kind: `"cpu"` or `"gpu"` ([`crate::backend::Backend::kind`]).
+    pub fn backend_kind(&self) -> &'static str {
+        self.backend.kind()
     }
     /// The failure that stopped the backend (e.g. a lost GPU device), if any.
     pub fn fault(&self) -> Option<String> {

@@ -120,6 +120,19 @@ pub enum PointKind {
     },
 }
 
+/// `tilted a = 15 m/s², dt = 0.033 s` / `shake amplitude = 2 m/s², period = 2 s`: how the
+/// progress lines name a point.
+impl std::fmt::Display for PointKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            PointKind::Tilted { a, dt } => write!(f, "tilted a = {a} m/s², dt = {dt} s"),
+            PointKind::Shake { amp, period } => {
+                write!(f, "shake amplitude = {amp} m/s², period = {period} s")
+            }
+        }
+    }
+}
+
 /// One sweep point.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Point {
@@ -230,12 +243,7 @@ pub fn run_point_with(
     let (scene, cfg, frames) = setup(p, plan)?;
     let mut sim = make(&scene, cfg).map_err(StabilityError::Sim)?;
     // "cpu" or "gpu" (the adapter and threads are in the maps' note)
-    let backend = sim
-        .backend_name()
-        .split_whitespace()
-        .next()
-        .unwrap_or_default()
-        .to_string();
+    let backend = sim.backend_kind().to_string();
     let f0 = sim.measure_now();
     let mut max_clump = f0.m.max_particles_per_cell;
     let mut max_exc = 0.0f64;
@@ -324,6 +332,244 @@ pub fn csv_row(o: &Outcome) -> String {
     )
 }
 
+/// Reads one row of [`csv_row`] back (the inverse: `csv_row(&parse_csv_row(r)?) == r` for
+/// every row this version writes). The error names the column and the value.
+pub fn parse_csv_row(line: &str) -> Result<Outcome, String> {
+    let f: Vec<&str> = line.split(',').collect();
+    let columns = CSV_HEADER.split(',').count();
+    if f.len() != columns {
+        return Err(format!("{} columns, expected {columns}", f.len()));
+    }
+    let num = |k: usize| -> Result<f64, String> {
+        f[k].parse::<f64>()
+            .ok()
+            .ok_or_else(|| format!("column {}: `{}` is not a number", column_name(k), f[k]))
+    };
+    let int = |k: usize| -> Result<u64, String> {
+        f[k].parse::<u64>()
+            .map_err(|_| format!("column {}: `{}` is not a count", column_name(k), f[k]))
+    };
+    let kind = match f[0] {
+        "tilted" => PointKind::Tilted {
+            a: num(3)?,
+            dt: num(4)?,
+        },
+        "shake" => PointKind::Shake {
+            amp: num(5)?,
+            period: num(6)?,
+        },
+        other => return Err(format!("column sweep: `{other}` (allowed: tilted, shake)")),
+    };
+    let method = f[1]
+        .parse::<Method>()
+        .map_err(|e| format!("column method: {e}"))?;
+    let fixes = match f[2] {
+        "on" => true,
+        "off" => false,
+        other => return Err(format!("column fixes: `{other}` (allowed: on, off)")),
+    };
+    let pass = match f[7] {
+        "pass" => true,
+        "fail" => false,
+        other => return Err(format!("column pass: `{other}` (allowed: pass, fail)")),
+    };
+    let first_failure = match (f[8], f[9]) {
+        ("", "") => None,
+        (name, _) => Some((name.to_string(), int(9)?)),
+    };
+    let backend = match f[16] {
+        b @ ("cpu" | "gpu") => b.to_string(),
+        other => return Err(format!("column backend: `{other}` (allowed: cpu, gpu)")),
+    };
+    Ok(Outcome {
+        point: Point {
+            method,
+            fixes,
+            kind,
+        },
+        pass,
+        first_failure,
+        all_failures: f[10].to_string(),
+        volume_drift_pct: num(11)?,
+        max_volume_excursion_pct: num(12)?,
+        max_clump: int(13)? as usize,
+        ms_per_frame: num(14)?,
+        frames: int(15)?,
+        backend,
+    })
+}
+
+/// The name of column `k` of [`CSV_HEADER`].
+fn column_name(k: usize) -> &'static str {
+    CSV_HEADER.split(',').nth(k).unwrap_or("?")
+}
+
+/// What a sweep ran with, saved as `sweep.json` beside its `stability.csv`, so that
+/// `wavetank stability --resume` continues that sweep and no other: the axes, grid and
+/// duration of its [`SweepPlan`], the backend and pressure solver, and the methods swept
+/// so far. The thread count is not in it (results are the same for any count).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SweepRecord {
+    /// `--quick`'s plan or the full one.
+    pub quick: bool,
+    /// Grid cells along x.
+    pub grid: usize,
+    /// Simulated seconds per point.
+    pub duration: f64,
+    /// Methods with points in `stability.csv` or in the sweep that wrote the record.
+    pub methods: Vec<Method>,
+    /// `cpu` or `gpu`.
+    pub backend: String,
+    /// The GPU adapter's name (`None` on the CPU).
+    pub adapter: Option<String>,
+    /// The `--pressure` asked for (`None`: the backend's default).
+    pub pressure: Option<String>,
+}
+
+impl SweepRecord {
+    /// Where the record of a sweep into `dir` lives.
+    pub fn path(dir: &Path) -> std::path::PathBuf {
+        dir.join("sweep.json")
+    }
+    /// Writes the record as `dir/sweep.json`.
+    pub fn save(&self, dir: &Path) -> std::io::Result<()> {
+        let text = serde_json::to_string_pretty(self).map_err(std::io::Error::other)?;
+        std::fs::write(Self::path(dir), text + "\n")
+    }
+    /// The first setting in which `self` (this sweep) differs from `earlier` (the one being
+    /// resumed), as `(setting, this sweep's value, the earlier one's)`; the methods may
+    /// differ (a resumed sweep may add methods).
+    pub fn mismatch(&self, earlier: &SweepRecord) -> Option<(&'static str, String, String)> {
+        let show = |o: &Option<String>| o.clone().unwrap_or_else(|| "the default".into());
+        if self.quick != earlier.quick {
+            let plan = |q: bool| if q { "--quick" } else { "the full plan" }.to_string();
+            return Some(("plan", plan(self.quick), plan(earlier.quick)));
+        }
+        if self.grid != earlier.grid {
+            let (a, b) = (self.grid.to_string(), earlier.grid.to_string());
+            return Some(("--grid", a, b));
+        }
+        if self.duration != earlier.duration {
+            let (a, b) = (self.duration.to_string(), earlier.duration.to_string());
+            return Some(("--duration", a, b));
+        }
+        if self.backend != earlier.backend {
+            return Some(("--backend", self.backend.clone(), earlier.backend.clone()));
+        }
+        if self.adapter != earlier.adapter {
+            return Some(("--adapter", show(&self.adapter), show(&earlier.adapter)));
+        }
+        if self.pressure != earlier.pressure {
+            return Some(("--pressure", show(&self.pressure), show(&earlier.pressure)));
+        }
+        None
+    }
+}
+
+/// A sweep to continue: its record and the points `stability.csv` holds.
+#[derive(Clone, Debug)]
+pub struct Resumed {
+    /// The record (`sweep.json`).
+    pub record: SweepRecord,
+    /// The finished points, in file order (a point listed twice: its first row).
+    pub outcomes: Vec<Outcome>,
+    /// A last row cut short (a sweep killed while writing it) was left out.
+    pub dropped_partial_row: bool,
+}
+
+/// Why a sweep cannot be resumed.
+#[derive(Debug, thiserror::Error)]
+pub enum ResumeError {
+    /// A file is missing or unreadable.
+    #[error("cannot resume from {path}: {why}")]
+    Read {
+        /// The file.
+        path: String,
+        /// What went wrong.
+        why: String,
+    },
+    /// A file is not what a sweep writes.
+    #[error("cannot resume from {path}, line {line}: {why}")]
+    Malformed {
+        /// The file.
+        path: String,
+        /// Its line (1-based).
+        line: usize,
+        /// What is wrong with it.
+        why: String,
+    },
+}
+
+/// Reads the sweep in `dir` (`sweep.json` and `stability.csv`) to continue it.
+pub fn load_sweep(dir: &Path) -> Result<Resumed, ResumeError> {
+    let rec_path = SweepRecord::path(dir);
+    let read = |p: &Path| {
+        std::fs::read_to_string(p).map_err(|e| ResumeError::Read {
+            path: p.display().to_string(),
+            why: if e.kind() == std::io::ErrorKind::NotFound {
+                "no such file (an earlier `wavetank stability` into this directory writes it)"
+                    .into()
+            } else {
+                e.to_string()
+            },
+        })
+    };
+    let text = read(&rec_path)?;
+    let record: SweepRecord = serde_json::from_str(&text).map_err(|e| ResumeError::Malformed {
+        path: rec_path.display().to_string(),
+        line: e.line(),
+        why: e.to_string(),
+    })?;
+    let csv_path = dir.join("stability.csv");
+    let csv = read(&csv_path)?;
+    let malformed = |line: usize, why: String| ResumeError::Malformed {
+        path: csv_path.display().to_string(),
+        line,
+        why,
+    };
+    let mut lines = csv.lines().enumerate();
+    match lines.next() {
+        Some((_, h)) if h == CSV_HEADER => {}
+        Some((_, h)) => {
+            return Err(malformed(
+                1,
+                format!("header `{h}` is not this version's `{CSV_HEADER}`"),
+            ))
+        }
+        None => return Err(malformed(1, "the file is empty (no header)".into())),
+    }
+    let rows: Vec<(usize, &str)> = lines.collect();
+    let mut outcomes: Vec<Outcome> = vec![];
+    let mut dropped_partial_row = false;
+    for (k, &(n, line)) in rows.iter().enumerate() {
+        match parse_csv_row(line) {
+            Ok(o) => {
+                if o.backend != record.backend {
+                    return Err(malformed(
+                        n + 1,
+                        format!(
+                            "a {} point in a sweep on the {} backend (sweep.json)",
+                            o.backend, record.backend
+                        ),
+                    ));
+                }
+                if !outcomes.iter().any(|e| e.point == o.point) {
+                    outcomes.push(o);
+                }
+            }
+            // the last row without its newline: the sweep was killed while writing it
+            Err(_) if k + 1 == rows.len() && !csv.ends_with('\n') => dropped_partial_row = true,
+            Err(why) => return Err(malformed(n + 1, why)),
+        }
+    }
+    Ok(Resumed {
+        record,
+        outcomes,
+        dropped_partial_row,
+    })
+}
+
 /// Appends rows to `stability.csv` as they finish, so an interrupted sweep keeps them.
 pub struct CsvOut {
     file: std::io::BufWriter<std::fs::File>,
@@ -332,10 +578,26 @@ pub struct CsvOut {
 impl CsvOut {
     /// Creates the file with its header.
     pub fn create(path: &Path) -> std::io::Result<Self> {
-        let mut file = std::io::BufWriter::new(std::fs::File::create(path)?);
-        writeln!(file, "{CSV_HEADER}")?;
-        file.flush()?;
-        Ok(CsvOut { file })
+        Self::create_with(path, &[])
+    }
+    /// Creates the file with its header and the rows of `earlier` (a resumed sweep's
+    /// finished points), written beside it and renamed over it, so that a failure on the
+    /// way leaves the old file whole.
+    pub fn create_with(path: &Path, earlier: &[Outcome]) -> std::io::Result<Self> {
+        let tmp = path.with_extension("csv.partial");
+        {
+            let mut file = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
+            writeln!(file, "{CSV_HEADER}")?;
+            for o in earlier {
+                writeln!(file, "{}", csv_row(o))?;
+            }
+            file.flush()?;
+        }
+        std::fs::rename(&tmp, path)?;
+        let file = std::fs::OpenOptions::new().append(true).open(path)?;
+        Ok(CsvOut {
+            file: std::io::BufWriter::new(file),
+        })
     }
     /// Appends and flushes one row.
     pub fn write(&mut self, o: &Outcome) -> std::io::Result<()> {
@@ -356,6 +618,81 @@ mod tests {
         assert!(pts
             .iter()
             .any(|p| !p.fixes && p.kind == PointKind::Tilted { a: 15.0, dt: 0.033 }));
+    }
+
+    #[test]
+    fn csv_rows_read_back_to_the_same_rows() {
+        let o = Outcome {
+            point: Point {
+                method: Method::Apic,
+                fixes: false,
+                kind: PointKind::Tilted { a: 15.0, dt: 0.033 },
+            },
+            pass: false,
+            first_failure: Some(("clumping".into(), 17)),
+            all_failures: "clumping;volume_drift;cfl_exceeded".into(),
+            volume_drift_pct: -97.12345,
+            max_volume_excursion_pct: f64::NAN,
+            max_clump: 11448,
+            ms_per_frame: 0.6411,
+            frames: 90,
+            backend: "gpu".into(),
+        };
+        let shake = Outcome {
+            point: Point {
+                method: Method::Sl,
+                fixes: true,
+                kind: PointKind::Shake {
+                    amp: 2.0,
+                    period: 0.5,
+                },
+            },
+            pass: true,
+            first_failure: None,
+            all_failures: String::new(),
+            backend: "cpu".into(),
+            ..o.clone()
+        };
+        for o in [o, shake] {
+            let row = csv_row(&o);
+            let back = parse_csv_row(&row).unwrap();
+            assert_eq!(csv_row(&back), row);
+            assert_eq!(back.point, o.point);
+            assert_eq!(back.first_failure, o.first_failure);
+        }
+        for (bad, want) in [
+            ("tilted,pic,on,15", "4 columns"),
+            (
+                "wave,pic,on,15,0.033,,,pass,,,,0.0,0.0,4,0.5,90,cpu",
+                "column sweep: `wave`",
+            ),
+            (
+                "tilted,pic,maybe,15,0.033,,,pass,,,,0.0,0.0,4,0.5,90,cpu",
+                "column fixes",
+            ),
+            (
+                "tilted,pic,on,fast,0.033,,,pass,,,,0.0,0.0,4,0.5,90,cpu",
+                "column a: `fast`",
+            ),
+            (
+                "tilted,pic,on,15,0.033,,,pass,,,,0.0,0.0,4,0.5,90,tpu",
+                "column backend",
+            ),
+        ] {
+            let e = parse_csv_row(bad).unwrap_err();
+            assert!(e.contains(want), "{bad}: {e}");
+        }
+    }
+
+    #[test]
+    fn a_point_is_named_in_units() {
+        let t = PointKind::Tilted { a: 15.0, dt: 0.033 };
+        assert_eq!(t.to_string(), "tilted a = 15 m/s², dt = 0.033 s");
+        let s = PointKind::Shake {
+            amp: 2.0,
+            period: 0.5,
+        };
+        assert_eq!(s.to_string(), "shake amplitude = 2 m/s², period = 0.5 s");
     }
 
     #[test]

@@ -244,3 +244,128 @@ fn an_unwritable_map_still_leaves_the_others_written() {
     assert_eq!(rows.lines().count(), 13, "header + 12 points:\n{rows}");
     assert!(out.join("stability-sl.png").is_file() && out.join("stability-sl.svg").is_file());
 }
+
+/// `wavetank stability --resume` continues a sweep: one cut short after three points (the
+/// fourth row half-written, as a kill mid-write leaves it) runs only the three missing
+/// points and ends with the rows of an uninterrupted sweep; a resume with another method
+/// adds its points and map and keeps the first method's rows byte for byte.
+#[test]
+fn a_resumed_sweep_runs_only_the_missing_points() {
+    let d = tempfile::tempdir().unwrap();
+    let (whole, part) = (d.path().join("whole"), d.path().join("part"));
+    let stability = |out: &std::path::Path, args: &[&str]| {
+        assert_cmd::Command::cargo_bin("wavetank")
+            .unwrap()
+            .arg("stability")
+            .args(args)
+            .arg("--out")
+            .arg(out)
+            .output()
+            .unwrap()
+    };
+    for out in [&whole, &part] {
+        let o = stability(out, &["--quick", "-q", "--methods", "pic"]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let read = |p: &std::path::Path| std::fs::read_to_string(p.join("stability.csv")).unwrap();
+    // every column but the timing
+    let untimed = |csv: &str| -> Vec<String> {
+        csv.lines()
+            .map(|l| {
+                let mut f: Vec<&str> = l.split(',').collect();
+                f.remove(14);
+                f.join(",")
+            })
+            .collect()
+    };
+    let full = read(&whole);
+    let lines: Vec<&str> = full.lines().collect();
+    assert_eq!(lines.len(), 7, "header + 6 points:\n{full}");
+    std::fs::write(
+        part.join("stability.csv"),
+        format!("{}\n{}", lines[..4].join("\n"), &lines[4][..12]),
+    )
+    .unwrap();
+    // the plan, grid and methods come from sweep.json
+    let o = stability(&part, &["--resume"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        err.contains("3 of this sweep's 6 points done, 3 to run")
+            && err.contains("cut short was left out"),
+        "{err}"
+    );
+    assert_eq!(untimed(&read(&part)), untimed(&full));
+    // nothing left to run
+    let o = stability(&part, &["--resume"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        o.status.success() && err.contains("6 points done, 0 to run"),
+        "{err}"
+    );
+    // another method joins the sweep
+    let before = read(&part);
+    let o = stability(&part, &["--resume", "--methods", "flip"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let after = read(&part);
+    assert!(after.starts_with(&before), "{before}\n---\n{after}");
+    assert_eq!(after.lines().filter(|l| l.contains(",flip,")).count(), 6);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        stdout.contains("pic") && stdout.contains("flip"),
+        "{stdout}"
+    );
+    for m in ["pic", "flip"] {
+        assert!(part.join(format!("stability-{m}.png")).is_file(), "{m} map");
+    }
+    let rec = std::fs::read_to_string(part.join("sweep.json")).unwrap();
+    assert!(rec.contains("\"pic\"") && rec.contains("\"flip\""), "{rec}");
+}
+
+/// A sweep that cannot be resumed exits 2 and says why: no earlier sweep, a setting that
+/// differs from the earlier sweep's (named, with both values), a broken row (its line).
+#[test]
+fn a_sweep_that_cannot_be_resumed_is_refused() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("s");
+    let stability = |args: &[&str]| {
+        assert_cmd::Command::cargo_bin("wavetank")
+            .unwrap()
+            .arg("stability")
+            .args(args)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap()
+    };
+    let refused = |args: &[&str], want: &[&str]| {
+        let o = stability(args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        for w in want {
+            assert!(err.contains(w), "{args:?}: {err}");
+        }
+    };
+    refused(&["--resume"], &["sweep.json", "no such file"]);
+    assert!(stability(&["--quick", "-q", "--methods", "pic"])
+        .status
+        .success());
+    refused(
+        &["--resume", "--grid", "40"],
+        &["--grid is 40", "ran with 32"],
+    );
+    refused(
+        &["--resume", "--duration", "2"],
+        &["--duration is 2", "ran with 3"],
+    );
+    refused(
+        &["--resume", "--pressure", "jpcg"],
+        &["--pressure is jpcg", "ran with the default"],
+    );
+    let csv = out.join("stability.csv");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    std::fs::write(&csv, text.replacen(",pic,", ",wave,", 2)).unwrap();
+    refused(&["--resume"], &["stability.csv, line 2", "column method"]);
+    std::fs::write(&csv, "sweep,method\n").unwrap();
+    refused(&["--resume"], &["line 1", "header"]);
+}

@@ -10,20 +10,24 @@ use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use wavetank::charts::write_chart;
-use wavetank::stability::{run_point_with, CsvOut, StabilityMap, SweepPlan};
+use wavetank::scene::MethodName;
+use wavetank::stability::{
+    load_sweep, run_point_with, CsvOut, StabilityMap, SweepPlan, SweepRecord,
+};
 
 /// Arguments of `wavetank stability`.
 #[derive(Args, Debug)]
 #[command(
     after_help = "Ctrl-C, or SIGTERM / SIGHUP (a `kill`, a job scheduler's time limit), \
 finishes the point in progress, writes stability.csv's finished points, the table and the maps drawn from them and \
-exits 130. Bad input exits 2; a file that cannot be written exits 1, after every other \
+exits 130; `--resume` then runs the rest. Bad input exits 2; a file that cannot be written exits 1, after every other \
 output has been written."
 )]
 pub struct StabilityArgs {
-    /// Methods, comma separated: sl, pic, flip, apic [default: all].
-    #[arg(long, value_name = "LIST", default_value = "sl,pic,flip,apic")]
-    pub methods: String,
+    /// Methods, comma separated: sl, pic, flip, apic [default: all; with --resume, the
+    /// resumed sweep's].
+    #[arg(long, value_name = "LIST")]
+    pub methods: Option<String>,
     /// Backend: cpu (the reference, whose maps the README shows), gpu (every point on one
     /// device; see `--adapter`), or auto (the GPU when `--adapter` or WAVETANK_ADAPTER names an
     /// adapter or a hardware GPU exists, else the CPU).
@@ -54,6 +58,12 @@ pub struct StabilityArgs {
     /// Output directory.
     #[arg(long, value_name = "DIR", default_value = "out/stability")]
     pub out: PathBuf,
+    /// Continue the sweep in `--out` (its sweep.json and stability.csv, e.g. one
+    /// interrupted): its finished points are kept and not run again, the rest are run and
+    /// added. The plan, grid, duration, backend, adapter and pressure solver are the earlier
+    /// sweep's (a different one given is an error); `--methods` may add methods.
+    #[arg(long)]
+    pub resume: bool,
     /// No progress output.
     #[arg(long, short)]
     pub quiet: bool,
@@ -61,15 +71,28 @@ pub struct StabilityArgs {
 
 /// `wavetank stability ...`
 pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
-    let methods = parse_methods("--methods", &a.methods)?;
+    // the sweep to continue, read before anything runs (a missing or broken file is bad
+    // input)
+    let resumed = if a.resume {
+        Some(load_sweep(&a.out).map_err(|e| CmdError::Input(format!("--resume: {e}")))?)
+    } else {
+        None
+    };
+    let earlier = resumed.as_ref().map(|r| &r.record);
+    let methods = match (&a.methods, earlier) {
+        (Some(list), _) => parse_methods("--methods", list)?,
+        (None, Some(r)) => r.methods.clone(),
+        (None, None) => MethodName::ALL.to_vec(),
+    };
     super::run::check_threads(a.threads)?;
     let threads = a.threads.unwrap_or_else(wavetank::pool::cores);
-    let mut plan = if a.quick {
+    let quick = a.quick || earlier.is_some_and(|r| r.quick);
+    let mut plan = if quick {
         SweepPlan::quick(methods.clone(), threads)
     } else {
         SweepPlan::full(methods.clone(), threads)
     };
-    if let Some(n) = a.grid {
+    if let Some(n) = a.grid.or(earlier.map(|r| r.grid)) {
         if !(8..=1024).contains(&n) {
             return Err(CmdError::Input(format!(
                 "--grid must be between 8 and 1024 cells (got {n})"
@@ -77,7 +100,7 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
         }
         plan.cells = n;
     }
-    if let Some(d) = a.duration {
+    if let Some(d) = a.duration.or(earlier.map(|r| r.duration)) {
         if !(d.is_finite() && d > 0.0) {
             return Err(CmdError::Input(format!(
                 "--duration must be a positive, finite number of seconds (got {d})"
@@ -122,26 +145,78 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
         )
         .map_err(|e| e.to_string())
     };
+    // what this sweep runs with; a resumed one must match it (the methods aside: the
+    // record keeps every method swept into the directory)
+    let done = resumed.as_ref().map_or(vec![], |r| r.outcomes.clone());
+    let record = SweepRecord {
+        quick,
+        grid: plan.cells,
+        duration: plan.duration,
+        methods: MethodName::ALL
+            .into_iter()
+            .filter(|m| methods.contains(m) || done.iter().any(|o| o.point.method == *m))
+            .collect(),
+        backend: if use_gpu { "gpu" } else { "cpu" }.to_string(),
+        adapter: gpu_ctx.as_ref().map(|c| c.adapter.name.clone()),
+        pressure: a.pressure.clone(),
+    };
+    if let Some(e) = earlier {
+        if let Some((what, now, then)) = record.mismatch(e) {
+            return Err(CmdError::Input(format!(
+                "--resume: this sweep's {what} is {now}, but the sweep in {} ran with {then}; \
+                 give the same to resume it",
+                a.out.display()
+            )));
+        }
+    }
     if !a.quiet {
         eprintln!("wavetank stability: backend {backend_name}");
     }
     wavetank::run::prepare_out_dir(&a.out).map_err(|e| CmdError::Input(e.to_string()))?;
-    // an earlier sweep's maps go first (one over more methods left maps this one does not
-    // redraw)
-    let earlier = wavetank::run::method_names()
-        .flat_map(|m| ["png", "svg"].map(|ext| format!("stability-{m}.{ext}")));
-    wavetank::run::clear_outputs(&a.out, earlier).map_err(|e| CmdError::Input(e.to_string()))?;
+    if resumed.is_none() {
+        // an earlier sweep's maps go first (one over more methods left maps this one does
+        // not redraw)
+        let earlier_maps = wavetank::run::method_names()
+            .flat_map(|m| ["png", "svg"].map(|ext| format!("stability-{m}.{ext}")));
+        wavetank::run::clear_outputs(&a.out, earlier_maps)
+            .map_err(|e| CmdError::Input(e.to_string()))?;
+    }
     let csv_path = a.out.join("stability.csv");
-    let mut csv = CsvOut::create(&csv_path)
+    let mut csv = CsvOut::create_with(&csv_path, &done)
         .map_err(|e| CmdError::Failed(format!("cannot write {}: {e}", csv_path.display())))?;
+    let rec_path = SweepRecord::path(&a.out);
+    record
+        .save(&a.out)
+        .map_err(|e| CmdError::Failed(format!("cannot write {}: {e}", rec_path.display())))?;
     let interrupt = Arc::new(AtomicBool::new(false));
     {
         let flag = interrupt.clone();
         let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
     }
-    let points = plan.points();
+    let planned = plan.points();
+    let points: Vec<_> = planned
+        .iter()
+        .filter(|p| !done.iter().any(|o| o.point == **p))
+        .copied()
+        .collect();
+    if let Some(r) = &resumed {
+        if !a.quiet {
+            eprintln!(
+                "resuming {}: {} of this sweep's {} points done, {} to run{}",
+                a.out.display(),
+                planned.len() - points.len(),
+                planned.len(),
+                points.len(),
+                if r.dropped_partial_row {
+                    " (a last row cut short was left out)"
+                } else {
+                    ""
+                }
+            );
+        }
+    }
     let bar = wavetank::run::terminal_bar(!a.quiet, points.len() as u64, "{pos}/{len} points");
-    let mut outcomes = vec![];
+    let mut outcomes = done;
     let mut interrupted = false;
     // a file that cannot be written stops the sweep; the maps are still drawn from the
     // points done, and the first such error ends the command (exit 1)
@@ -158,7 +233,7 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
             break;
         }
         let msg = format!(
-            "{} fixes {} {:?}: {}",
+            "{} fixes {} {}: {}",
             p.method,
             if p.fixes { "on" } else { "off" },
             p.kind,
@@ -188,8 +263,11 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
             plan.cells, plan.cells, plan.duration, threads
         )
     };
-    let mut files = vec![csv_path.display().to_string()];
-    for &m in &methods {
+    let mut files = vec![
+        csv_path.display().to_string(),
+        rec_path.display().to_string(),
+    ];
+    for &m in &record.methods {
         let map = StabilityMap {
             method: m,
             outcomes: outcomes.clone(),
@@ -207,7 +285,7 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
         "{:6} {:5} {:>8} {:>8} {:>8}",
         "method", "fixes", "points", "passed", "failed"
     );
-    for &m in &methods {
+    for &m in &record.methods {
         for fixes in [false, true] {
             let v: Vec<_> = outcomes
                 .iter()
@@ -230,13 +308,20 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
     if let Some(e) = output_error {
         eprintln!(
             "note: {} of {} points done; the outputs other than the one below were written",
-            outcomes.len(),
-            points.len()
+            planned
+                .iter()
+                .filter(|p| outcomes.iter().any(|o| o.point == **p))
+                .count(),
+            planned.len()
         );
         return Err(CmdError::Failed(e));
     }
     if interrupted {
-        eprintln!("interrupted: the finished points are written");
+        eprintln!(
+            "interrupted: the finished points are written; `wavetank stability --resume --out {}` \
+             continues the sweep",
+            a.out.display()
+        );
         return Ok(ExitCode::from(130));
     }
     Ok(ExitCode::SUCCESS)

@@ -250,6 +250,9 @@ impl Backend for CpuBackend {
     fn runs_on_host_threads(&self) -> bool {
         true
     }
+    fn kind(&self) -> &'static str {
+        "cpu"
+    }
     fn name(&self) -> String {
         format!(
             "cpu ({} thread{})",

@@ -1376,6 +1376,9 @@ impl GpuBackend {
 }
 
 impl Backend for GpuBackend {
+    fn kind(&self) -> &'static str {
+        "gpu"
+    }
     fn name(&self) -> String {
         format!(
             "gpu ({}, {}{}, pressure {})",
