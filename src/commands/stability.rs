@@ -5,14 +5,15 @@ use super::compare::parse_methods;
 use super::run::BackendChoice;
 use super::CmdError;
 use clap::Args;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use wavetank::charts::write_chart;
 use wavetank::scene::MethodName;
 use wavetank::stability::{
-    load_sweep, run_point_with, CsvOut, StabilityMap, SweepPlan, SweepRecord,
+    load_sweep, run_point_with, CsvOut, MakeSimulation, Outcome, Point, StabilityMap, SweepPlan,
+    SweepRecord,
 };
 
 /// Arguments of `wavetank stability`.
@@ -69,16 +70,12 @@ pub struct StabilityArgs {
     pub quiet: bool,
 }
 
-/// `wavetank stability ...`
-pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
-    // the sweep to continue, read before anything runs (a missing or broken file is bad
-    // input)
-    let resumed = if a.resume {
-        Some(load_sweep(&a.out).map_err(|e| CmdError::Input(format!("--resume: {e}")))?)
-    } else {
-        None
-    };
-    let earlier = resumed.as_ref().map(|r| &r.record);
+/// The plan the flags ask for: each setting given, else the resumed sweep's (`earlier`),
+/// else the default; and whether it is `--quick`'s.
+fn sweep_plan(
+    a: &StabilityArgs,
+    earlier: Option<&SweepRecord>,
+) -> Result<(SweepPlan, bool), CmdError> {
     let methods = match (&a.methods, earlier) {
         (Some(list), _) => parse_methods("--methods", list)?,
         (None, Some(r)) => r.methods.clone(),
@@ -88,9 +85,9 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
     let threads = a.threads.unwrap_or_else(wavetank::pool::cores);
     let quick = a.quick || earlier.is_some_and(|r| r.quick);
     let mut plan = if quick {
-        SweepPlan::quick(methods.clone(), threads)
+        SweepPlan::quick(methods, threads)
     } else {
-        SweepPlan::full(methods.clone(), threads)
+        SweepPlan::full(methods, threads)
     };
     if let Some(n) = a.grid.or(earlier.map(|r| r.grid)) {
         if !(8..=1024).contains(&n) {
@@ -108,6 +105,98 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
         }
         plan.duration = d;
     }
+    Ok((plan, quick))
+}
+
+/// Runs `points` in order, appending each outcome to `csv` as it finishes, until done, a
+/// Ctrl-C / SIGTERM (`interrupt`), or a row that cannot be written. Returns the outcomes,
+/// whether it was interrupted, and the write error.
+fn run_points(
+    points: &[Point],
+    plan: &SweepPlan,
+    make: MakeSimulation,
+    csv: &mut CsvOut,
+    csv_path: &Path,
+    quiet: bool,
+    interrupt: &AtomicBool,
+) -> Result<(Vec<Outcome>, bool, Option<String>), CmdError> {
+    let bar = wavetank::run::terminal_bar(!quiet, points.len() as u64, "{pos}/{len} points");
+    let mut outcomes = vec![];
+    let mut interrupted = false;
+    // a file that cannot be written stops the sweep; the maps are still drawn from the
+    // points done, and the first such error ends the command (exit 1)
+    let mut output_error: Option<String> = None;
+    for (k, p) in points.iter().enumerate() {
+        if interrupt.load(Ordering::SeqCst) {
+            interrupted = true;
+            break;
+        }
+        let o = run_point_with(p, plan, make).map_err(|e| CmdError::Failed(e.to_string()))?;
+        if let Err(e) = csv.write(&o) {
+            output_error = Some(format!("cannot write {}: {e}", csv_path.display()));
+            outcomes.push(o);
+            break;
+        }
+        let msg = format!(
+            "{} fixes {} {}: {}",
+            p.method,
+            if p.fixes { "on" } else { "off" },
+            p.kind,
+            if o.pass { "pass" } else { "FAIL" }
+        );
+        match &bar {
+            Some(b) => {
+                b.set_position(k as u64 + 1);
+                b.set_message(msg);
+            }
+            None if !quiet => eprintln!("point {}/{}: {msg}", k + 1, points.len()),
+            None => {}
+        }
+        outcomes.push(o);
+    }
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    Ok((outcomes, interrupted, output_error))
+}
+
+/// The table on stdout: points, passed and failed per method, fixes off and on.
+fn print_table(methods: &[MethodName], outcomes: &[Outcome]) {
+    println!(
+        "{:6} {:5} {:>8} {:>8} {:>8}",
+        "method", "fixes", "points", "passed", "failed"
+    );
+    for &m in methods {
+        for fixes in [false, true] {
+            let v: Vec<_> = outcomes
+                .iter()
+                .filter(|o| o.point.method == m && o.point.fixes == fixes)
+                .collect();
+            let pass = v.iter().filter(|o| o.pass).count();
+            println!(
+                "{:6} {:5} {:>8} {:>8} {:>8}",
+                m.to_string(),
+                if fixes { "on" } else { "off" },
+                v.len(),
+                pass,
+                v.len() - pass
+            );
+        }
+    }
+}
+
+/// `wavetank stability ...`
+pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
+    // the sweep to continue, read before anything runs (a missing or broken file is bad
+    // input)
+    let resumed = if a.resume {
+        Some(load_sweep(&a.out).map_err(|e| CmdError::Input(format!("--resume: {e}")))?)
+    } else {
+        None
+    };
+    let earlier = resumed.as_ref().map(|r| &r.record);
+    let (plan, quick) = sweep_plan(&a, earlier)?;
+    let (methods, threads) = (plan.methods.clone(), plan.threads);
     // the backend and solver asked for, checked on a small probe before anything runs (a
     // missing adapter or a solver the backend lacks is an input error, not a failure
     // halfway); the GPU's points then share one device (a device per point would be
@@ -215,43 +304,11 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
             );
         }
     }
-    let bar = wavetank::run::terminal_bar(!a.quiet, points.len() as u64, "{pos}/{len} points");
+    let (new, interrupted, mut output_error) = run_points(
+        &points, &plan, &make, &mut csv, &csv_path, a.quiet, &interrupt,
+    )?;
     let mut outcomes = done;
-    let mut interrupted = false;
-    // a file that cannot be written stops the sweep; the maps are still drawn from the
-    // points done, and the first such error ends the command (exit 1)
-    let mut output_error: Option<String> = None;
-    for (k, p) in points.iter().enumerate() {
-        if interrupt.load(Ordering::SeqCst) {
-            interrupted = true;
-            break;
-        }
-        let o = run_point_with(p, &plan, &make).map_err(|e| CmdError::Failed(e.to_string()))?;
-        if let Err(e) = csv.write(&o) {
-            output_error = Some(format!("cannot write {}: {e}", csv_path.display()));
-            outcomes.push(o);
-            break;
-        }
-        let msg = format!(
-            "{} fixes {} {}: {}",
-            p.method,
-            if p.fixes { "on" } else { "off" },
-            p.kind,
-            if o.pass { "pass" } else { "FAIL" }
-        );
-        match &bar {
-            Some(b) => {
-                b.set_position(k as u64 + 1);
-                b.set_message(msg);
-            }
-            None if !a.quiet => eprintln!("point {}/{}: {msg}", k + 1, points.len()),
-            None => {}
-        }
-        outcomes.push(o);
-    }
-    if let Some(b) = &bar {
-        b.finish_and_clear();
-    }
+    outcomes.extend(new);
     let note = if use_gpu {
         format!(
             "{}x{} cells, {} s per point, {backend_name}",
@@ -281,27 +338,7 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
             }
         }
     }
-    println!(
-        "{:6} {:5} {:>8} {:>8} {:>8}",
-        "method", "fixes", "points", "passed", "failed"
-    );
-    for &m in &record.methods {
-        for fixes in [false, true] {
-            let v: Vec<_> = outcomes
-                .iter()
-                .filter(|o| o.point.method == m && o.point.fixes == fixes)
-                .collect();
-            let pass = v.iter().filter(|o| o.pass).count();
-            println!(
-                "{:6} {:5} {:>8} {:>8} {:>8}",
-                m.to_string(),
-                if fixes { "on" } else { "off" },
-                v.len(),
-                pass,
-                v.len() - pass
-            );
-        }
-    }
+    print_table(&record.methods, &outcomes);
     for f in &files {
         println!("wrote {f}");
     }
