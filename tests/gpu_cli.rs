@@ -181,4 +181,38 @@ fn stability_quick_on_lavapipe_agrees_with_the_cpu() {
             .clone()
     };
     assert_eq!((at("off").as_str(), at("on").as_str()), ("fail", "pass"));
+    // the GPU sweep resumes on the adapter it ran on (sweep.json names it), with nothing left
+    // to run, and is refused on the CPU
+    let out = dir.path().join("gpu");
+    let o = Command::cargo_bin("wavetank")
+        .unwrap()
+        .args([
+            "stability",
+            "--resume",
+            "--backend",
+            "gpu",
+            "--adapter",
+            "lavapipe",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        o.status.success() && err.contains("6 points done, 0 to run"),
+        "{err}"
+    );
+    let o = Command::cargo_bin("wavetank")
+        .unwrap()
+        .args(["stability", "--resume", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("--backend is cpu") && err.contains("ran with gpu"),
+        "{err}"
+    );
 }
