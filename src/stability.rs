@@ -6,6 +6,8 @@
 use crate::failure::names;
 use crate::scene::{MethodName as Method, Scene, Shake};
 use crate::sim::{Fixes, SimConfig, Simulation};
+pub use crate::sweep::ResumeError;
+use crate::sweep::{read_record, read_rows};
 use std::io::Write;
 use std::path::Path;
 
@@ -478,89 +480,27 @@ pub struct Resumed {
     pub dropped_partial_row: bool,
 }
 
-/// Why a sweep cannot be resumed.
-#[derive(Debug, thiserror::Error)]
-pub enum ResumeError {
-    /// A file is missing or unreadable.
-    #[error("cannot resume from {path}: {why}")]
-    Read {
-        /// The file.
-        path: String,
-        /// What went wrong.
-        why: String,
-    },
-    /// A file is not what a sweep writes.
-    #[error("cannot resume from {path}, line {line}: {why}")]
-    Malformed {
-        /// The file.
-        path: String,
-        /// Its line (1-based).
-        line: usize,
-        /// What is wrong with it.
-        why: String,
-    },
-}
-
 /// Reads the sweep in `dir` (`sweep.json` and `stability.csv`) to continue it.
 pub fn load_sweep(dir: &Path) -> Result<Resumed, ResumeError> {
     let rec_path = SweepRecord::path(dir);
-    let read = |p: &Path| {
-        std::fs::read_to_string(p).map_err(|e| ResumeError::Read {
-            path: p.display().to_string(),
-            why: if e.kind() == std::io::ErrorKind::NotFound {
-                "no such file (an earlier `wavetank stability` into this directory writes it)"
-                    .into()
-            } else {
-                e.to_string()
-            },
-        })
-    };
-    let text = read(&rec_path)?;
-    let record: SweepRecord = serde_json::from_str(&text).map_err(|e| ResumeError::Malformed {
-        path: rec_path.display().to_string(),
-        line: e.line(),
-        why: e.to_string(),
-    })?;
+    let record: SweepRecord = read_record(&rec_path, "wavetank stability")?;
     let csv_path = dir.join("stability.csv");
-    let csv = read(&csv_path)?;
-    let malformed = |line: usize, why: String| ResumeError::Malformed {
-        path: csv_path.display().to_string(),
-        line,
-        why,
-    };
-    let mut lines = csv.lines().enumerate();
-    match lines.next() {
-        Some((_, h)) if h == CSV_HEADER => {}
-        Some((_, h)) => {
-            return Err(malformed(
-                1,
-                format!("header `{h}` is not this version's `{CSV_HEADER}`"),
-            ))
-        }
-        None => return Err(malformed(1, "the file is empty (no header)".into())),
-    }
-    let rows: Vec<(usize, &str)> = lines.collect();
+    let (rows, dropped_partial_row) =
+        read_rows(&csv_path, CSV_HEADER, "wavetank stability", parse_csv_row)?;
     let mut outcomes: Vec<Outcome> = vec![];
-    let mut dropped_partial_row = false;
-    for (k, &(n, line)) in rows.iter().enumerate() {
-        match parse_csv_row(line) {
-            Ok(o) => {
-                if o.backend != record.backend {
-                    return Err(malformed(
-                        n + 1,
-                        format!(
-                            "a {} point in a sweep on the {} backend (sweep.json)",
-                            o.backend, record.backend
-                        ),
-                    ));
-                }
-                if !outcomes.iter().any(|e| e.point == o.point) {
-                    outcomes.push(o);
-                }
-            }
-            // the last row without its newline: the sweep was killed while writing it
-            Err(_) if k + 1 == rows.len() && !csv.ends_with('\n') => dropped_partial_row = true,
-            Err(why) => return Err(malformed(n + 1, why)),
+    for (line, o) in rows {
+        if o.backend != record.backend {
+            return Err(ResumeError::Malformed {
+                path: csv_path.display().to_string(),
+                line,
+                why: format!(
+                    "a {} point in a sweep on the {} backend (sweep.json)",
+                    o.backend, record.backend
+                ),
+            });
+        }
+        if !outcomes.iter().any(|e| e.point == o.point) {
+            outcomes.push(o);
         }
     }
     Ok(Resumed {

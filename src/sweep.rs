@@ -1,4 +1,5 @@
-//! What the multi-run commands (`compare`, `bench`) share: why a sweep stopped.
+//! What the multi-run commands (`compare`, `bench`, `stability`) share: why a sweep
+//! stopped, and how one is read back to be resumed.
 
 use crate::charts;
 use std::path::{Path, PathBuf};
@@ -31,4 +32,91 @@ pub fn out_err(path: &Path, e: impl std::fmt::Display) -> SweepError {
         path: path.to_path_buf(),
         msg: e.to_string(),
     }
+}
+
+/// Why a sweep cannot be resumed (`bench --resume`, `stability --resume`): exit code 2.
+#[derive(Debug, thiserror::Error)]
+pub enum ResumeError {
+    /// A file is missing or unreadable.
+    #[error("cannot resume from {path}: {why}")]
+    Read {
+        /// The file.
+        path: String,
+        /// What went wrong.
+        why: String,
+    },
+    /// A file is not what a sweep writes.
+    #[error("cannot resume from {path}, line {line}: {why}")]
+    Malformed {
+        /// The file.
+        path: String,
+        /// Its line (1-based).
+        line: usize,
+        /// What is wrong with it.
+        why: String,
+    },
+}
+
+/// The text of a file a sweep wrote; a missing one is said to be written by `command`.
+fn read_text(path: &Path, command: &str) -> Result<String, ResumeError> {
+    std::fs::read_to_string(path).map_err(|e| ResumeError::Read {
+        path: path.display().to_string(),
+        why: if e.kind() == std::io::ErrorKind::NotFound {
+            format!("no such file (an earlier `{command}` into this directory writes it)")
+        } else {
+            e.to_string()
+        },
+    })
+}
+
+/// A sweep's JSON record (`sweep.json`, `bench.json`), written by `command`.
+pub fn read_record<T: serde::de::DeserializeOwned>(
+    path: &Path,
+    command: &str,
+) -> Result<T, ResumeError> {
+    let text = read_text(path, command)?;
+    serde_json::from_str(&text).map_err(|e| ResumeError::Malformed {
+        path: path.display().to_string(),
+        line: e.line(),
+        why: e.to_string(),
+    })
+}
+
+/// The rows of a sweep's CSV (written by `command`) under `header`, each parsed by `parse`,
+/// with its line number (1-based). A last row without its newline that does not parse is
+/// a row cut short by a kill while it was written: it is left out, and the flag returned
+/// says so. Any other row that does not parse is an error naming its line.
+pub fn read_rows<T>(
+    path: &Path,
+    header: &str,
+    command: &str,
+    parse: impl Fn(&str) -> Result<T, String>,
+) -> Result<(Vec<(usize, T)>, bool), ResumeError> {
+    let text = read_text(path, command)?;
+    let malformed = |line: usize, why: String| ResumeError::Malformed {
+        path: path.display().to_string(),
+        line,
+        why,
+    };
+    let lines: Vec<&str> = text.lines().collect();
+    match lines.first() {
+        Some(&h) if h == header => {}
+        Some(h) => {
+            return Err(malformed(
+                1,
+                format!("header `{h}` is not this version's `{header}`"),
+            ))
+        }
+        None => return Err(malformed(1, "the file is empty (no header)".into())),
+    }
+    let mut rows = vec![];
+    let mut dropped = false;
+    for (k, line) in lines.iter().enumerate().skip(1) {
+        match parse(line) {
+            Ok(r) => rows.push((k + 1, r)),
+            Err(_) if k + 1 == lines.len() && !text.ends_with('\n') => dropped = true,
+            Err(why) => return Err(malformed(k + 1, why)),
+        }
+    }
+    Ok((rows, dropped))
 }

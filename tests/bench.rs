@@ -159,3 +159,147 @@ fn an_unwritable_chart_still_leaves_the_others_written() {
         assert!(out.join(f).is_file(), "missing {f}");
     }
 }
+
+/// `wavetank bench --resume` continues a sweep: one cut short after its first
+/// configuration (the second row half-written) runs only the missing one, running the
+/// finest grid's self-convergence scene again as its reference, and ends with the rows of
+/// an uninterrupted sweep (timings aside); a resume with another method adds its rows and
+/// keeps the earlier ones byte for byte.
+#[test]
+fn a_resumed_bench_runs_only_the_missing_configurations() {
+    let dir = tempfile::tempdir().unwrap();
+    let (whole, part) = (dir.path().join("whole"), dir.path().join("part"));
+    let sweep = [
+        "--methods",
+        "pic",
+        "--grids",
+        "16,24",
+        "--frames",
+        "6",
+        "--warmup",
+        "1",
+    ];
+    let sweep = [&sweep[..], &["--scenes", "tilted,block"]].concat();
+    let bench = |out: &std::path::Path, args: &[&str]| {
+        wavetank()
+            .arg("bench")
+            .args(args)
+            .arg("--out")
+            .arg(out)
+            .output()
+            .unwrap()
+    };
+    for out in [&whole, &part] {
+        let o = bench(out, &[&sweep[..], &["-q"]].concat());
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let read = |p: &std::path::Path| std::fs::read_to_string(p.join("bench.csv")).unwrap();
+    // every column but the timings
+    let untimed = |csv: &str| -> Vec<String> {
+        let mut lines = csv.lines();
+        let header = split_csv(lines.next().unwrap());
+        let keep: Vec<bool> = header.iter().map(|h| !h.starts_with("ms_")).collect();
+        lines
+            .map(|l| {
+                let f = split_csv(l);
+                f.iter()
+                    .zip(&keep)
+                    .filter(|(_, &k)| k)
+                    .map(|(v, _)| *v)
+                    .collect::<Vec<_>>()
+                    .join(",")
+            })
+            .collect()
+    };
+    let full = read(&whole);
+    let lines: Vec<&str> = full.lines().collect();
+    assert_eq!(lines.len(), 3, "header + 2 grids:\n{full}");
+    // the 16² row measured its self-convergence against the 24² run
+    let header = split_csv(lines[0]);
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let coarse = split_csv(lines[2]);
+    assert_eq!(coarse[col("grid_x")], "16");
+    assert_eq!(coarse[col("selfconv_reference_grid")], "24");
+    assert!(coarse[col("selfconv_block")].parse::<f64>().unwrap() > 0.0);
+    std::fs::write(
+        part.join("bench.csv"),
+        format!("{}\n{}\n{}", lines[0], lines[1], &lines[2][..40]),
+    )
+    .unwrap();
+    let o = bench(&part, &["--resume"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        err.contains("1 of this sweep's 2 configurations done, 1 to run")
+            && err.contains("cut short was left out")
+            && err.contains("reference runs: pic cpu/miccg 24²"),
+        "{err}"
+    );
+    assert_eq!(untimed(&read(&part)), untimed(&full));
+    // another method joins the sweep
+    let before = read(&part);
+    let o = bench(&part, &["--resume", "--methods", "flip", "-q"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let after = read(&part);
+    assert!(after.starts_with(&before), "{before}\n---\n{after}");
+    assert_eq!(after.lines().filter(|l| l.contains(",flip,")).count(), 2);
+    let rec = std::fs::read_to_string(part.join("bench.json")).unwrap();
+    assert!(rec.contains("\"pic\"") && rec.contains("\"flip\""), "{rec}");
+    for f in FIGURES {
+        assert!(part.join(f).is_file(), "missing {f}");
+    }
+}
+
+/// A bench sweep that cannot be resumed exits 2 and says why: no earlier sweep, a shared
+/// setting that differs (named, with both values), a grid finer than the earlier sweep's
+/// finest, `--quick` (the earlier sweep's settings stand), a broken row (its line).
+#[test]
+fn a_bench_that_cannot_be_resumed_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("b");
+    let run = |args: &[&str]| {
+        wavetank()
+            .arg("bench")
+            .args(args)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap()
+    };
+    let refused = |args: &[&str], want: &[&str]| {
+        let o = run(args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        for w in want {
+            assert!(err.contains(w), "{args:?}: {err}");
+        }
+    };
+    refused(&["--resume"], &["bench.json", "no such file"]);
+    let first = [
+        "-q",
+        "--methods",
+        "pic",
+        "--grids",
+        "16",
+        "--frames",
+        "4",
+        "--warmup",
+        "1",
+    ];
+    let o = run(&first);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    refused(
+        &["--resume", "--frames", "8"],
+        &["--frames is 8", "ran with 4"],
+    );
+    refused(&["--resume", "--scenes", "tilted"], &["--scenes is tilted"]);
+    refused(
+        &["--resume", "--grids", "32"],
+        &["--grids: 32 is finer", "(16)"],
+    );
+    refused(&["--resume", "--quick"], &["--quick", "--resume"]);
+    let csv = out.join("bench.csv");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    std::fs::write(&csv, text.replacen(",pic,", ",wave,", 1)).unwrap();
+    refused(&["--resume"], &["bench.csv, line 2", "column method"]);
+}

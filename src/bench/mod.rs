@@ -69,7 +69,9 @@ pub fn make_cpu_sim(scene: &Scene, cfg: SimConfig, p: &BenchPoint) -> Result<Sim
 pub use crate::sweep::SweepError as BenchError;
 
 mod csv;
-pub use csv::{csv_header, csv_row, BenchCsv, CSV_COLUMNS};
+mod resume;
+pub use csv::{csv_header, csv_row, parse_csv_row, BenchCsv, ReadRow, CSV_COLUMNS};
+pub use resume::{load_bench, BenchRecord, ResumedBench};
 
 /// One configuration of the sweep.
 #[derive(Clone, Debug, PartialEq, Eq, Hash)]
@@ -398,7 +400,10 @@ pub fn work(p: &BenchPoint) -> u64 {
 
 /// Final phi (m), its cell size (m) and grid cells along x of the finest run of each
 /// (backend, solver, method, scene): the self-convergence references.
-pub type References = HashMap<(String, String, Method, String), (Field2<f32>, f64, usize)>;
+pub type References = HashMap<RefKey, (Field2<f32>, f64, usize)>;
+
+/// A self-convergence reference's backend, solver, method and scene.
+pub type RefKey = (String, String, Method, String);
 
 /// Runs one configuration on the CPU ([`run_point_on`] with [`make_cpu_sim`]).
 pub fn run_point(
@@ -533,6 +538,41 @@ pub fn run_point_on(
         .map(|v| v.abs())
         .reduce(f64::max);
     Ok(Some(row))
+}
+
+/// Fills `refs` for `p` by running its self-convergence scenes ([`CONVERGENCE_SCENES`] of
+/// `settings`) again: for a resumed sweep whose finest configuration of a backend, solver
+/// and method is already measured but coarser ones are not. The runs are deterministic,
+/// so the final phi is the one that configuration's row was measured with. `false` when
+/// interrupted.
+pub fn fill_references(
+    p: &BenchPoint,
+    settings: &BenchSettings,
+    refs: &mut References,
+    interrupt: &AtomicBool,
+    make: &MakeBenchSim,
+) -> Result<bool, BenchError> {
+    for name in settings
+        .scenes
+        .iter()
+        .filter(|s| CONVERGENCE_SCENES.contains(&s.as_str()))
+    {
+        let key = (p.backend.clone(), p.solver.clone(), p.method, name.clone());
+        if refs.contains_key(&key) {
+            continue;
+        }
+        let scene = scene_at(name, p.grid)?;
+        let mut cfg = SimConfig::from_scene(&scene);
+        cfg.method = p.method;
+        cfg.threads = settings.threads;
+        let sim = make(&scene, cfg, p);
+        let Some(run) = run_scene(sim, &scene, settings.frames, settings.warmup, interrupt)? else {
+            return Ok(false);
+        };
+        let dx = run.state.grid.dx as f64;
+        refs.insert(key, (run.state.phi, dx, p.grid));
+    }
+    Ok(true)
 }
 
 fn label(p: &BenchPoint) -> String {
