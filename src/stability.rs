@@ -625,6 +625,45 @@ mod tests {
     }
 
     #[test]
+    fn a_map_of_a_sweep_cut_short_greys_the_points_not_run() {
+        let plan = SweepPlan::quick(vec![Method::Pic], 1);
+        let planned = plan.points();
+        let first = Outcome {
+            point: planned[0],
+            pass: false,
+            first_failure: Some(("clumping".into(), 15)),
+            all_failures: "clumping".into(),
+            volume_drift_pct: -50.0,
+            max_volume_excursion_pct: 50.0,
+            max_clump: 100,
+            ms_per_frame: 1.0,
+            frames: 90,
+            backend: "cpu".into(),
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let map = StabilityMap {
+            method: Method::Pic,
+            outcomes: vec![first],
+            planned: planned.clone(),
+            note: "test".into(),
+        };
+        crate::charts::write_chart(&map, &dir.path().join("m")).unwrap();
+        let svg = std::fs::read_to_string(dir.path().join("m.svg")).unwrap();
+        // (plotters writes each text on a line of its own)
+        let cells = svg.lines().filter(|l| l.trim() == "not run").count();
+        assert_eq!(cells, planned.len() - 1, "{svg}");
+        assert!(svg.contains("1 of 6 points run"), "{svg}");
+        // a whole sweep says nothing of it
+        let map = StabilityMap {
+            planned: vec![],
+            ..map
+        };
+        crate::charts::write_chart(&map, &dir.path().join("w")).unwrap();
+        let svg = std::fs::read_to_string(dir.path().join("w.svg")).unwrap();
+        assert!(!svg.contains("not run"));
+    }
+
+    #[test]
     fn a_point_is_named_in_units() {
         let t = PointKind::Tilted { a: 15.0, dt: 0.033 };
         assert_eq!(t.to_string(), "tilted a = 15 m/s², dt = 0.033 s");
@@ -661,6 +700,9 @@ pub struct StabilityMap {
     pub method: Method,
     /// All outcomes (others are ignored).
     pub outcomes: Vec<Outcome>,
+    /// The points the sweep plans (others are ignored): those without an outcome (a sweep
+    /// cut short) are drawn as "not run" cells. Empty: the outcomes' points only.
+    pub planned: Vec<Point>,
     /// Machine and grid, for the caption.
     pub note: String,
 }
@@ -693,18 +735,32 @@ impl StabilityMap {
         tilted: bool,
     ) -> Result<(), String> {
         use plotters::prelude::*;
+        let in_panel = |p: &Point| {
+            p.method == self.method
+                && p.fixes == fixes
+                && matches!(p.kind, PointKind::Tilted { .. }) == tilted
+        };
         let pts: Vec<&Outcome> = self
             .outcomes
             .iter()
-            .filter(|o| o.point.method == self.method && o.point.fixes == fixes)
-            .filter(|o| matches!(o.point.kind, PointKind::Tilted { .. }) == tilted)
+            .filter(|o| in_panel(&o.point))
             .collect();
-        let key = |o: &Outcome| match o.point.kind {
+        let not_run: Vec<&Point> = self
+            .planned
+            .iter()
+            .filter(|p| in_panel(p) && !pts.iter().any(|o| o.point == **p))
+            .collect();
+        let key = |p: &Point| match p.kind {
             PointKind::Tilted { a, dt } => (a, dt),
             PointKind::Shake { amp, period } => (amp, period),
         };
-        let mut xs: Vec<f64> = pts.iter().map(|o| key(o).0).collect();
-        let mut ys: Vec<f64> = pts.iter().map(|o| key(o).1).collect();
+        let keys = || {
+            pts.iter()
+                .map(|o| key(&o.point))
+                .chain(not_run.iter().map(|p| key(p)))
+        };
+        let mut xs: Vec<f64> = keys().map(|k| k.0).collect();
+        let mut ys: Vec<f64> = keys().map(|k| k.1).collect();
         xs.sort_by(f64::total_cmp);
         xs.dedup();
         ys.sort_by(f64::total_cmp);
@@ -769,10 +825,41 @@ impl StabilityMap {
             .label_style(("sans-serif", 12))
             .draw()
             .map_err(|e| e.to_string())?;
+        let cell = |(x, y): (f64, f64)| {
+            (
+                xs.iter().position(|&v| v == x).unwrap_or(0) as f64,
+                ys.iter().position(|&v| v == y).unwrap_or(0) as f64,
+            )
+        };
+        for p in &not_run {
+            let (i, j) = cell(key(p));
+            if tilted && key(p) == PAPER_FAILURE {
+                chart
+                    .draw_series(std::iter::once(Rectangle::new(
+                        [(i - 0.5, j - 0.5), (i + 0.5, j + 0.5)],
+                        BLACK.stroke_width(3),
+                    )))
+                    .map_err(|e| e.to_string())?;
+            }
+            chart
+                .draw_series(std::iter::once(Rectangle::new(
+                    [(i - 0.48, j - 0.48), (i + 0.48, j + 0.48)],
+                    RGBColor(225, 225, 225).filled(),
+                )))
+                .map_err(|e| e.to_string())?;
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    "not run",
+                    (i - 0.4, j + 0.1),
+                    ("sans-serif", 11)
+                        .into_font()
+                        .color(&RGBColor(110, 110, 110)),
+                )))
+                .map_err(|e| e.to_string())?;
+        }
         for o in &pts {
-            let (x, y) = key(o);
-            let i = xs.iter().position(|&v| v == x).unwrap_or(0) as f64;
-            let j = ys.iter().position(|&v| v == y).unwrap_or(0) as f64;
+            let (x, y) = key(&o.point);
+            let (i, j) = cell((x, y));
             let c = if o.pass {
                 pass_colour(o.volume_drift_pct)
             } else {
@@ -826,15 +913,32 @@ impl crate::charts::Chart for StabilityMap {
         use plotters::prelude::*;
         let (w, _) = root.dim_in_pixel();
         let (top, rest) = root.split_vertically(34);
+        let mine = |p: &Point| p.method == self.method;
+        let planned = self.planned.iter().filter(|p| mine(p)).count();
+        let run = self
+            .planned
+            .iter()
+            .filter(|p| mine(p) && self.outcomes.iter().any(|o| o.point == **p))
+            .count();
         top.draw(&Text::new(
             format!(
                 "Stability map: {} ({}). Green→yellow: passed, |volume change| 0→5 %; red: failed (first failure). Black frame: the paper's failure point (15 m/s², 0.033 s).",
                 self.method, self.note
             ),
-            (8, 8),
+            (8, 4),
             ("sans-serif", 13).into_font(),
         ))
         .map_err(|e| e.to_string())?;
+        if run < planned {
+            top.draw(&Text::new(
+                format!(
+                    "{run} of {planned} points run; grey: not run yet (`wavetank stability --resume` continues the sweep)."
+                ),
+                (8, 19),
+                ("sans-serif", 13).into_font(),
+            ))
+            .map_err(|e| e.to_string())?;
+        }
         let _ = w;
         let panels = rest.split_evenly((2, 2));
         self.panel(&panels[0], false, true)?;

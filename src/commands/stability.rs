@@ -320,6 +320,12 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
             plan.cells, plan.cells, plan.duration, threads
         )
     };
+    // the maps show every point of the sweep's methods, those not run yet greyed
+    let every_point = SweepPlan {
+        methods: record.methods.clone(),
+        ..plan.clone()
+    }
+    .points();
     let mut files = vec![
         csv_path.display().to_string(),
         rec_path.display().to_string(),
@@ -328,6 +334,7 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
         let map = StabilityMap {
             method: m,
             outcomes: outcomes.clone(),
+            planned: every_point.clone(),
             note: note.clone(),
         };
         let stem = a.out.join(format!("stability-{m}"));
