@@ -257,22 +257,8 @@ fn a_resumed_bench_runs_only_the_missing_configurations() {
 fn a_bench_that_cannot_be_resumed_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("b");
-    let run = |args: &[&str]| {
-        wavetank()
-            .arg("bench")
-            .args(args)
-            .arg("--out")
-            .arg(&out)
-            .output()
-            .unwrap()
-    };
     let refused = |args: &[&str], want: &[&str]| {
-        let o = run(args);
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
-        for w in want {
-            assert!(err.contains(w), "{args:?}: {err}");
-        }
+        common::assert_refused(&[&["bench"], args].concat(), &out, want)
     };
     refused(&["--resume"], &["bench.json", "no such file"]);
     let first = [
@@ -286,8 +272,8 @@ fn a_bench_that_cannot_be_resumed_is_refused() {
         "--warmup",
         "1",
     ];
-    let o = run(&first);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (code, err) = common::run_into(&[&["bench"], &first[..]].concat(), &out);
+    assert_eq!(code, Some(0), "{err}");
     refused(
         &["--resume", "--frames", "8"],
         &["--frames is 8", "ran with 4"],

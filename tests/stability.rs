@@ -328,28 +328,12 @@ fn a_resumed_sweep_runs_only_the_missing_points() {
 fn a_sweep_that_cannot_be_resumed_is_refused() {
     let d = tempfile::tempdir().unwrap();
     let out = d.path().join("s");
-    let stability = |args: &[&str]| {
-        assert_cmd::Command::cargo_bin("wavetank")
-            .unwrap()
-            .arg("stability")
-            .args(args)
-            .arg("--out")
-            .arg(&out)
-            .output()
-            .unwrap()
-    };
     let refused = |args: &[&str], want: &[&str]| {
-        let o = stability(args);
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
-        for w in want {
-            assert!(err.contains(w), "{args:?}: {err}");
-        }
+        common::assert_refused(&[&["stability"], args].concat(), &out, want)
     };
     refused(&["--resume"], &["sweep.json", "no such file"]);
-    assert!(stability(&["--quick", "-q", "--methods", "pic"])
-        .status
-        .success());
+    let (code, err) = common::run_into(&["stability", "--quick", "-q", "--methods", "pic"], &out);
+    assert_eq!(code, Some(0), "{err}");
     refused(
         &["--resume", "--grid", "40"],
         &["--grid is 40", "ran with 32"],

@@ -340,11 +340,7 @@ pub fn execute(a: BenchArgs) -> Result<ExitCode, CmdError> {
     let record = match earlier {
         Some(e) => {
             if let Some((what, now, then)) = record.mismatch(e) {
-                return Err(CmdError::Input(format!(
-                    "--resume: this sweep's {what} is {now}, but the sweep in {} ran with \
-                     {then}; give the same to resume it (or start a new sweep without --resume)",
-                    a.out.display()
-                )));
+                return Err(super::resume_mismatch(what, &now, &then, &a.out));
             }
             check_reference_grids(&record, e)?;
             record.merged(e)
@@ -362,21 +358,10 @@ pub fn execute(a: BenchArgs) -> Result<ExitCode, CmdError> {
     record
         .save(&a.out)
         .map_err(|e| CmdError::Failed(format!("cannot write {}: {e}", rec_path.display())))?;
-    if let Some(r) = &resumed {
-        if !a.quiet {
-            eprintln!(
-                "resuming {}: {} of this sweep's {} configurations done, {} to run{}",
-                a.out.display(),
-                planned.len() - points.len(),
-                planned.len(),
-                points.len(),
-                if r.dropped_partial_row {
-                    " (a last row cut short was left out)"
-                } else {
-                    ""
-                }
-            );
-        }
+    if let Some(r) = resumed.as_ref().filter(|_| !a.quiet) {
+        let (n, left) = (planned.len(), points.len());
+        let line = super::resuming_line(&a.out, n, left, "configurations", r.dropped_partial_row);
+        eprintln!("{line}");
     }
     let interrupt = Arc::new(AtomicBool::new(false));
     {

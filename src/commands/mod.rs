@@ -45,3 +45,34 @@ impl CmdError {
         }
     }
 }
+
+/// The line a resumed sweep starts with: how many of its `planned` items (`noun`, plural)
+/// are done and how many are left, and whether a last row cut short was left out.
+fn resuming_line(
+    dir: &std::path::Path,
+    planned: usize,
+    to_run: usize,
+    noun: &str,
+    dropped_partial_row: bool,
+) -> String {
+    format!(
+        "resuming {}: {} of this sweep's {planned} {noun} done, {to_run} to run{}",
+        dir.display(),
+        planned - to_run,
+        if dropped_partial_row {
+            " (a last row cut short was left out)"
+        } else {
+            ""
+        }
+    )
+}
+
+/// The error of a resume whose `what` (a flag or setting) is `now` where the sweep in `dir`
+/// ran with `then`.
+fn resume_mismatch(what: &str, now: &str, then: &str, dir: &std::path::Path) -> CmdError {
+    CmdError::Input(format!(
+        "--resume: this sweep's {what} is {now}, but the sweep in {} ran with {then}; give \
+         the same to resume it (or start a new sweep without --resume)",
+        dir.display()
+    ))
+}

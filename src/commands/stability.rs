@@ -251,11 +251,7 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
     };
     if let Some(e) = earlier {
         if let Some((what, now, then)) = record.mismatch(e) {
-            return Err(CmdError::Input(format!(
-                "--resume: this sweep's {what} is {now}, but the sweep in {} ran with {then}; \
-                 give the same to resume it",
-                a.out.display()
-            )));
+            return Err(super::resume_mismatch(what, &now, &then, &a.out));
         }
     }
     if !a.quiet {
@@ -288,21 +284,10 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
         .filter(|p| !done.iter().any(|o| o.point == **p))
         .copied()
         .collect();
-    if let Some(r) = &resumed {
-        if !a.quiet {
-            eprintln!(
-                "resuming {}: {} of this sweep's {} points done, {} to run{}",
-                a.out.display(),
-                planned.len() - points.len(),
-                planned.len(),
-                points.len(),
-                if r.dropped_partial_row {
-                    " (a last row cut short was left out)"
-                } else {
-                    ""
-                }
-            );
-        }
+    if let Some(r) = resumed.as_ref().filter(|_| !a.quiet) {
+        let (n, left) = (planned.len(), points.len());
+        let line = super::resuming_line(&a.out, n, left, "points", r.dropped_partial_row);
+        eprintln!("{line}");
     }
     let (new, interrupted, mut output_error) = run_points(
         &points, &plan, &make, &mut csv, &csv_path, a.quiet, &interrupt,

@@ -163,3 +163,25 @@ pub fn run_with_a_blocked_output(
     assert_eq!(err.matches(name).count(), 1, "the file named once: {err}");
     (String::from_utf8_lossy(&done.stdout).into_owned(), err)
 }
+
+/// Runs `wavetank ARGS --out OUT`; returns its exit code and stderr.
+pub fn run_into(args: &[&str], out: &std::path::Path) -> (Option<i32>, String) {
+    let done = std::process::Command::new(env!("CARGO_BIN_EXE_wavetank"))
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&done.stderr).into_owned();
+    (done.status.code(), err)
+}
+
+/// Runs `wavetank ARGS --out OUT` and asserts it is refused as bad input: exit 2, with each
+/// of `want` in its message.
+pub fn assert_refused(args: &[&str], out: &std::path::Path, want: &[&str]) {
+    let (code, err) = run_into(args, out);
+    assert_eq!(code, Some(2), "{args:?}: {err}");
+    for w in want {
+        assert!(err.contains(w), "{args:?}: {w:?} not in {err}");
+    }
+}
