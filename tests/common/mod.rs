@@ -146,12 +146,7 @@ pub fn run_with_a_blocked_output(
     blocked: &str,
 ) -> (String, String) {
     std::fs::create_dir_all(out.join(blocked)).unwrap();
-    let done = std::process::Command::new(env!("CARGO_BIN_EXE_wavetank"))
-        .args(args)
-        .arg("--out")
-        .arg(out)
-        .output()
-        .unwrap();
+    let done = output_into(args, out);
     let err = String::from_utf8_lossy(&done.stderr).into_owned();
     assert_eq!(done.status.code(), Some(1), "{err}");
     let name = std::path::Path::new(blocked)
@@ -164,14 +159,19 @@ pub fn run_with_a_blocked_output(
     (String::from_utf8_lossy(&done.stdout).into_owned(), err)
 }
 
-/// Runs `wavetank ARGS --out OUT`; returns its exit code and stderr.
-pub fn run_into(args: &[&str], out: &std::path::Path) -> (Option<i32>, String) {
-    let done = std::process::Command::new(env!("CARGO_BIN_EXE_wavetank"))
+/// What `wavetank ARGS --out OUT` printed and returned.
+pub fn output_into(args: &[&str], out: &std::path::Path) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_wavetank"))
         .args(args)
         .arg("--out")
         .arg(out)
         .output()
-        .unwrap();
+        .unwrap()
+}
+
+/// Runs `wavetank ARGS --out OUT`; returns its exit code and stderr.
+pub fn run_into(args: &[&str], out: &std::path::Path) -> (Option<i32>, String) {
+    let done = output_into(args, out);
     let err = String::from_utf8_lossy(&done.stderr).into_owned();
     (done.status.code(), err)
 }
