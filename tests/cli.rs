@@ -489,6 +489,27 @@ fn bad_input_gets_exit_code_2_and_a_clear_message() {
             "--flip-ratio must be between 0 and 1",
         ),
         (
+            vec!["run".into(), "tilted".into(), "--gravity".into(), "15".into()],
+            "--gravity: expected GX,GY in m/s² (finite numbers, comma separated), got `15`",
+        ),
+        (
+            vec![
+                "run".into(),
+                "tilted".into(),
+                "--gravity".into(),
+                "inf,-9.8".into(),
+            ],
+            "--gravity: expected GX,GY",
+        ),
+        (
+            vec!["run".into(), "shake".into(), "--shake".into(), "2,0".into()],
+            "--shake: expected AX,AY,PERIOD[,PHASE]",
+        ),
+        (
+            vec!["run".into(), "shake".into(), "--shake".into(), "2,0,0".into()],
+            "--shake: the period must be > 0 s (got 0)",
+        ),
+        (
             vec![
                 "run".into(),
                 "tilted".into(),

@@ -353,3 +353,77 @@ fn a_sweep_that_cannot_be_resumed_is_refused() {
     std::fs::write(&csv, "sweep,method\n").unwrap();
     refused(&["--resume"], &["line 1", "header"]);
 }
+
+/// A point of the stability map is `wavetank run` with `--gravity` / `--shake` (how the
+/// README and docs/stability.md say to look at one): the same volume change, first failure
+/// and frame as the sweep's row, fixes on and off, `tilted` and `shake`.
+#[test]
+fn a_stability_point_is_reproduced_by_run() {
+    let d = tempfile::tempdir().unwrap();
+    let sweep = d.path().join("s");
+    let (code, err) = common::run_into(&["stability", "--quick", "-q", "--methods", "pic"], &sweep);
+    assert_eq!(code, Some(0), "{err}");
+    let csv = std::fs::read_to_string(sweep.join("stability.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|&h| h == name).unwrap();
+    let base = [
+        "--grid",
+        "32",
+        "--duration",
+        "3",
+        "--method",
+        "pic",
+        "--no-frames",
+        "-q",
+    ];
+    for (row, args) in [
+        (
+            "tilted,pic,on,15,0.033,",
+            vec!["run", "tilted", "--gravity", "15,-9.8", "--dt", "0.033"],
+        ),
+        (
+            "tilted,pic,off,15,0.033,",
+            vec!["run", "tilted", "--gravity", "15,-9.8", "--dt", "0.033"]
+                .into_iter()
+                .chain(["--fixes", "off", "--max-substeps", "1"])
+                .collect(),
+        ),
+        (
+            "shake,pic,on,,,5,1,",
+            vec!["run", "shake", "--shake", "5,0,1"],
+        ),
+    ] {
+        let line = csv.lines().find(|l| l.starts_with(row)).unwrap();
+        let f: Vec<&str> = line.split(',').collect();
+        let out = d.path().join(format!("r{}", row.len()));
+        let (code, err) = common::run_into(&[&args[..], &base[..]].concat(), &out);
+        assert!(code == Some(0), "{args:?}: {err}");
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
+                .unwrap();
+        let drift = summary["volume_change_pct"].as_f64().unwrap();
+        assert_eq!(format!("{drift:.4}"), f[col("volume_drift_pct")], "{line}");
+        if f[col("pass")] == "fail" {
+            let first = &f[col("first_failure")];
+            let seen = summary["failures"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|x| x["name"] == *first)
+                .unwrap_or_else(|| panic!("{first} not in {summary}"));
+            assert_eq!(
+                seen["first_frame"].to_string(),
+                f[col("first_failure_frame")]
+            );
+        }
+    }
+    // `--shake none` takes the shaking out of the resolved scene
+    let out = d.path().join("still-tank");
+    let (code, err) = common::run_into(&["run", "shake", "--shake", "none", "--steps", "1"], &out);
+    assert_eq!(code, Some(0), "{err}");
+    let summary = std::fs::read_to_string(out.join("summary.json")).unwrap();
+    assert!(
+        summary.contains("gravity") && !summary.contains("physics.shake"),
+        "{summary}"
+    );
+}

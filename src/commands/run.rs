@@ -58,6 +58,15 @@ pub struct SceneArgs {
     /// Seed of the particle jitter [default: the scene's].
     #[arg(long, value_name = "N")]
     pub seed: Option<u64>,
+    /// Gravity GX,GY in m/s² [default: the scene's], e.g. `15,-9.8` (the seed paper's
+    /// failure case; a `wavetank stability` point on `tilted` is `--gravity A,-9.8`).
+    #[arg(long, value_name = "GX,GY", allow_hyphen_values = true)]
+    pub gravity: Option<String>,
+    /// Tank shaking AX,AY,PERIOD[,PHASE], added to gravity: (AX, AY)·sin(2πt/PERIOD +
+    /// PHASE) in m/s², s and rad [default: the scene's]; `none` removes it (a `wavetank
+    /// stability` shake point is `shake --shake AMPLITUDE,0,PERIOD`).
+    #[arg(long, value_name = "AX,AY,PERIOD[,PHASE]", allow_hyphen_values = true)]
+    pub shake: Option<String>,
     /// Worker threads, 1 to 8 per core [default: all cores]; results are identical for any
     /// count.
     #[arg(long, value_name = "N")]
@@ -215,8 +224,51 @@ pub fn load_scene(scene: &str, s: &SceneArgs) -> Result<Scene, CmdError> {
         // 1..=MAX_SUBSTEPS_LIMIT, checked by clap
         scene.time.max_substeps = n;
     }
+    if let Some(g) = &s.gravity {
+        let v = finite_list("--gravity", g, "GX,GY in m/s²", &[2])?;
+        scene.physics.gravity = [v[0], v[1]];
+    }
+    if let Some(sh) = &s.shake {
+        scene.physics.shake = if sh.trim() == "none" {
+            None
+        } else {
+            let form = "AX,AY,PERIOD[,PHASE] in m/s², s, rad, or none";
+            let v = finite_list("--shake", sh, form, &[3, 4])?;
+            if v[2] <= 0.0 {
+                return Err(CmdError::Input(format!(
+                    "--shake: the period must be > 0 s (got {}); expected {form}",
+                    v[2]
+                )));
+            }
+            Some(wavetank::scene::Shake {
+                amplitude: [v[0], v[1]],
+                period: v[2],
+                phase: v.get(3).copied().unwrap_or(0.0),
+            })
+        };
+    }
     check_threads(s.threads)?;
     Ok(scene)
+}
+
+/// `value`, comma separated, as finite numbers, as many as one of `counts`; else an error
+/// naming `flag`, the expected `form` and the value.
+fn finite_list(
+    flag: &str,
+    value: &str,
+    form: &str,
+    counts: &[usize],
+) -> Result<Vec<f64>, CmdError> {
+    let v: Option<Vec<f64>> = value
+        .split(',')
+        .map(|x| x.trim().parse::<f64>().ok().filter(|x| x.is_finite()))
+        .collect();
+    match v {
+        Some(v) if counts.contains(&v.len()) => Ok(v),
+        _ => Err(CmdError::Input(format!(
+            "{flag}: expected {form} (finite numbers, comma separated), got `{value}`"
+        ))),
+    }
 }
 
 /// Worker threads allowed per core: more only slow a frame, and results are the same for
