@@ -912,7 +912,7 @@ impl crate::charts::Chart for StabilityMap {
     ) -> Result<(), String> {
         use plotters::prelude::*;
         let (w, _) = root.dim_in_pixel();
-        let (top, rest) = root.split_vertically(34);
+        let (top, rest) = root.split_vertically(50);
         let mine = |p: &Point| p.method == self.method;
         let planned = self.planned.iter().filter(|p| mine(p)).count();
         let run = self
@@ -920,21 +920,22 @@ impl crate::charts::Chart for StabilityMap {
             .iter()
             .filter(|p| mine(p) && self.outcomes.iter().any(|o| o.point == **p))
             .count();
-        top.draw(&Text::new(
-            format!(
-                "Stability map: {} ({}). Green→yellow: passed, |volume change| 0→5 %; red: failed (first failure). Black frame: the paper's failure point (15 m/s², 0.033 s).",
-                self.method, self.note
-            ),
-            (8, 4),
-            ("sans-serif", 13).into_font(),
-        ))
-        .map_err(|e| e.to_string())?;
+        let mut lines = vec![
+            format!("Stability map: {} ({}).", self.method, self.note),
+            "Green→yellow: passed, |volume change| 0→5 %; red: failed (first failure). Black \
+             frame: the paper's failure point (15 m/s², 0.033 s)."
+                .to_string(),
+        ];
         if run < planned {
+            lines.push(format!(
+                "{run} of {planned} points run; grey: not run yet (`wavetank stability \
+                 --resume` continues the sweep)."
+            ));
+        }
+        for (k, line) in lines.into_iter().enumerate() {
             top.draw(&Text::new(
-                format!(
-                    "{run} of {planned} points run; grey: not run yet (`wavetank stability --resume` continues the sweep)."
-                ),
-                (8, 19),
+                line,
+                (8, 3 + 15 * k as i32),
                 ("sans-serif", 13).into_font(),
             ))
             .map_err(|e| e.to_string())?;
