@@ -12,8 +12,8 @@ use std::sync::Arc;
 use wavetank::charts::write_chart;
 use wavetank::scene::MethodName;
 use wavetank::stability::{
-    load_sweep, run_point_with, CsvOut, MakeSimulation, Outcome, Point, StabilityMap, SweepPlan,
-    SweepRecord,
+    load_sweep, run_point_with, setup, CsvOut, MakeSimulation, Outcome, Point, StabilityMap,
+    SweepPlan, SweepRecord,
 };
 
 /// Arguments of `wavetank stability`.
@@ -120,7 +120,16 @@ fn run_points(
     quiet: bool,
     interrupt: &AtomicBool,
 ) -> Result<(Vec<Outcome>, bool, Option<String>), CmdError> {
-    let bar = wavetank::run::terminal_bar(!quiet, points.len() as u64, "{pos}/{len} points");
+    // progress and its estimate by frames (a point at 0.005 s frames runs ten times the
+    // frames of one at 0.05 s)
+    let frames: Vec<u64> = points
+        .iter()
+        .map(|p| setup(p, plan).map_or(1, |s| s.2))
+        .collect();
+    let total: u64 = frames.iter().sum();
+    let bar = wavetank::run::terminal_bar(!quiet, total, "{percent:>3}%");
+    let start = std::time::Instant::now();
+    let mut frames_done = 0u64;
     let mut outcomes = vec![];
     let mut interrupted = false;
     // a file that cannot be written stops the sweep; the maps are still drawn from the
@@ -137,8 +146,11 @@ fn run_points(
             outcomes.push(o);
             break;
         }
+        frames_done += frames[k];
         let msg = format!(
-            "{} fixes {} {}: {}",
+            "point {}/{}: {} fixes {} {}: {}",
+            k + 1,
+            points.len(),
             p.method,
             if p.fixes { "on" } else { "off" },
             p.kind,
@@ -146,10 +158,14 @@ fn run_points(
         );
         match &bar {
             Some(b) => {
-                b.set_position(k as u64 + 1);
+                b.set_position(frames_done);
                 b.set_message(msg);
             }
-            None if !quiet => eprintln!("point {}/{}: {msg}", k + 1, points.len()),
+            None if !quiet => {
+                let el = start.elapsed().as_secs_f64();
+                let eta = el / frames_done.max(1) as f64 * (total - frames_done) as f64;
+                eprintln!("{msg}  (elapsed {el:.0} s, eta {eta:.0} s)");
+            }
             None => {}
         }
         outcomes.push(o);
