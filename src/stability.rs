@@ -7,7 +7,7 @@ use crate::failure::names;
 use crate::scene::{MethodName as Method, Scene, Shake};
 use crate::sim::{Fixes, SimConfig, Simulation};
 pub use crate::sweep::ResumeError;
-use crate::sweep::{read_record, read_rows};
+use crate::sweep::{read_record, read_rows, start_csv, write_record};
 use std::io::Write;
 use std::path::Path;
 
@@ -436,8 +436,7 @@ impl SweepRecord {
     }
     /// Writes the record as `dir/sweep.json`.
     pub fn save(&self, dir: &Path) -> std::io::Result<()> {
-        let text = serde_json::to_string_pretty(self).map_err(std::io::Error::other)?;
-        std::fs::write(Self::path(dir), text + "\n")
+        write_record(&Self::path(dir), self)
     }
     /// The first setting in which `self` (this sweep) differs from `earlier` (the one being
     /// resumed), as `(setting, this sweep's value, the earlier one's)`; the methods may
@@ -524,20 +523,8 @@ impl CsvOut {
     /// finished points), written beside it and renamed over it, so that a failure on the
     /// way leaves the old file whole.
     pub fn create_with(path: &Path, earlier: &[Outcome]) -> std::io::Result<Self> {
-        let tmp = path.with_extension("csv.partial");
-        {
-            let mut file = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
-            writeln!(file, "{CSV_HEADER}")?;
-            for o in earlier {
-                writeln!(file, "{}", csv_row(o))?;
-            }
-            file.flush()?;
-        }
-        std::fs::rename(&tmp, path)?;
-        let file = std::fs::OpenOptions::new().append(true).open(path)?;
-        Ok(CsvOut {
-            file: std::io::BufWriter::new(file),
-        })
+        let file = start_csv(path, CSV_HEADER, earlier.iter().map(csv_row))?;
+        Ok(CsvOut { file })
     }
     /// Appends and flushes one row.
     pub fn write(&mut self, o: &Outcome) -> std::io::Result<()> {

@@ -120,3 +120,33 @@ pub fn read_rows<T>(
     }
     Ok((rows, dropped))
 }
+
+/// Writes a sweep's JSON record (`sweep.json`, `bench.json`) to `path`, read back by
+/// [`read_record`].
+pub fn write_record<T: serde::Serialize>(path: &Path, record: &T) -> std::io::Result<()> {
+    let text = serde_json::to_string_pretty(record).map_err(std::io::Error::other)?;
+    std::fs::write(path, text + "\n")
+}
+
+/// Starts a sweep's CSV at `path`: `header`, then `rows` (a resumed sweep's finished
+/// ones), written beside it and renamed over it, so that a failure on the way leaves the
+/// old file whole; returns the file opened for appending the rows to come.
+pub fn start_csv(
+    path: &Path,
+    header: &str,
+    rows: impl IntoIterator<Item = String>,
+) -> std::io::Result<std::io::BufWriter<std::fs::File>> {
+    use std::io::Write;
+    let tmp = path.with_extension("csv.partial");
+    {
+        let mut out = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
+        writeln!(out, "{header}")?;
+        for r in rows {
+            writeln!(out, "{r}")?;
+        }
+        out.flush()?;
+    }
+    std::fs::rename(&tmp, path)?;
+    let f = std::fs::OpenOptions::new().append(true).open(path)?;
+    Ok(std::io::BufWriter::new(f))
+}

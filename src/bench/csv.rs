@@ -3,7 +3,7 @@
 
 use super::{BenchError, BenchRow, BenchSettings, Machine};
 use crate::sim::STAGES;
-use crate::sweep::out_err;
+use crate::sweep::{out_err, start_csv};
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -110,29 +110,18 @@ impl BenchCsv {
     /// finished configurations, each with its own machine and frames), written beside it
     /// and renamed over it, so that a failure on the way leaves the old file whole.
     pub fn create_with(path: &Path, earlier: &[ReadRow]) -> Result<BenchCsv, BenchError> {
-        let tmp = path.with_extension("csv.partial");
-        let write = || -> std::io::Result<()> {
-            let mut out = BufWriter::new(File::create(&tmp)?);
-            writeln!(out, "{}", csv_header())?;
-            for r in earlier {
-                let s = BenchSettings {
-                    frames: r.frames,
-                    warmup: r.warmup,
-                    threads: r.row.threads,
-                    scenes: vec![],
-                };
-                writeln!(out, "{}", csv_row(&r.machine, &s, &r.row))?;
-            }
-            out.flush()?;
-            std::fs::rename(&tmp, path)
-        };
-        write().map_err(|e| out_err(path, e))?;
-        let f = std::fs::OpenOptions::new()
-            .append(true)
-            .open(path)
-            .map_err(|e| out_err(path, e))?;
+        let rows = earlier.iter().map(|r| {
+            let s = BenchSettings {
+                frames: r.frames,
+                warmup: r.warmup,
+                threads: r.row.threads,
+                scenes: vec![],
+            };
+            csv_row(&r.machine, &s, &r.row)
+        });
+        let out = start_csv(path, &csv_header(), rows).map_err(|e| out_err(path, e))?;
         Ok(BenchCsv {
-            out: BufWriter::new(f),
+            out,
             path: path.to_path_buf(),
         })
     }

@@ -5,7 +5,7 @@
 
 use super::{parse_csv_row, ReadRow};
 use crate::scene::MethodName as Method;
-use crate::sweep::{read_record, read_rows, ResumeError};
+use crate::sweep::{read_record, read_rows, write_record, ResumeError};
 use std::path::{Path, PathBuf};
 
 /// What a bench sweep ran with. The settings every row shares (scenes, frames, warm-up,
@@ -53,8 +53,7 @@ impl BenchRecord {
     }
     /// Writes the record as `dir/bench.json`.
     pub fn save(&self, dir: &Path) -> std::io::Result<()> {
-        let text = serde_json::to_string_pretty(self).map_err(std::io::Error::other)?;
-        std::fs::write(Self::path(dir), text + "\n")
+        write_record(&Self::path(dir), self)
     }
     /// The first shared setting in which `self` (this sweep) differs from `earlier` (the
     /// one being resumed), as `(setting, this sweep's value, the earlier one's)`.
