@@ -26,7 +26,9 @@ fn mirror_plane(c: f32, rk: f32, extent: f32) -> f32 {
     return -1.0;
 }
 
-// P.f0 = R (m), P.f1 = 1/R², P.f2 = r (m), P.f3 = width, P.f4 = height (m), P.u0 = reach.
+// P.f0 = R (m), P.f1 = 1/R², P.f2 = r (m), P.f3 = width, P.f4 = height (m), P.u0 = reach,
+// P.u1 = the bits of the nearest-particle bound r_u (m; 0 = off): phi ≥ min_p |x − x_p| − r_u
+// (LevelSetParams::nearest_bound), from the smallest s² of the same loop.
 @compute @workgroup_size(8, 8)
 fn phi_particles(@builtin(global_invocation_id) id: vec3<u32>) {
     if (id.x >= P.nx || id.y >= P.ny) { return; }
@@ -45,6 +47,7 @@ fn phi_particles(@builtin(global_invocation_id) id: vec3<u32>) {
     var sw = 0.0;
     var sx = 0.0;
     var sy = 0.0;
+    var smin = 1.0;
     let ia = max(i - reach, 0);
     let ib = min(i + reach, i32(P.nx) - 1);
     for (var jj = j - reach; jj <= j + reach; jj++) {
@@ -62,6 +65,7 @@ fn phi_particles(@builtin(global_invocation_id) id: vec3<u32>) {
                     let ddx = px - cx;
                     let ddy = py - cy;
                     let s2 = (ddx * ddx + ddy * ddy) * P.f1;
+                    smin = min(smin, s2);
                     if (s2 < 1.0) {
                         let t = 1.0 - s2;
                         let w = t * t * t;
@@ -78,6 +82,11 @@ fn phi_particles(@builtin(global_invocation_id) id: vec3<u32>) {
         let ex = sx / sw - cx;
         let ey = sy / sw - cy;
         out = sqrt(ex * ex + ey * ey) - P.f2;
+        let ru = bitcast<f32>(P.u1);
+        if (ru > 0.0) {
+            // sw > 0: the nearest particle is within R, so smin < 1
+            out = max(out, sqrt(smin) * rk - ru);
+        }
     }
     PHI[cidx(id.x, id.y)] = out;
 }

@@ -87,6 +87,9 @@ pub trait Backend: Send {
     fn upload(&mut self, state: &State);
     /// A host copy of the backend's state.
     fn download(&self) -> State;
+    /// Sets the particle level set's parameters (the simulation does, from its method,
+    /// before the first [`Backend::build_level_set`]).
+    fn set_level_set_params(&mut self, params: crate::cpu::level_set::LevelSetParams);
     /// Particles → phi at cell centres, then redistancing; also bins the particles. The
     /// active region is the particles' bounding box grown by `band` cells.
     fn build_level_set(&mut self, band: usize);

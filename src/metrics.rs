@@ -312,6 +312,9 @@ pub struct Summary {
     /// device or a wait past `WAVETANK_DEVICE_TIMEOUT_S`) or `output_error: <message>`
     /// (an output file could not be written).
     pub stopped_by: Option<String>,
+    /// The level set's nearest-particle bound (cells; 0 = off;
+    /// [`crate::cpu::level_set::LevelSetParams::nearest_bound`]).
+    pub nearest_bound: f32,
     /// Stability fixes in use.
     pub fixes: FixesSummary,
     /// Every failure the detector saw: name, first frame, value, bound.

@@ -402,6 +402,7 @@ pub fn run(
         pressure_tolerance: cfg.pressure.tolerance,
         pressure_solver: cfg.pressure.solver.to_string(),
         seed: cfg.seed,
+        nearest_bound: cfg.level_set_params().nearest_bound,
         fixes: crate::metrics::FixesSummary {
             separation: cfg.fixes.separation,
             reseed: cfg.fixes.reseed,

@@ -29,6 +29,7 @@
 //! ```
 
 use crate::backend::{Backend, MeasureParams, Measures};
+use crate::cpu::level_set::LevelSetParams;
 use crate::cpu::maintain::{MaintainParams, ReseedStats};
 use crate::cpu::pressure::{PressureParams, SolveStats};
 use crate::cpu::transfer::G2p;
@@ -200,6 +201,10 @@ pub struct SimConfig {
     /// How substeps are planned; `None`: the backend's preference
     /// ([`Backend::prefers_frame_plan`]: the frame plan on the GPU, per substep on the CPU).
     pub plan: Option<SubstepPlan>,
+    /// The level set's nearest-particle bound `r_u` in cells
+    /// ([`LevelSetParams::nearest_bound`]; 0 = off); `None`: the method's default
+    /// ([`SimConfig::level_set_params`]).
+    pub nearest_bound: Option<f32>,
 }
 
 /// How a frame is split into substeps. Both use the rule of
@@ -262,9 +267,45 @@ impl SimConfig {
                 ..DetectorParams::default()
             },
             plan: None,
+            nearest_bound: None,
+        }
+    }
+
+    /// The particle level set's parameters for this run: the defaults, with the
+    /// nearest-particle bound of [`SimConfig::nearest_bound`] or, when that is `None`,
+    /// [`DEFAULT_NEAREST_BOUND`] for the particle methods and none for `sl`.
+    pub fn level_set_params(&self) -> LevelSetParams {
+        LevelSetParams {
+            nearest_bound: self
+                .nearest_bound
+                .unwrap_or(level_set_for(self.method).nearest_bound),
+            ..LevelSetParams::default()
         }
     }
 }
+
+/// The particle level set's default parameters for `method`: the nearest-particle bound
+/// [`DEFAULT_NEAREST_BOUND`] for the particle methods, none for `sl`
+/// ([`LevelSetParams::nearest_bound`] says why).
+pub fn level_set_for(method: Method) -> LevelSetParams {
+    LevelSetParams {
+        nearest_bound: match method {
+            Method::Sl => 0.0,
+            _ => DEFAULT_NEAREST_BOUND,
+        },
+        ..LevelSetParams::default()
+    }
+}
+
+/// The particle methods' nearest-particle bound of the level set (cells;
+/// [`LevelSetParams::nearest_bound`]). Measured (session 29, 128², 900 frames, fixes on,
+/// `block` with seeds 1–3): the largest volume excursion of flip and apic 0.84–1.42 %
+/// instead of 1.23–1.89 %, and 54 frames beyond ±0.5 % instead of 93 over the six runs.
+/// 0.6 and 0.65 cut `block`'s excursions about as much, but act on flat surfaces too, so
+/// their φ follows the nearest particle's jitter: `still` at 64² moved at 5.5e-3 m/s
+/// (flip, 0.6) and 1.5e-2 m/s (apic, 0.65) after 10 s, against 1.4e-3 and 2.8e-3 without
+/// the bound and 1.3e-3 and 3.6e-3 with 0.7.
+pub const DEFAULT_NEAREST_BOUND: f32 = 0.7;
 
 /// One row of `metrics.csv`.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -516,6 +557,8 @@ impl Simulation {
             cfg,
         };
         let band = sim.band_for(sim.cfg.cfl);
+        let ls = sim.cfg.level_set_params();
+        sim.backend.set_level_set_params(ls);
         sim.pool.install(|| {
             sim.backend.build_level_set(band);
             sim.backend.classify_cells();

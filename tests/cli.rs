@@ -522,6 +522,24 @@ fn bad_input_gets_exit_code_2_and_a_clear_message() {
             vec![
                 "run".into(),
                 "tilted".into(),
+                "--nearest-bound".into(),
+                "2".into(),
+            ],
+            "--nearest-bound must be between 0 (off) and 1.5 cells, the level set's kernel radius (got 2)",
+        ),
+        (
+            vec![
+                "run".into(),
+                "tilted".into(),
+                "--nearest-bound".into(),
+                "NaN".into(),
+            ],
+            "--nearest-bound must be between 0 (off) and 1.5 cells",
+        ),
+        (
+            vec![
+                "run".into(),
+                "tilted".into(),
                 "--max-substeps".into(),
                 "0".into(),
             ],
@@ -914,5 +932,38 @@ fn an_adapter_with_the_cpu_backend_is_said_to_be_ignored() {
             1,
             "{args:?}: {err}"
         );
+    }
+}
+
+/// The level set's nearest-particle bound is on for the particle methods (0.7 cells), off
+/// for `sl`, set by `--nearest-bound`, and `summary.json` says which was used.
+#[test]
+fn the_nearest_particle_bound_is_the_methods_and_is_recorded() {
+    let d = tempfile::tempdir().unwrap();
+    for (extra, want) in [
+        (&["--method", "pic"][..], 0.7),
+        (&["--method", "apic"][..], 0.7),
+        (&["--method", "sl"][..], 0.0),
+        (&["--method", "flip", "--nearest-bound", "0"][..], 0.0),
+        (&["--method", "sl", "--nearest-bound", "0.9"][..], 0.9),
+    ] {
+        let mut args = vec![
+            "run",
+            "tilted",
+            "--grid",
+            "16",
+            "--steps",
+            "2",
+            "--no-frames",
+            "-q",
+        ];
+        args.extend_from_slice(extra);
+        let done = common::output_into(&args, d.path());
+        assert!(done.status.success(), "{extra:?}: {done:?}");
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(d.path().join("summary.json")).unwrap())
+                .unwrap();
+        let got = summary["nearest_bound"].as_f64().unwrap();
+        assert!((got - want).abs() < 1e-6, "{extra:?}: nearest_bound {got}");
     }
 }

@@ -260,7 +260,11 @@ fn a_device_fault_ends_the_run_with_the_output_written() {
 
 /// A dam break against an interior solid block (solid masks, the solids' distance field,
 /// particle push-out), and the shaken tank (horizontal scene acceleration): stages and
-/// whole runs against the CPU.
+/// whole runs against the CPU, the runs held to the CPU's own spread as in
+/// `hundred_frame_runs_stay_within_the_cpus_own_spread` (the dam break through the block is
+/// chaotic: with the level set's nearest-particle bound, session 29, the CPU moved its own
+/// energy by 2.3 % of E0 within 15 frames when its solver was swapped, and the GPU was
+/// 3.1 % from it).
 #[test]
 fn solids_and_shaking_match_the_cpu() {
     let src = format!(
@@ -288,11 +292,7 @@ fn solids_and_shaking_match_the_cpu() {
         cfg.max_substeps = 4;
         let rc = check_runs(&sc, &cfg, 15, ctx, GpuSolver::Mgpcg).expect("runs");
         eprintln!("{}: {rc:?}", sc.name);
-        assert!(
-            rc.volume_pct < 1.0 && rc.energy_pct < 1.0,
-            "{}: {rc:?}",
-            sc.name
-        );
+        assert!(rc.passes(1.0), "{}: {rc:?}", sc.name);
     }
 }
 

@@ -158,6 +158,12 @@ pub struct RunArgs {
     /// correction time N x dt is never shorter than 10 ms.
     #[arg(long, value_name = "N")]
     pub volume_frames: Option<f64>,
+    /// The level set's nearest-particle bound in cells, 0 (off) to 1.5 (the kernel
+    /// radius) [default: 0.6 for pic, flip and apic; 0 for sl]: a cell centre farther than
+    /// this from every particle is air, which opens the gaps Zhu–Bridson's averaging fills
+    /// between two surfaces close together (a plunging lip, a jet by a wall).
+    #[arg(long, value_name = "CELLS")]
+    pub nearest_bound: Option<f64>,
     /// Do not redo a frame whose substeps exceeded the failure detector's CFL bound (by
     /// default such a frame is run again from its start, at most twice, with substeps
     /// planned for the speed it reached; the `redos` column counts it).
@@ -359,6 +365,16 @@ pub fn resolve(a: &RunArgs) -> Result<(Scene, SimConfig, u64), CmdError> {
     }
     if a.no_frame_redo {
         cfg.fixes.redo_fast_frames = false;
+    }
+    if let Some(r) = a.nearest_bound {
+        let max = wavetank::cpu::level_set::LevelSetParams::default().kernel_radius as f64;
+        if !(r.is_finite() && (0.0..=max).contains(&r)) {
+            return Err(CmdError::Input(format!(
+                "--nearest-bound must be between 0 (off) and {max} cells, the level set's \
+                 kernel radius (got {r})"
+            )));
+        }
+        cfg.nearest_bound = Some(r as f32);
     }
     if let Some(p) = &a.substep_plan {
         cfg.plan = Some(p.parse().map_err(CmdError::Input)?);

@@ -32,6 +32,17 @@ pub struct LevelSetParams {
     /// itself, Zhu–Bridson's `R − r`), so 4 leaves a margin and confines the fast sweep's
     /// work to a band around the surface.
     pub distance_cap: f32,
+    /// Nearest-particle bound `r_u` (cells; 0 = off): a cell centre farther than `r_u`
+    /// from every particle (wall images included) is not inside the liquid,
+    /// `phi ≥ min_p |x − x_p| − r_u` — the union of the particles' disks of radius `r_u`
+    /// (Bridson 2nd ed. §7.5.1's simplest particle surface) bounds Zhu–Bridson's.
+    /// Zhu–Bridson's `x̄` falls into the gap when two surfaces come within the kernel of
+    /// each other (a plunging lip over the water, a wave curling over an air pocket, a
+    /// jet beside a wall) and draws the gap as liquid; the bound opens gaps wider than
+    /// about `2 r_u`. The particle methods use [`crate::sim::DEFAULT_NEAREST_BOUND`];
+    /// `sl`'s marker particles are neither separated nor reseeded and leave gaps wider
+    /// than that inside the liquid, so it is off there.
+    pub nearest_bound: f32,
 }
 
 impl Default for LevelSetParams {
@@ -40,6 +51,7 @@ impl Default for LevelSetParams {
             kernel_radius: 1.5,
             particle_radius: 0.5,
             distance_cap: 4.0,
+            nearest_bound: 0.0,
         }
     }
 }
@@ -58,11 +70,13 @@ fn add_weighted(a: &mut [f32; 3], s2: f32, px: f32, py: f32) {
 }
 
 /// Per-cell kernel sums `Σw`, `Σw·x`, `Σw·y` of a band, one array each (so a row of cells
-/// takes one particle's terms in SIMD lanes).
+/// takes one particle's terms in SIMD lanes), and the smallest squared kernel distance
+/// `min s²` of a particle (for [`LevelSetParams::nearest_bound`]).
 struct Sums {
     w: Vec<f32>,
     x: Vec<f32>,
     y: Vec<f32>,
+    m: Vec<f32>,
 }
 
 impl Sums {
@@ -71,6 +85,7 @@ impl Sums {
             w: vec![0.0; n],
             x: vec![0.0; n],
             y: vec![0.0; n],
+            m: vec![f32::INFINITY; n],
         }
     }
 
@@ -80,6 +95,7 @@ impl Sums {
         let mut a = [self.w[k], self.x[k], self.y[k]];
         add_weighted(&mut a, s2, px, py);
         [self.w[k], self.x[k], self.y[k]] = a;
+        self.m[k] = self.m[k].min(s2);
     }
 
     /// [`add_weighted`] into cells `k..k + 4` at squared kernel distances
@@ -100,6 +116,8 @@ impl Sums {
         add(&mut self.w, w);
         add(&mut self.x, w * f32x4::splat(px));
         add(&mut self.y, w * f32x4::splat(py));
+        let m = load(&self.m[k..]).min(s2);
+        self.m[k..k + 4].copy_from_slice(&m.to_array());
     }
 }
 
@@ -131,10 +149,12 @@ impl Sums {
         let load = |v: &[f32], k: usize| f32x4::from(<[f32; 4]>::try_from(&v[k..k + 4]).unwrap());
         let rows = at.rows.min(4);
         let (mut bw, mut bx, mut by) = ([f32x4::ZERO; 4], [f32x4::ZERO; 4], [f32x4::ZERO; 4]);
+        let mut bm = [f32x4::ZERO; 4];
         let mut cy = [0.0f32; 4];
         for r in 0..rows {
             let k = at.k0 + r * at.rw;
             (bw[r], bx[r], by[r]) = (load(&self.w, k), load(&self.x, k), load(&self.y, k));
+            bm[r] = load(&self.m, k);
             cy[r] = ((at.j + r as isize) as f32 + 0.5) * dx;
         }
         // the columns' centres, as `(i as f32 + 0.5) * dx` per column
@@ -156,6 +176,7 @@ impl Sums {
                 bw[r] += inside.blend(w, zero);
                 bx[r] += inside.blend(w * vpx, zero);
                 by[r] += inside.blend(w * vpy, zero);
+                bm[r] = bm[r].min(s2);
             }
         }
         for r in 0..rows {
@@ -163,6 +184,7 @@ impl Sums {
             self.w[k..k + 4].copy_from_slice(&bw[r].to_array());
             self.x[k..k + 4].copy_from_slice(&bx[r].to_array());
             self.y[k..k + 4].copy_from_slice(&by[r].to_array());
+            self.m[k..k + 4].copy_from_slice(&bm[r].to_array());
         }
     }
 }
@@ -199,6 +221,7 @@ pub fn phi_from_particles(
     let rk = params.kernel_radius * dx;
     let inv_r2 = 1.0 / (rk * rk);
     let r = params.particle_radius * dx;
+    let ru = params.nearest_bound * dx;
     let reach = params.kernel_radius.ceil() as isize;
     let kr = params.kernel_radius;
     let nx = g.nx;
@@ -378,7 +401,13 @@ pub fn phi_from_particles(
                     let (sw, sx, sy) = (acc.w[k], acc.x[k], acc.y[k]);
                     *out = if sw > 0.0 {
                         let (mx, my) = (sx / sw - cx, sy / sw - cy);
-                        (mx * mx + my * my).sqrt() - r
+                        let zb = (mx * mx + my * my).sqrt() - r;
+                        if ru > 0.0 {
+                            // sw > 0: the nearest particle is within R, so m < 1
+                            zb.max(acc.m[k].sqrt() * rk - ru)
+                        } else {
+                            zb
+                        }
                     } else {
                         rk - r
                     };
@@ -753,6 +782,7 @@ mod tests {
                 let cx = (i as f32 + 0.5) * dx;
                 let (mx, nxi) = mirror_planes(cx, rk, g.width());
                 let mut acc = [0.0f32; 3];
+                let mut s2min = f32::INFINITY;
                 for jj in j as isize - reach..=j as isize + reach {
                     for k in bins.row_range(i as isize - reach, i as isize + reach, jj) {
                         for ox in &mx[..nxi] {
@@ -760,7 +790,9 @@ mod tests {
                                 let px = ox.map_or(p.x[k], |w| 2.0 * w - p.x[k]);
                                 let py = oy.map_or(p.y[k], |h| 2.0 * h - p.y[k]);
                                 let (ddx, ddy) = (px - cx, py - cy);
-                                add_weighted(&mut acc, (ddx * ddx + ddy * ddy) * inv_r2, px, py);
+                                let s2 = (ddx * ddx + ddy * ddy) * inv_r2;
+                                s2min = s2min.min(s2);
+                                add_weighted(&mut acc, s2, px, py);
                             }
                         }
                     }
@@ -768,7 +800,13 @@ mod tests {
                 let [sw, sx, sy] = acc;
                 out[j * g.nx + i] = if sw > 0.0 {
                     let (mx, my) = (sx / sw - cx, sy / sw - cy);
-                    (mx * mx + my * my).sqrt() - prm.particle_radius * dx
+                    let zb = (mx * mx + my * my).sqrt() - prm.particle_radius * dx;
+                    let ru = prm.nearest_bound * dx;
+                    if ru > 0.0 {
+                        zb.max(s2min.sqrt() * rk - ru)
+                    } else {
+                        zb
+                    }
                 } else {
                     rk - prm.particle_radius * dx
                 };
@@ -807,6 +845,10 @@ mod tests {
             LevelSetParams {
                 kernel_radius: 1.0,
                 particle_radius: 0.3,
+                ..Default::default()
+            },
+            LevelSetParams {
+                nearest_bound: 0.6,
                 ..Default::default()
             },
         ] {
@@ -852,6 +894,103 @@ mod tests {
         assert!(near <= 0.5 * g.dx, "near-surface error {} dx", near / g.dx);
         // first-order sweeping accumulates up to about a cell towards the disk centre
         assert!(far <= 1.0 * g.dx, "far-field error {} dx", far / g.dx);
+    }
+
+    /// φ at every cell centre of a pool seeded 2×2 per cell `depth` cells deep (regular,
+    /// no jitter) under a slab `gap` cells above it, `slab` cells thick, in a box of
+    /// `n × n` cells; returns the grid, φ and whether each cell centre lies in the air
+    /// between them.
+    fn two_surfaces(gap: f32, prm: &LevelSetParams) -> (GridSize, Field2<f32>, Vec<bool>) {
+        let n = 24;
+        let g = GridSize {
+            nx: n,
+            ny: n,
+            dx: 0.04,
+        };
+        let (depth, slab) = (8.0, 2.0);
+        let mut p = Particles::default();
+        let top = depth + gap + slab;
+        for j2 in 0..2 * n {
+            let y = (j2 as f32 + 0.5) * 0.5;
+            let in_pool = y < depth;
+            let in_slab = y > depth + gap && y < top;
+            if !(in_pool || in_slab) {
+                continue;
+            }
+            for i2 in 0..2 * n {
+                p.x.push((i2 as f32 + 0.5) * 0.5 * g.dx);
+                p.y.push(y * g.dx);
+            }
+        }
+        let mut bins = Bins::default();
+        sort_by_cell(&g, &mut p, &mut Particles::default(), &mut bins);
+        let mut phi = Field2::new(g.nx, g.ny, 1.0);
+        phi_from_particles(&g, &p, &bins, prm, Region::full(&g), &mut phi);
+        let in_gap = (0..g.cells())
+            .map(|k| {
+                let y = (k / n) as f32 + 0.5;
+                y > depth + 0.25 && y < depth + gap - 0.25
+            })
+            .collect();
+        (g, phi, in_gap)
+    }
+
+    /// Zhu–Bridson's weighted mean falls into the gap between two surfaces within its
+    /// kernel and draws the gap as liquid; the nearest-particle bound opens it, and leaves
+    /// a flat surface where it was.
+    #[test]
+    fn the_nearest_particle_bound_opens_a_gap_between_two_surfaces() {
+        let zb = LevelSetParams::default();
+        let bound = LevelSetParams {
+            nearest_bound: 0.6,
+            ..zb
+        };
+        // an air gap of 1 cell (the particles' rows 1.5 cells apart), a row of cell centres
+        // in its middle, 0.79 cells from the nearest particles
+        let (g, phi_zb, gap) = two_surfaces(1.0, &zb);
+        let (_, phi_b, _) = two_surfaces(1.0, &bound);
+        let gap_cells: Vec<usize> = (0..g.cells()).filter(|&k| gap[k]).collect();
+        assert_eq!(gap_cells.len(), g.nx, "one row of centres in the gap");
+        // Zhu–Bridson alone: the gap is liquid in the middle of the box
+        let zb_liquid = gap_cells.iter().filter(|&&k| phi_zb.data[k] < 0.0).count();
+        assert!(
+            zb_liquid >= g.nx - 4,
+            "Zhu–Bridson draws the gap as liquid ({zb_liquid} of {} cells)",
+            g.nx
+        );
+        // with the bound every gap cell is air
+        for &k in &gap_cells {
+            assert!(phi_b.data[k] >= 0.0, "gap cell {k}: phi {}", phi_b.data[k]);
+        }
+        // away from the gap nothing changes sides: every cell of the pool's bulk, more
+        // than a cell below its surface, stays liquid (its centres have a particle within
+        // 0.36 cells)
+        for k in 0..g.cells() {
+            let y = (k / g.nx) as f32 + 0.5;
+            if y < 6.0 {
+                assert!(phi_b.data[k] < 0.0, "cell {k}: phi {}", phi_b.data[k]);
+            }
+        }
+        // a single pool seeded 8 cells deep (no slab): the same cells liquid, and the
+        // surface, where φ crosses zero between the centres of rows 7 and 8, nearer the
+        // seeded 8 cells (Zhu–Bridson alone: 8.075, with the bound 7.977)
+        let (_, phi_zb, _) = two_surfaces(30.0, &zb);
+        let (_, phi_b, _) = two_surfaces(30.0, &bound);
+        let crossing = |phi: &Field2<f32>, i: usize| {
+            let (a, b) = (phi.at(i, 7), phi.at(i, 8));
+            assert!(a < 0.0 && b >= 0.0, "column {i}: {a}, {b}");
+            7.5 + a / (a - b)
+        };
+        for k in 0..g.cells() {
+            assert_eq!(phi_zb.data[k] < 0.0, phi_b.data[k] < 0.0, "cell {k}");
+        }
+        for i in 0..g.nx {
+            let (h_zb, h_b) = (crossing(&phi_zb, i), crossing(&phi_b, i));
+            assert!(
+                (h_b - 8.0).abs() < 0.05 && (h_b - 8.0).abs() < (h_zb - 8.0).abs(),
+                "column {i}: surface at {h_b} cells with the bound, {h_zb} without"
+            );
+        }
     }
 
     #[test]

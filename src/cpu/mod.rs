@@ -247,6 +247,10 @@ impl CpuBackend {
 }
 
 impl Backend for CpuBackend {
+    fn set_level_set_params(&mut self, params: LevelSetParams) {
+        self.level_set = params;
+    }
+
     fn runs_on_host_threads(&self) -> bool {
         true
     }

@@ -218,6 +218,10 @@ pub fn check_stages(
     let mut cpu = CpuBackend::new(st, 2);
     let mut gpu = GpuBackend::with_context(ctx, st)?;
     gpu.set_solver(solver);
+    // the method's level set, as a run has it
+    let ls = crate::sim::level_set_for(method);
+    cpu.set_level_set_params(ls);
+    gpu.set_level_set_params(ls);
     let rho = scene.physics.density as f32;
     let mut rows = Rows {
         rows: vec![],

@@ -799,6 +799,7 @@ impl GpuBackend {
             q.f3 = self.grid.width();
             q.f4 = self.grid.height();
             q.u0 = ls.kernel_radius.ceil() as u32;
+            q.u1 = (ls.nearest_bound * dx).to_bits();
             self.run(&mut enc, &self.k.phi_particles, q, &lsb, gg);
         }
         // redistancing: init (arms the first gate), gated chunks of sweeps, write back
@@ -1376,6 +1377,10 @@ impl GpuBackend {
 }
 
 impl Backend for GpuBackend {
+    fn set_level_set_params(&mut self, params: LevelSetParams) {
+        self.level_set = params;
+    }
+
     fn kind(&self) -> &'static str {
         "gpu"
     }
