@@ -406,6 +406,15 @@ fn column_name(k: usize) -> &'static str {
     CSV_HEADER.split(',').nth(k).unwrap_or("?")
 }
 
+/// A record's nearest-particle bound as the mismatch message shows it.
+pub fn bound_cells(r: f32) -> String {
+    if r > 0.0 {
+        format!("{r} cells")
+    } else {
+        "none (a sweep from before session 29)".into()
+    }
+}
+
 /// What a sweep ran with, saved as `sweep.json` beside its `stability.csv`, so that
 /// `wavetank stability --resume` continues that sweep and no other: the axes, grid and
 /// duration of its [`SweepPlan`], the backend and pressure solver, and the methods swept
@@ -427,6 +436,11 @@ pub struct SweepRecord {
     pub adapter: Option<String>,
     /// The `--pressure` asked for (`None`: the backend's default).
     pub pressure: Option<String>,
+    /// The particle methods' level-set nearest-particle bound, cells
+    /// ([`crate::sim::DEFAULT_NEAREST_BOUND`]); 0 in a record written before the bound
+    /// existed (session 29), whose points a sweep with the bound must not be mixed with.
+    #[serde(default)]
+    pub nearest_bound: f32,
 }
 
 impl SweepRecord {
@@ -463,6 +477,13 @@ impl SweepRecord {
         }
         if self.pressure != earlier.pressure {
             return Some(("--pressure", show(&self.pressure), show(&earlier.pressure)));
+        }
+        if self.nearest_bound != earlier.nearest_bound {
+            return Some((
+                "level-set nearest-particle bound",
+                bound_cells(self.nearest_bound),
+                bound_cells(earlier.nearest_bound),
+            ));
         }
         None
     }

@@ -346,6 +346,25 @@ fn a_sweep_that_cannot_be_resumed_is_refused() {
         &["--resume", "--pressure", "jpcg"],
         &["--pressure is jpcg", "ran with the default"],
     );
+    // a sweep from before the level set's nearest-particle bound (its record has none)
+    let rec = out.join("sweep.json");
+    let json = std::fs::read_to_string(&rec).unwrap();
+    assert!(json.contains("\"nearest_bound\": 0.7"), "{json}");
+    let old: String = json
+        .lines()
+        .filter(|l| !l.contains("nearest_bound"))
+        .collect::<Vec<_>>()
+        .join("\n")
+        .replace("\"pressure\": null,", "\"pressure\": null");
+    std::fs::write(&rec, &old).unwrap();
+    refused(
+        &["--resume"],
+        &[
+            "this sweep's level-set nearest-particle bound is 0.7 cells",
+            "ran with none (a sweep from before session 29); one sweep cannot mix the two",
+        ],
+    );
+    std::fs::write(&rec, &json).unwrap();
     let csv = out.join("stability.csv");
     let text = std::fs::read_to_string(&csv).unwrap();
     std::fs::write(&csv, text.replacen(",pic,", ",wave,", 2)).unwrap();

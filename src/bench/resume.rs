@@ -37,6 +37,10 @@ pub struct BenchRecord {
     pub backends: Vec<String>,
     /// Pressure solvers swept.
     pub solvers: Vec<String>,
+    /// The particle methods' level-set nearest-particle bound, cells
+    /// ([`crate::sim::DEFAULT_NEAREST_BOUND`]; 0 in a record from before it existed).
+    #[serde(default)]
+    pub nearest_bound: f32,
 }
 
 /// `earlier`'s items, then those of `now` it lacks.
@@ -69,11 +73,20 @@ impl BenchRecord {
         .or_else(|| differ("--frames", pair(&self.frames, &earlier.frames)))
         .or_else(|| differ("--warmup", pair(&self.warmup, &earlier.warmup)))
         .or_else(|| differ("--threads", pair(&self.threads, &earlier.threads)))
-        .or_else(|| differ("the CPU", pair(&self.cpu_model, &earlier.cpu_model)))
-        .or_else(|| differ("the core count", pair(&self.cores, &earlier.cores)))
+        .or_else(|| differ("CPU", pair(&self.cpu_model, &earlier.cpu_model)))
+        .or_else(|| differ("core count", pair(&self.cores, &earlier.cores)))
         .or_else(|| match (&self.adapter, &earlier.adapter) {
             (Some(a), Some(b)) => differ("--adapter", (a.clone(), b.clone())),
             _ => None,
+        })
+        .or_else(|| {
+            differ(
+                "level-set nearest-particle bound",
+                (
+                    crate::stability::bound_cells(self.nearest_bound),
+                    crate::stability::bound_cells(earlier.nearest_bound),
+                ),
+            )
         })
     }
     /// The record of `earlier` resumed by `self`: its lists grown by this sweep's.

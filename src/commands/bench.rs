@@ -336,6 +336,7 @@ pub fn execute(a: BenchArgs) -> Result<ExitCode, CmdError> {
         grids: plan.grids,
         backends: plan.backends,
         solvers: plan.solvers,
+        nearest_bound: wavetank::sim::DEFAULT_NEAREST_BOUND,
     };
     let record = match earlier {
         Some(e) => {

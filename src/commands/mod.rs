@@ -70,9 +70,14 @@ fn resuming_line(
 /// The error of a resume whose `what` (a flag or setting) is `now` where the sweep in `dir`
 /// ran with `then`.
 fn resume_mismatch(what: &str, now: &str, then: &str, dir: &std::path::Path) -> CmdError {
+    // a flag can be given again; anything else (the machine, this binary's level set) cannot
+    let hint = if what.starts_with("--") {
+        "give the same to resume it (or start a new sweep without --resume)"
+    } else {
+        "one sweep cannot mix the two: start a new sweep (without --resume, or into another --out)"
+    };
     CmdError::Input(format!(
-        "--resume: this sweep's {what} is {now}, but the sweep in {} ran with {then}; give \
-         the same to resume it (or start a new sweep without --resume)",
+        "--resume: this sweep's {what} is {now}, but the sweep in {} ran with {then}; {hint}",
         dir.display()
     ))
 }

@@ -264,6 +264,7 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
         backend: if use_gpu { "gpu" } else { "cpu" }.to_string(),
         adapter: gpu_ctx.as_ref().map(|c| c.adapter.name.clone()),
         pressure: a.pressure.clone(),
+        nearest_bound: wavetank::sim::DEFAULT_NEAREST_BOUND,
     };
     if let Some(e) = earlier {
         if let Some((what, now, then)) = record.mismatch(e) {
