@@ -966,4 +966,12 @@ fn the_nearest_particle_bound_is_the_methods_and_is_recorded() {
         let got = summary["nearest_bound"].as_f64().unwrap();
         assert!((got - want).abs() < 1e-6, "{extra:?}: nearest_bound {got}");
     }
+    // `run --help` gives the default the code uses
+    let help = common::output_into(&["run", "--help"], d.path());
+    let text = String::from_utf8_lossy(&help.stdout);
+    let want = format!(
+        "[default: {} for pic, flip and apic; 0 for sl]",
+        wavetank::sim::DEFAULT_NEAREST_BOUND
+    );
+    assert!(text.contains(&want), "run --help lacks {want}");
 }

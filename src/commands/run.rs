@@ -159,7 +159,7 @@ pub struct RunArgs {
     #[arg(long, value_name = "N")]
     pub volume_frames: Option<f64>,
     /// The level set's nearest-particle bound in cells, 0 (off) to 1.5 (the kernel
-    /// radius) [default: 0.6 for pic, flip and apic; 0 for sl]: a cell centre farther than
+    /// radius) [default: 0.7 for pic, flip and apic; 0 for sl]: a cell centre farther than
     /// this from every particle is air, which opens the gaps Zhu–Bridson's averaging fills
     /// between two surfaces close together (a plunging lip, a jet by a wall).
     #[arg(long, value_name = "CELLS")]

@@ -942,7 +942,7 @@ mod tests {
     fn the_nearest_particle_bound_opens_a_gap_between_two_surfaces() {
         let zb = LevelSetParams::default();
         let bound = LevelSetParams {
-            nearest_bound: 0.6,
+            nearest_bound: crate::sim::DEFAULT_NEAREST_BOUND,
             ..zb
         };
         // an air gap of 1 cell (the particles' rows 1.5 cells apart), a row of cell centres
@@ -973,7 +973,8 @@ mod tests {
         }
         // a single pool seeded 8 cells deep (no slab): the same cells liquid, and the
         // surface, where φ crosses zero between the centres of rows 7 and 8, nearer the
-        // seeded 8 cells (Zhu–Bridson alone: 8.075, with the bound 7.977)
+        // seeded 8 cells and not below it by more than 0.05 (Zhu–Bridson alone: 8.075
+        // cells; with a bound of 0.7 cells 8.061, of 0.6 cells 7.977)
         let (_, phi_zb, _) = two_surfaces(30.0, &zb);
         let (_, phi_b, _) = two_surfaces(30.0, &bound);
         let crossing = |phi: &Field2<f32>, i: usize| {
@@ -987,7 +988,7 @@ mod tests {
         for i in 0..g.nx {
             let (h_zb, h_b) = (crossing(&phi_zb, i), crossing(&phi_b, i));
             assert!(
-                (h_b - 8.0).abs() < 0.05 && (h_b - 8.0).abs() < (h_zb - 8.0).abs(),
+                h_b > 7.95 && (h_b - 8.0).abs() < (h_zb - 8.0).abs(),
                 "column {i}: surface at {h_b} cells with the bound, {h_zb} without"
             );
         }
