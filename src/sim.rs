@@ -275,12 +275,11 @@ impl SimConfig {
     /// nearest-particle bound of [`SimConfig::nearest_bound`] or, when that is `None`,
     /// [`DEFAULT_NEAREST_BOUND`] for the particle methods and none for `sl`.
     pub fn level_set_params(&self) -> LevelSetParams {
-        LevelSetParams {
-            nearest_bound: self
-                .nearest_bound
-                .unwrap_or(level_set_for(self.method).nearest_bound),
-            ..LevelSetParams::default()
+        let mut p = level_set_for(self.method);
+        if let Some(r) = self.nearest_bound {
+            p.nearest_bound = r;
         }
+        p
     }
 }
 

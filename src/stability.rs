@@ -7,7 +7,7 @@ use crate::failure::names;
 use crate::scene::{MethodName as Method, Scene, Shake};
 use crate::sim::{Fixes, SimConfig, Simulation};
 pub use crate::sweep::ResumeError;
-use crate::sweep::{read_record, read_rows, start_csv, write_record};
+use crate::sweep::{bound_cells, read_record, read_rows, start_csv, write_record};
 use std::io::Write;
 use std::path::Path;
 
@@ -404,15 +404,6 @@ pub fn parse_csv_row(line: &str) -> Result<Outcome, String> {
 /// The name of column `k` of [`CSV_HEADER`].
 fn column_name(k: usize) -> &'static str {
     CSV_HEADER.split(',').nth(k).unwrap_or("?")
-}
-
-/// A record's nearest-particle bound as the mismatch message shows it.
-pub fn bound_cells(r: f32) -> String {
-    if r > 0.0 {
-        format!("{r} cells")
-    } else {
-        "none (a sweep from before session 29)".into()
-    }
 }
 
 /// What a sweep ran with, saved as `sweep.json` beside its `stability.csv`, so that

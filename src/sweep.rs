@@ -150,3 +150,13 @@ pub fn start_csv(
     let f = std::fs::OpenOptions::new().append(true).open(path)?;
     Ok(std::io::BufWriter::new(f))
 }
+
+/// A sweep record's level-set nearest-particle bound (cells; 0 in a record from before
+/// the bound existed) as a resume's mismatch message shows it.
+pub fn bound_cells(r: f32) -> String {
+    if r > 0.0 {
+        format!("{r} cells")
+    } else {
+        "none (a sweep from before session 29)".into()
+    }
+}

@@ -350,13 +350,12 @@ fn a_sweep_that_cannot_be_resumed_is_refused() {
     let rec = out.join("sweep.json");
     let json = std::fs::read_to_string(&rec).unwrap();
     assert!(json.contains("\"nearest_bound\": 0.7"), "{json}");
-    let old: String = json
-        .lines()
-        .filter(|l| !l.contains("nearest_bound"))
-        .collect::<Vec<_>>()
-        .join("\n")
-        .replace("\"pressure\": null,", "\"pressure\": null");
-    std::fs::write(&rec, &old).unwrap();
+    let mut old: serde_json::Value = serde_json::from_str(&json).unwrap();
+    old.as_object_mut()
+        .unwrap()
+        .remove("nearest_bound")
+        .unwrap();
+    std::fs::write(&rec, serde_json::to_string_pretty(&old).unwrap()).unwrap();
     refused(
         &["--resume"],
         &[

@@ -5,7 +5,7 @@
 
 use super::{parse_csv_row, ReadRow};
 use crate::scene::MethodName as Method;
-use crate::sweep::{read_record, read_rows, write_record, ResumeError};
+use crate::sweep::{bound_cells, read_record, read_rows, write_record, ResumeError};
 use std::path::{Path, PathBuf};
 
 /// What a bench sweep ran with. The settings every row shares (scenes, frames, warm-up,
@@ -83,8 +83,8 @@ impl BenchRecord {
             differ(
                 "level-set nearest-particle bound",
                 (
-                    crate::stability::bound_cells(self.nearest_bound),
-                    crate::stability::bound_cells(earlier.nearest_bound),
+                    bound_cells(self.nearest_bound),
+                    bound_cells(earlier.nearest_bound),
                 ),
             )
         })
