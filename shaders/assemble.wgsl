@@ -4,7 +4,8 @@
 // liquid–air face adds 1/θ to the diagonal, a solid face adds nothing. rhs in Pa:
 // −ρ·dx/Δt·Σ outward face velocities (+ the density-correction target).
 // P.f0 = −ρ·dx/Δt, P.f1 = κ (density correction gain), P.f2 = n₀ (particles per cell),
-// P.f3 = ρ·dx²/Δt, P.f4 = the volume controller's divergence target (1/s), P.dt = Δt.
+// P.f3 = ρ·dx²/Δt, P.dt = Δt; the volume controller's divergence target (1/s) is
+// CTL[CTL_VC_DIV] (measure.wgsl control_volume).
 
 @group(0) @binding(2) var<storage, read> KIND: array<u32>;
 @group(0) @binding(3) var<storage, read> PHI: array<f32>;
@@ -52,8 +53,9 @@ fn assemble(@builtin(global_invocation_id) id: vec3<u32>) {
         SYS[k] = vec4<f32>(0.0);
         return;
     }
-    // + the volume controller's uniform target over liquid cells (P.f4, 1/s)
-    let t = select(0.0, density_target(i, j) + P.f4, is_liquid(i, j));
+    // + the volume controller's uniform target over liquid cells (CTL_VC_DIV, 1/s)
+    let vc = bitcast<f32>(atomicLoad(&CTL[CTL_VC_DIV]));
+    let t = select(0.0, density_target(i, j) + vc, is_liquid(i, j));
     DIVT[k] = t;
     if (!is_liquid(i, j)) {
         SYS[k] = vec4<f32>(0.0);

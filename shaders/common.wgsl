@@ -63,6 +63,11 @@ const CTL_CG_ITER: u32 = 34u;
 const CTL_CG_RES: u32 = 35u;
 const CTL_CG_FLAGS: u32 = 36u;
 const CTL_RD_MAX: u32 = 37u;
+// 38, 39: the volume controller's state (f32 bits; src/volume_control.rs): the uniform
+// divergence target of the next pressure solves (1/s) and the error's integral (s),
+// written by measure.wgsl's control_volume, read by assemble.wgsl
+const CTL_VC_DIV: u32 = 38u;
+const CTL_VC_INT: u32 = 39u;
 const CTL_WORDS: u32 = 40u;
 
 const BIG: u32 = 0xffffffffu;

@@ -161,6 +161,24 @@ fn finish(@builtin(local_invocation_index) t: u32) {
     }
 }
 
+// The volume controller's update (src/volume_control.rs, VolumeControl::update), one
+// invocation after `cells` and `finish` at a substep's start: PART[0].x is the level set's
+// liquid area (cells). P.f0 = the target area (cells), P.f1 = k_p (1/s), P.f2 = k_i
+// (1/s²), P.f3 = the cap on |target| (1/s), P.dt = the substep (s). Writes the target and
+// the integral to CTL_VC_DIV, CTL_VC_INT; a non-finite error asks for nothing.
+@compute @workgroup_size(1)
+fn control_volume() {
+    let x = (PART[0].x - P.f0) / P.f0;
+    if (!(abs(x) < 3.0e38) || !(P.f0 > 0.0)) {
+        atomicStore(&CTL[CTL_VC_DIV], 0u);
+        return;
+    }
+    let s = bitcast<f32>(atomicLoad(&CTL[CTL_VC_INT])) + x * P.dt;
+    let c = -(P.f1 * x + P.f2 * s) / max(x + 1.0, 0.1);
+    atomicStore(&CTL[CTL_VC_DIV], bitcast<u32>(clamp(c, -P.f3, P.f3)));
+    atomicStore(&CTL[CTL_VC_INT], bitcast<u32>(s));
+}
+
 fn crossing(a: f32, b: f32) -> f32 {
     if (b <= a) { return 0.5; }
     return clamp(a / (a - b), 0.0, 1.0);

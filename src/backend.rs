@@ -8,6 +8,7 @@ use crate::cpu::maintain::{MaintainParams, ReseedStats};
 use crate::cpu::pressure::{PressureParams, SolveStats};
 use crate::cpu::transfer::G2p;
 use crate::state::State;
+use crate::volume_control::{VolumeControl, VolumeControlState};
 
 /// Small per-frame reduction results (see [`crate::sim::FrameMetrics`] for units).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -103,7 +104,21 @@ pub trait Backend: Send {
     fn save_old_velocity(&mut self);
     /// `u += a·dt` on every non-solid face near the liquid.
     fn apply_forces(&mut self, accel: [f32; 2], dt: f32);
-    /// Assembles and solves the ghost-fluid Poisson equation.
+    /// The volume controller's update ([`crate::volume_control`]): the current level set's
+    /// liquid area (m², the measure's sub-cell fractions over the active region) into
+    /// [`VolumeControl::update`] with the backend's controller state, which then holds the
+    /// uniform divergence target the next [`Self::solve_pressure`] adds over the liquid.
+    /// `dt` is the substep's length (s).
+    fn control_volume(&mut self, vc: &VolumeControl, dt: f64);
+    /// Replaces the controller's state (the target of the next solves and its integral):
+    /// zero after [`Self::upload`]; the stage cross-checks set a target directly.
+    fn set_volume_control_state(&mut self, s: VolumeControlState);
+    /// The controller's state after the last [`Self::control_volume`] (for `metrics.csv`;
+    /// a device backend may bring it with the frame's measures). Kept with the frame start
+    /// by [`Self::save_frame_start`].
+    fn volume_control_state(&self) -> VolumeControlState;
+    /// Assembles and solves the ghost-fluid Poisson equation; the divergence target is the
+    /// density correction of `params` plus the controller's uniform target.
     fn solve_pressure(&mut self, dt: f32, rho: f32, params: &PressureParams) -> SolveStats;
     /// `u −= dt/ρ ∇p`; solid faces 0.
     fn project(&mut self, dt: f32, rho: f32);

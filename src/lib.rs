@@ -39,6 +39,7 @@ pub mod state;
 pub mod surge_front;
 pub mod sweep;
 pub mod view;
+pub mod volume_control;
 
 pub use scene::{MethodName as Method, Scene, SceneError};
 pub use sim::{FrameMetrics, SimConfig, Simulation};

@@ -338,8 +338,8 @@ pub struct FixesSummary {
     pub reseed: bool,
     /// Volume control.
     pub volume_control: bool,
-    /// The volume controller's time constant (frames).
-    pub volume_frames: f64,
+    /// The volume controller's time constant (substeps).
+    pub volume_steps: f64,
     /// Particle-density correction gain (0 = off).
     pub density_correction: f64,
     /// Frames that exceed the CFL bound are redone.

@@ -407,7 +407,7 @@ pub fn run(
             separation: cfg.fixes.separation,
             reseed: cfg.fixes.reseed,
             volume_control: cfg.fixes.volume_control,
-            volume_frames: cfg.fixes.volume_frames,
+            volume_steps: cfg.fixes.volume_steps,
             density_correction: cfg.pressure.density_correction,
             redo_fast_frames: cfg.fixes.redo_fast_frames,
         },

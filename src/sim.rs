@@ -14,6 +14,7 @@
 //!   SL:   advect_velocity  RK3 backtrace + clamped Catmull-Rom, out of place
 //!   PIC*: particles_to_grid  (+ extrapolate, + FLIP's u_old snapshot; APIC affine)
 //!   apply_forces           gravity(t) + the scene's oscillating term
+//!   control_volume         the volume controller's divergence target from phi's area
 //!   solve_pressure         ghost-fluid Poisson, MICCG(0)
 //!   project                u -= dt/rho grad p
 //!   extrapolate_velocity   into the air band, >= CFL + 2 layers
@@ -38,15 +39,18 @@ use crate::failure::{Detector, DetectorParams, FrameCheck};
 use crate::grid::{CellKind, Field2, GridSize};
 use crate::scene::{MethodName as Method, Scene};
 use crate::state::{Particles, State};
+use crate::volume_control::VolumeControl;
+pub use crate::volume_control::VOLUME_CONTROL_MIN_TIME_S;
 use std::time::Instant;
 
 /// Stage names, in pipeline order; metrics carry one `ms_<stage>` column each.
-pub const STAGES: [&str; 13] = [
+pub const STAGES: [&str; 14] = [
     "build_level_set",
     "classify_cells",
     "advect_velocity",
     "particles_to_grid",
     "apply_forces",
+    "control_volume",
     "solve_pressure",
     "project",
     "extrapolate_velocity",
@@ -66,6 +70,7 @@ pub enum Stage {
     AdvectVelocity,
     ParticlesToGrid,
     ApplyForces,
+    ControlVolume,
     SolvePressure,
     Project,
     ExtrapolateVelocity,
@@ -99,13 +104,16 @@ pub const DEFAULT_DENSITY_CORRECTION: f64 = 0.1;
 ///   total held steady, new particles given the grid velocity (Bridson §7.4; seed §4.2).
 /// - `volume_control`: a uniform divergence target from the volume error, a PI controller
 ///   of Kim et al. 2007's form (`k_p = 2.3/(N Δt)`, `k_i = k_p²/16`), so drift does not
-///   accumulate; works for `sl` too, whose level set otherwise grows. Kim et al. use
-///   `N = 25`; we use 3 frames. The controller acts once per frame, so an error decays by
-///   `1 − 2.3/N` per frame: `N = 3` is the fastest whole number that does not overshoot
-///   (`N = 1` oscillates and grows, measured), and it halves the volume excursions of the
-///   sloshing scenes against `N = 10` (`shake`, 128², 900 frames: sl −1.89…+2.40 % →
-///   −0.74…+1.03 %, flip −0.93…+2.30 → −0.63…+0.90, apic −0.89…+2.05 → −0.93…+1.05;
-///   `N = 25` let apic end at −1.25 % at 64²).
+///   accumulate; works for `sl` too, whose level set otherwise grows. It runs at every
+///   substep ([`crate::volume_control`], the `control_volume` stage), with `Δt` the
+///   substep. Kim et al. use `N = 25`; we use 3 steps: an error decays by about
+///   `1 − 2.3/N` per step, `N = 3` is the fastest whole number that does not overshoot
+///   (`N = 1` oscillates and grows, measured), and it halved the volume excursions of the
+///   sloshing scenes against `N = 10` when the controller still acted once per frame
+///   (`shake`, 128², 900 frames: sl −1.89…+2.40 % → −0.74…+1.03 %, flip −0.93…+2.30 →
+///   −0.63…+0.90, apic −0.89…+2.05 → −0.93…+1.05; `N = 25` let apic end at −1.25 % at
+///   64²). Acting every substep brought every method on `hat`, `tilted`, `block` and
+///   `shake` within ±0.5 % on every frame (session 30, 128²).
 ///
 /// - `redo_fast_frames`: step rejection for the CFL substepping. A frame whose substeps ran
 ///   faster than the failure detector's CFL bound (`cfl_factor ×` the setting, 2 by default:
@@ -127,25 +135,13 @@ pub struct Fixes {
     pub reseed: bool,
     /// Volume control on/off.
     pub volume_control: bool,
-    /// The volume controller's time constant in frames `N` (`k_p = 2.3/(N Δt)`: a volume
-    /// error decays tenfold in `N` frames).
-    pub volume_frames: f64,
+    /// The volume controller's time constant in substeps `N` (`k_p = 2.3/(N Δt)`, `Δt`
+    /// the substep: a volume error decays tenfold in `N` substeps), never shorter than
+    /// [`VOLUME_CONTROL_MIN_TIME_S`].
+    pub volume_steps: f64,
     /// Redo a frame whose substeps exceeded the detector's CFL bound.
     pub redo_fast_frames: bool,
 }
-
-/// The shortest time (s) over which the volume controller corrects a volume error
-/// ([`Fixes::volume_frames`] frames, but never faster than this).
-///
-/// The level set's area moves by ~1e-6 … 1e-3 of itself from frame to frame whatever the
-/// frame length (the separation pushes particles by a fixed fraction of a cell; thin
-/// sheets appear and vanish), and the controller turns an error `x` into a divergence
-/// target `~x/T`, a velocity `~x h/T` over a depth `h` that stays in the particles. With
-/// `T = N Δt` alone that velocity grows as `1/Δt`: `still` at `dt = 1e-7` s picked up
-/// 0.6 m/s and 1.01× its energy in one frame, at `1e-8` s 6 m/s and 2×, and at `1e-30` s
-/// the pressure overflowed (measured, session 23). 10 ms bounds the velocity by
-/// `x h / 0.01 s` and leaves every frame of 3.4 ms or longer as it was (`N = 3`).
-pub const VOLUME_CONTROL_MIN_TIME_S: f64 = 0.01;
 
 /// How many times one frame may be redone by [`Fixes::redo_fast_frames`].
 pub const MAX_FRAME_REDOS: u32 = 2;
@@ -156,7 +152,7 @@ impl Default for Fixes {
             separation: 0.8,
             reseed: true,
             volume_control: true,
-            volume_frames: 3.0,
+            volume_steps: 3.0,
             redo_fast_frames: true,
         }
     }
@@ -341,7 +337,8 @@ pub struct FrameMetrics {
     /// Per-stage time of the frame (ms): the backend's device time where it measures it
     /// (GPU timestamp queries), else wall time.
     pub stages: StageTimes,
-    /// Uniform divergence target of the volume controller this frame (1/s).
+    /// Uniform divergence target of the volume controller in the frame's last substep
+    /// (1/s).
     pub volume_divergence: f64,
     /// What reseeding did at the end of the frame.
     pub reseeded: ReseedStats,
@@ -393,10 +390,6 @@ pub struct Simulation {
     said_approximate: bool,
     /// Particle maintenance settings (count target = the initial count).
     maintain: MaintainParams,
-    /// Volume controller: integral of the relative volume error (s).
-    volume_integral: f64,
-    /// The last measured volume (m²).
-    last_volume: f64,
     /// Grid energy at frame 0 (J/m).
     energy0: f64,
     detector: Detector,
@@ -549,8 +542,6 @@ impl Simulation {
                 seed: cfg.seed ^ 0x5EED_5EED,
                 ..MaintainParams::default()
             },
-            volume_integral: 0.0,
-            last_volume: 0.0,
             energy0: 0.0,
             detector: Detector::new(cfg.detector),
             cfg,
@@ -623,7 +614,6 @@ impl Simulation {
             self.volume0 = m.volume;
             self.energy0 = m.kinetic_energy + m.potential_energy;
         }
-        self.last_volume = m.volume;
         let mut stages = StageTimes::default();
         stages.0[Stage::Measure as usize] = t0.elapsed().as_secs_f64() * 1e3;
         if let Some(device) = self.backend.device_stage_times() {
@@ -692,30 +682,6 @@ impl Simulation {
         self.detector.check(&check)
     }
 
-    /// The volume controller's divergence target for the next frame (1/s): Kim et al.
-    /// 2007, `c = −(k_p x + k_i ∫x dt)/(x + 1)` with `x` the relative volume error,
-    /// `k_p = 2.3/T`, `k_i = k_p²/16`, `T = max(N Δt, T_min)`, `Δt` the frame length,
-    /// `N` = [`Fixes::volume_frames`], `T_min` = [`VOLUME_CONTROL_MIN_TIME_S`]. Limited
-    /// to ±5 % of the volume per frame.
-    fn volume_divergence(&mut self) -> f64 {
-        if !self.cfg.fixes.volume_control || self.volume0 <= 0.0 {
-            return 0.0;
-        }
-        let dt = self.cfg.frame_dt;
-        let x = (self.last_volume - self.volume0) / self.volume0;
-        if !x.is_finite() {
-            return 0.0;
-        }
-        let time_constant =
-            (self.cfg.fixes.volume_frames.max(1.0) * dt).max(VOLUME_CONTROL_MIN_TIME_S);
-        let kp = 2.3 / time_constant;
-        let ki = kp * kp / 16.0;
-        self.volume_integral += x * dt;
-        let c = -(kp * x + ki * self.volume_integral) / (x + 1.0).max(0.1);
-        let cap = 0.05 / dt;
-        c.clamp(-cap, cap)
-    }
-
     fn volume_change_pct(&self, v: f64) -> f64 {
         if self.volume0 > 0.0 {
             100.0 * (v - self.volume0) / self.volume0
@@ -775,7 +741,6 @@ impl Simulation {
     fn run_substeps(
         &mut self,
         frame_end: f64,
-        volume_divergence: f64,
         floor: f32,
         plan: SubstepPlan,
         times: &mut StageTimes,
@@ -841,7 +806,7 @@ impl Simulation {
                     (h, c, layers)
                 }
             };
-            let st = self.substep(h, layers, band, volume_divergence, times);
+            let st = self.substep(h, layers, band, times);
             worst.iterations = worst.iterations.max(st.iterations);
             worst.residual = worst.residual.max(st.residual);
             worst.converged &= st.converged;
@@ -891,7 +856,6 @@ impl Simulation {
     /// [`Self::step_frame`]'s work, on a thread of the pool.
     fn step_frame_in_pool(&mut self) -> FrameMetrics {
         let t_frame = Instant::now();
-        let volume_divergence = self.volume_divergence();
         let mut times = StageTimes::default();
         let frame_start = self.time;
         let frame_end = self.time + self.cfg.frame_dt;
@@ -909,7 +873,7 @@ impl Simulation {
         let (run, cfl, m, reseeded) = loop {
             let defer = plan == SubstepPlan::Frame && !checked_rerun;
             self.backend.set_deferred_checks(defer);
-            let mut run = self.run_substeps(frame_end, volume_divergence, floor, plan, &mut times);
+            let mut run = self.run_substeps(frame_end, floor, plan, &mut times);
             // particle maintenance, then phi and the kinds brought up to the particles'
             // new positions, so the frame's volume and energies describe one instant (the
             // next substep reuses them); reseeding only touches deep or crowded liquid
@@ -1003,7 +967,6 @@ impl Simulation {
         };
         let (n, worst) = (run.n, run.worst);
         self.time = frame_end;
-        self.last_volume = m.volume;
         // a backend that times its stages on the device (GPU timestamp queries) reports
         // those; the wall-clock times above are the fallback
         if let Some(device) = self.backend.device_stage_times() {
@@ -1042,7 +1005,7 @@ impl Simulation {
             particles: self.backend.particle_count(),
             step_ms: t_frame.elapsed().as_secs_f64() * 1e3,
             stages: times,
-            volume_divergence,
+            volume_divergence: self.backend.volume_control_state().divergence,
             reseeded,
             failures: vec![],
         };
@@ -1056,11 +1019,12 @@ impl Simulation {
         dt: f64,
         layers: usize,
         band: usize,
-        volume_divergence: f64,
         times: &mut StageTimes,
     ) -> SolveStats {
-        let mut cfg = self.cfg.clone();
-        cfg.pressure.volume_divergence = volume_divergence;
+        let cfg = self.cfg.clone();
+        let control = (cfg.fixes.volume_control && self.volume0 > 0.0).then(|| {
+            VolumeControl::for_substep(self.volume0, cfg.fixes.volume_steps, dt, cfg.frame_dt)
+        });
         let level_set = std::mem::replace(&mut self.level_set, LevelSetState::Stale);
         let a = self.scene.acceleration_at(self.time + 0.5 * dt);
         let accel = [a[0] as f32, a[1] as f32];
@@ -1097,6 +1061,9 @@ impl Simulation {
                 }),
             }
             timed(Stage::ApplyForces, &mut |b| b.apply_forces(accel, dtf));
+            if let Some(vc) = &control {
+                timed(Stage::ControlVolume, &mut |b| b.control_volume(vc, dt));
+            }
             timed(Stage::SolvePressure, &mut |b| {
                 stats = b.solve_pressure(dtf, rho, &cfg.pressure)
             });

@@ -513,10 +513,10 @@ fn bad_input_gets_exit_code_2_and_a_clear_message() {
             vec![
                 "run".into(),
                 "tilted".into(),
-                "--volume-frames".into(),
+                "--volume-steps".into(),
                 "0.5".into(),
             ],
-            "--volume-frames must be a number of frames >= 1 (got 0.5)",
+            "--volume-steps must be a number of substeps >= 1 (got 0.5)",
         ),
         (
             vec![

@@ -152,12 +152,12 @@ pub struct RunArgs {
     /// Turn the volume controller off.
     #[arg(long)]
     pub no_volume_control: bool,
-    /// The volume controller's time constant in frames, >= 1 [default: 3]: a volume error
-    /// shrinks by about 1 - 2.3/N per frame (N < 2.3 overshoots; 10 follows the sloshing
-    /// more slowly but reacts less to one-frame spikes of the level set's area). The
-    /// correction time N x dt is never shorter than 10 ms.
+    /// The volume controller's time constant in substeps, >= 1 [default: 3]: the
+    /// controller runs at every substep, and a volume error shrinks by about 1 - 2.3/N
+    /// per substep (N < 2.3 overshoots; larger N follows a splash more slowly). The
+    /// correction time N x (substep) is never shorter than 10 ms.
     #[arg(long, value_name = "N")]
-    pub volume_frames: Option<f64>,
+    pub volume_steps: Option<f64>,
     /// The level set's nearest-particle bound in cells, 0 (off) to 1.5 (the kernel
     /// radius) [default: 0.7 for pic, flip and apic; 0 for sl]: a cell centre farther than
     /// this from every particle is air, which opens the gaps Zhu–Bridson's averaging fills
@@ -379,13 +379,13 @@ pub fn resolve(a: &RunArgs) -> Result<(Scene, SimConfig, u64), CmdError> {
     if let Some(p) = &a.substep_plan {
         cfg.plan = Some(p.parse().map_err(CmdError::Input)?);
     }
-    if let Some(n) = a.volume_frames {
+    if let Some(n) = a.volume_steps {
         if !(n.is_finite() && n >= 1.0) {
             return Err(CmdError::Input(format!(
-                "--volume-frames must be a number of frames >= 1 (got {n})"
+                "--volume-steps must be a number of substeps >= 1 (got {n})"
             )));
         }
-        cfg.fixes.volume_frames = n;
+        cfg.fixes.volume_steps = n;
     }
     let frames = match a.steps {
         Some(n) => n,

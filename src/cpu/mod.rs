@@ -29,6 +29,7 @@ pub mod vecops;
 use crate::backend::{Backend, MeasureParams, Measures};
 use crate::grid::{CellKind, Field2, GridSize, MacVel, Region};
 use crate::state::{Particles, State};
+use crate::volume_control::{VolumeControl, VolumeControlState};
 use bins::Bins;
 use level_set::LevelSetParams;
 use maintain::{MaintainParams, ReseedStats};
@@ -75,6 +76,8 @@ pub struct CpuBackend {
     /// max |∇·u − target| over the liquid right after the last projection (1/s).
     projected_divergence: f64,
     threads: usize,
+    /// The volume controller's state ([`Backend::control_volume`]).
+    volume_control: VolumeControlState,
     /// The frame start kept by [`Backend::save_frame_start`].
     saved: Option<Box<FrameStart>>,
 }
@@ -101,6 +104,7 @@ struct Coverage {
 struct FrameStart {
     st: State,
     cov: Coverage,
+    volume_control: VolumeControlState,
 }
 
 impl CpuBackend {
@@ -130,6 +134,7 @@ impl CpuBackend {
             div_target: Field2::new(0, 0, 0.0),
             projected_divergence: 0.0,
             threads,
+            volume_control: VolumeControlState::default(),
             saved: None,
         };
         b.upload(state);
@@ -275,6 +280,7 @@ impl Backend for CpuBackend {
         self.old_vel = None;
         self.bins = Bins::default();
         self.binned = false;
+        self.volume_control = VolumeControlState::default();
     }
 
     fn download(&self) -> State {
@@ -414,8 +420,27 @@ impl Backend for CpuBackend {
         );
     }
 
+    fn control_volume(&mut self, vc: &VolumeControl, dt: f64) {
+        let g = self.st.grid;
+        // the measure's area: the same fractions, summed in the same (row) order
+        let area: f64 = measure::liquid_fractions(&g, &self.st.phi, self.cov.active)
+            .iter()
+            .sum();
+        let volume = area * (g.dx as f64 * g.dx as f64);
+        self.volume_control = vc.update(volume, dt, self.volume_control);
+    }
+
+    fn set_volume_control_state(&mut self, s: VolumeControlState) {
+        self.volume_control = s;
+    }
+
+    fn volume_control_state(&self) -> VolumeControlState {
+        self.volume_control
+    }
+
     fn solve_pressure(&mut self, dt: f32, rho: f32, params: &PressureParams) -> SolveStats {
         let g = self.st.grid;
+        let volume_divergence = self.volume_control.divergence;
         let lr = self.cov.liquid_region;
         use rayon::prelude::*;
         // the matrix, and the divergence targets (rows in parallel) beside it
@@ -433,7 +458,7 @@ impl Backend for CpuBackend {
             } else {
                 0.0
             };
-            (density + params.volume_divergence) as f32
+            (density + volume_divergence) as f32
         };
         let (poisson, ()) = rayon::join(
             || Poisson::assemble(&g, &st.kinds, &st.phi, &st.vel, dt, rho, lr),
@@ -452,7 +477,7 @@ impl Backend for CpuBackend {
             },
         );
         self.poisson = poisson;
-        if params.density_correction > 0.0 || params.volume_divergence != 0.0 {
+        if params.density_correction > 0.0 || volume_divergence != 0.0 {
             self.poisson
                 .add_divergence_target(&g, dt, rho, &self.div_target);
         }
@@ -655,6 +680,7 @@ impl Backend for CpuBackend {
         self.saved = Some(Box::new(FrameStart {
             st: self.st.clone(),
             cov: self.cov.clone(),
+            volume_control: self.volume_control,
         }));
     }
 
@@ -664,6 +690,7 @@ impl Backend for CpuBackend {
         };
         self.st.clone_from(&s.st);
         self.cov.clone_from(&s.cov);
+        self.volume_control = s.volume_control;
         self.binned = false;
     }
 

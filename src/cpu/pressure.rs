@@ -113,9 +113,6 @@ pub struct PressureParams {
     pub density_correction: f64,
     /// Nominal particles per cell `n₀` for the density correction.
     pub particles_per_cell: f64,
-    /// Uniform divergence target over every liquid cell (1/s): the volume controller's
-    /// output (Kim et al. 2007, §4); 0 = none.
-    pub volume_divergence: f64,
 }
 
 impl Default for PressureParams {
@@ -128,7 +125,6 @@ impl Default for PressureParams {
             sigma: 0.25,
             density_correction: 0.0,
             particles_per_cell: 4.0,
-            volume_divergence: 0.0,
         }
     }
 }

@@ -32,6 +32,11 @@ pub const CTL_NP: usize = 31;
 /// `CTL_RD_MAX`): frame max speed bits, level set open, CG iterations, CG residual bits,
 /// CG flags, most redistancing chunks.
 pub const CTL_FRAME_SPEED: usize = 32;
+/// The volume controller's divergence target and integral (f32 bits; common.wgsl
+/// `CTL_VC_DIV`, `CTL_VC_INT`).
+pub const CTL_VC_DIV: usize = 38;
+/// See [`CTL_VC_DIV`].
+pub const CTL_VC_INT: usize = 39;
 
 /// All device state of a run.
 #[allow(missing_docs)]

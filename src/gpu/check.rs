@@ -263,13 +263,59 @@ pub fn check_stages(
     let a = scene.acceleration_at(0.0);
     stage!("apply_forces", TOL_EXACT, |b| b
         .apply_forces([a[0] as f32, a[1] as f32], dt));
+    // the volume controller, from a start 1 % above the level set's area and a non-zero
+    // integral: target and integral as the CPU computes them (the device's area is an f32
+    // tree sum, so the relative error x carries ~1e-6 of rounding against x ≈ −0.01)
+    let mp = MeasureParams {
+        rho: rho as f64,
+        gravity: scene.physics.gravity,
+        particle_mass: 1.0,
+    };
+    let area = cpu.measure(&mp).volume;
+    let vc = crate::volume_control::VolumeControl::for_substep(
+        1.01 * area,
+        3.0,
+        dt as f64,
+        scene.time.dt,
+    );
+    let start = crate::volume_control::VolumeControlState {
+        divergence: 0.0,
+        integral: 2e-4,
+    };
+    cpu.set_volume_control_state(start);
+    gpu.set_volume_control_state(start);
+    cpu.control_volume(&vc, dt as f64);
+    gpu.control_volume(&vc, dt as f64);
+    if let Some(e) = fault(&gpu) {
+        return Err(e);
+    }
+    let (c, g) = (cpu.volume_control_state(), gpu.volume_control_state());
+    for (what, a, b) in [
+        ("divergence", c.divergence, g.divergence),
+        ("integral", c.integral, g.integral),
+    ] {
+        let abs = (a - b).abs();
+        rows.push(
+            "control_volume",
+            what,
+            abs,
+            abs / a.abs().max(1e-12),
+            TOL_SOLVE,
+        );
+    }
     let params = PressureParams {
         density_correction: 0.1,
         particles_per_cell: scene.particles.per_cell as f64,
-        volume_divergence: 0.02,
         tolerance: 1e-6,
         ..PressureParams::default()
     };
+    // a uniform target as the volume controller would set it
+    let target = crate::volume_control::VolumeControlState {
+        divergence: 0.02,
+        integral: 0.0,
+    };
+    cpu.set_volume_control_state(target);
+    gpu.set_volume_control_state(target);
     let cpu_solve = cpu.solve_pressure(dt, rho, &params);
     let gpu_solve = gpu.solve_pressure(dt, rho, &params);
     if let Some(e) = fault(&gpu) {

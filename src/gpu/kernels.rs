@@ -430,6 +430,7 @@ kernels! {
     mg_coarse: "mg"::"coarse_solve",
     m_cells: "measure"::"cells",
     m_finish: "measure"::"finish",
+    m_control_volume: "measure"::"control_volume",
     mp_particles: "measure_p"::"particles",
     mp_finish: "measure_p"::"finish",
 }

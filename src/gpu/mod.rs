@@ -51,6 +51,7 @@ use crate::cpu::pressure::{PressureParams, PressureSolver, SolveStats};
 use crate::cpu::transfer::G2p;
 use crate::grid::{Field2, GridSize, MacVel, Region};
 use crate::state::{Particles, State};
+use crate::volume_control::{VolumeControl, VolumeControlState};
 use buffers::{fold, groups256, Buffers, CTL_ACTIVE, CTL_LIQ, CTL_MAXBITS};
 pub use context::{AdapterChoice, GpuContext, GpuError};
 use kernels::{Kernel, Kernels, Params};
@@ -232,6 +233,9 @@ pub struct GpuBackend {
     /// The control words the last measures' readback brought (the frame's deferred checks
     /// come with them).
     measured_ctl: RefCell<Option<Vec<u32>>>,
+    /// The volume controller's state as last read back (with the measures) or set; `None`
+    /// after a [`Backend::control_volume`] not yet read back.
+    vc_state: Cell<Option<VolumeControlState>>,
 }
 
 /// What [`Backend::save_frame_start`] keeps: device copies of the state buffers (in the
@@ -306,6 +310,7 @@ impl GpuBackend {
             cg_gate: RefCell::new(None),
             defer: false,
             measured_ctl: RefCell::new(None),
+            vc_state: Cell::new(Some(VolumeControlState::default())),
         };
         be.upload(state);
         be.ctx.wait();
@@ -713,6 +718,14 @@ impl GpuBackend {
 
     fn read_ctl(&self) -> Vec<u32> {
         self.read_u32(&self.b.ctl, buffers::CTL_WORDS)
+    }
+
+    /// The volume controller's state in a read-back copy of the control words.
+    fn volume_control_in(ctl: &[u32]) -> VolumeControlState {
+        VolumeControlState {
+            divergence: f32::from_bits(ctl[buffers::CTL_VC_DIV]) as f64,
+            integral: f32::from_bits(ctl[buffers::CTL_VC_INT]) as f64,
+        }
     }
 
     fn region_at(ctl: &[u32], o: usize) -> Region {
@@ -1431,6 +1444,8 @@ impl Backend for GpuBackend {
         self.b = Buffers::new(&self.ctx.device, state, &solid_phi);
         self.build_levels();
         self.old_saved = false;
+        // the new control words start at zero: no target, no integral
+        self.vc_state.set(Some(VolumeControlState::default()));
     }
 
     fn download(&self) -> State {
@@ -1879,6 +1894,8 @@ impl Backend for GpuBackend {
         self.last_iterations.set(saved.last_iterations);
         self.redist_chunks.set(saved.redist_chunks);
         self.speed_cache.set(None);
+        // the control words (the volume controller's among them) come back from the copy
+        self.vc_state.set(None);
         let mut enc = self.encoder();
         for (&(buf, bytes), copy) in self.frame_state().iter().zip(&saved.copies) {
             if bytes > 0 {
@@ -1891,6 +1908,36 @@ impl Backend for GpuBackend {
 
     fn measure(&mut self, mp: &MeasureParams) -> Measures {
         reduce::measure(self, mp)
+    }
+
+    fn control_volume(&mut self, vc: &VolumeControl, dt: f64) {
+        reduce::control_volume(self, vc, dt)
+    }
+
+    fn set_volume_control_state(&mut self, s: VolumeControlState) {
+        if self.faulted() {
+            return;
+        }
+        self.flush();
+        let words = [
+            (s.divergence as f32).to_bits(),
+            (s.integral as f32).to_bits(),
+        ];
+        self.ctx.queue.write_buffer(
+            &self.b.ctl,
+            buffers::CTL_VC_DIV as u64 * 4,
+            bytemuck::cast_slice(&words),
+        );
+        self.vc_state.set(Some(s));
+    }
+
+    fn volume_control_state(&self) -> VolumeControlState {
+        if let Some(s) = self.vc_state.get() {
+            return s;
+        }
+        let s = Self::volume_control_in(&self.read_ctl());
+        self.vc_state.set(Some(s));
+        s
     }
 
     fn prefers_frame_plan(&self) -> bool {

@@ -15,6 +15,7 @@ use super::{Bound, GpuBackend, GpuSolver, MgLevel};
 use crate::backend::{Backend, MeasureParams, Measures};
 use crate::cpu::measure;
 use crate::cpu::pressure::{PressureParams, SolveStats};
+use crate::volume_control::VolumeControl;
 use wgpu::util::DeviceExt;
 
 /// Scalars the host reads from the CG (indices into the `SCAL` buffer of cg.wgsl).
@@ -223,7 +224,6 @@ pub fn solve_pressure(
     p.f1 = params.density_correction as f32;
     p.f2 = params.particles_per_cell as f32;
     p.f3 = rho * dx * dx / dt;
-    p.f4 = params.volume_divergence as f32;
     let b = &be.b;
     be.run(
         &mut enc,
@@ -513,6 +513,34 @@ fn iterate(
     scal
 }
 
+/// The volume controller's update on the device (`shaders/measure.wgsl`: the measure's
+/// area reduction, then `control_volume`), at a substep's start: no readback, the state
+/// stays in the control words for `assemble` and comes back with the frame's measures.
+pub fn control_volume(be: &mut GpuBackend, vc: &VolumeControl, dt: f64) {
+    if be.faulted() {
+        return;
+    }
+    let cell_area = (be.grid.dx as f64).powi(2);
+    // the area alone is used: gravity 0 for the potential column
+    let mut p = be.params();
+    let gg = be.grid_groups();
+    p.u1 = gg.0 * gg.1;
+    let mut enc = be.encoder();
+    let b = &be.b;
+    let mb = [&b.phi, &b.u, &b.v, &b.kinds, &b.pressure, &b.start, &b.meas];
+    be.run(&mut enc, &be.k.m_cells, p, &mb, gg);
+    be.run(&mut enc, &be.k.m_finish, p, &mb, (1, 1));
+    let mut q = be.params();
+    q.dt = dt as f32;
+    q.f0 = (vc.volume0 / cell_area) as f32;
+    q.f1 = vc.kp as f32;
+    q.f2 = vc.ki as f32;
+    q.f3 = vc.cap as f32;
+    be.run(&mut enc, &be.k.m_control_volume, q, &mb, (1, 1));
+    be.submit(enc);
+    be.vc_state.set(None);
+}
+
 /// The frame's measures, reduced on the device (`shaders/measure.wgsl`,
 /// `shaders/measure_p.wgsl`): one 64-byte readback.
 pub fn measure(be: &mut GpuBackend, mp: &MeasureParams) -> Measures {
@@ -557,6 +585,7 @@ pub fn measure(be: &mut GpuBackend, mp: &MeasureParams) -> Measures {
     let ctl: Vec<u32> = bytemuck::pod_collect_to_vec(&data[1]);
     be.settle_with(ctl[CTL_RS_REMOVED], ctl[CTL_RS_REMOVED + 1]);
     be.measured_ctl.replace(Some(ctl.clone()));
+    be.vc_state.set(Some(GpuBackend::volume_control_in(&ctl)));
     if be.fold_speed {
         let v = f32::from_bits(ctl[super::buffers::CTL_MAXBITS]);
         be.speed_cache.set(Some((be.epoch.get(), v)));
