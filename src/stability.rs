@@ -432,6 +432,10 @@ pub struct SweepRecord {
     /// existed (session 29), whose points a sweep with the bound must not be mixed with.
     #[serde(default)]
     pub nearest_bound: f32,
+    /// How often the volume controller acts ([`crate::sweep::VOLUME_CONTROL_ACTS`]); a
+    /// record from before session 30 reads as once per frame.
+    #[serde(default = "crate::sweep::volume_control_before_session_30")]
+    pub volume_control: String,
 }
 
 impl SweepRecord {
@@ -474,6 +478,13 @@ impl SweepRecord {
                 "level-set nearest-particle bound",
                 bound_cells(self.nearest_bound),
                 bound_cells(earlier.nearest_bound),
+            ));
+        }
+        if self.volume_control != earlier.volume_control {
+            return Some((
+                "volume controller",
+                self.volume_control.clone(),
+                earlier.volume_control.clone(),
             ));
         }
         None

@@ -160,3 +160,13 @@ pub fn bound_cells(r: f32) -> String {
         "none (a sweep from before session 29)".into()
     }
 }
+
+/// How often this binary's volume controller acts, as sweep and bench records keep it
+/// ([`crate::volume_control`]): a record from before session 30 has none and reads as
+/// [`volume_control_before_session_30`], whose points must not be mixed with this one's.
+pub const VOLUME_CONTROL_ACTS: &str = "every substep";
+
+/// What a record without the field read as: the controller of sessions 1–29.
+pub fn volume_control_before_session_30() -> String {
+    "once per frame (a sweep from before session 30)".into()
+}

@@ -363,6 +363,20 @@ fn a_sweep_that_cannot_be_resumed_is_refused() {
             "ran with none (a sweep from before session 29); one sweep cannot mix the two",
         ],
     );
+    // a sweep from before the controller acted at every substep (its record has none)
+    let mut old: serde_json::Value = serde_json::from_str(&json).unwrap();
+    old.as_object_mut()
+        .unwrap()
+        .remove("volume_control")
+        .unwrap();
+    std::fs::write(&rec, serde_json::to_string_pretty(&old).unwrap()).unwrap();
+    refused(
+        &["--resume"],
+        &[
+            "this sweep's volume controller is every substep",
+            "ran with once per frame (a sweep from before session 30); one sweep cannot mix the two",
+        ],
+    );
     std::fs::write(&rec, &json).unwrap();
     let csv = out.join("stability.csv");
     let text = std::fs::read_to_string(&csv).unwrap();

@@ -41,6 +41,10 @@ pub struct BenchRecord {
     /// ([`crate::sim::DEFAULT_NEAREST_BOUND`]; 0 in a record from before it existed).
     #[serde(default)]
     pub nearest_bound: f32,
+    /// How often the volume controller acts ([`crate::sweep::VOLUME_CONTROL_ACTS`]); a
+    /// record from before session 30 reads as once per frame.
+    #[serde(default = "crate::sweep::volume_control_before_session_30")]
+    pub volume_control: String,
 }
 
 /// `earlier`'s items, then those of `now` it lacks.
@@ -86,6 +90,12 @@ impl BenchRecord {
                     bound_cells(self.nearest_bound),
                     bound_cells(earlier.nearest_bound),
                 ),
+            )
+        })
+        .or_else(|| {
+            differ(
+                "volume controller",
+                (self.volume_control.clone(), earlier.volume_control.clone()),
             )
         })
     }

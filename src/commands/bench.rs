@@ -337,6 +337,7 @@ pub fn execute(a: BenchArgs) -> Result<ExitCode, CmdError> {
         backends: plan.backends,
         solvers: plan.solvers,
         nearest_bound: wavetank::sim::DEFAULT_NEAREST_BOUND,
+        volume_control: wavetank::sweep::VOLUME_CONTROL_ACTS.into(),
     };
     let record = match earlier {
         Some(e) => {

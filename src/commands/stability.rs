@@ -265,6 +265,7 @@ pub fn execute(a: StabilityArgs) -> Result<ExitCode, CmdError> {
         adapter: gpu_ctx.as_ref().map(|c| c.adapter.name.clone()),
         pressure: a.pressure.clone(),
         nearest_bound: wavetank::sim::DEFAULT_NEAREST_BOUND,
+        volume_control: wavetank::sweep::VOLUME_CONTROL_ACTS.into(),
     };
     if let Some(e) = earlier {
         if let Some((what, now, then)) = record.mismatch(e) {
