@@ -177,10 +177,12 @@ fn gpu_memory_stays_flat_over_a_long_run() {
 }
 
 /// 900 frames of the paper's `hat` (pic) and `block` (flip) at 32² on the GPU (its default
-/// frame plan), as `tests/physics.rs` at 64²/128²: the volume ends within ±0.5 % and the
-/// energy per unit liquid area (and the particles') never rises above 1.01× the start.
-/// Measured (lavapipe, session 7): hat/pic +0.00 % (−0.28 … +0.37 % on the way), block/flip
-/// −0.09 % (−2.30 … +3.22 %); outside CI also tilted/apic −0.02 % and shake/sl −0.01 %.
+/// frame plan), as `tests/physics.rs` at 64²/128²: the volume ends within ±0.5 %, stays
+/// within ±2 % on every frame (a cell is 8 cm here: a sheet drawn a cell thick is four
+/// times the 128² one), and the energy per unit liquid area (and the particles') never
+/// rises above 1.01× the start. Measured (lavapipe, session 30, the volume controller at
+/// every substep on the device): hat/pic +0.00 % (−0.28 … +0.39 % on the way), block/flip
+/// −0.08 % (−0.77 … +1.17 %; session 7, once per frame: −2.30 … +3.22 %).
 #[test]
 fn paper_scenes_hold_volume_and_energy_on_the_gpu() {
     for (name, method) in [("hat", Method::Pic), ("block", Method::Flip)] {
@@ -195,12 +197,18 @@ fn paper_scenes_hold_volume_and_energy_on_the_gpu() {
         let emax = f.iter().map(per_area).fold(0.0, f64::max);
         let p0 = f[0].m.particle_energy;
         let pmax = f.iter().map(|x| x.m.particle_energy).fold(0.0, f64::max);
+        let lo = f.iter().map(|x| x.volume_change_pct).fold(0.0, f64::min);
+        let hi = f.iter().map(|x| x.volume_change_pct).fold(0.0, f64::max);
         eprintln!(
-            "{name} {method}: volume end {end:+.2} %, E_max/E0 per area {:.4}, particles {:.4}",
+            "{name} {method}: volume end {end:+.2} % ({lo:+.2} … {hi:+.2} %), E_max/E0 per area {:.4}, particles {:.4}",
             emax / e0,
             pmax / p0
         );
         assert!(end.abs() <= 0.5, "{name} {method}: volume {end:+.2} %");
+        assert!(
+            lo >= -2.0 && hi <= 2.0,
+            "{name} {method}: volume passed through {lo:+.2} … {hi:+.2} % (bound ±2 %)"
+        );
         assert!(
             emax <= 1.01 * e0 && pmax <= 1.01 * p0,
             "{name} {method}: energy {:.4} / {:.4} of its start",
