@@ -1037,3 +1037,68 @@ fn large_grid_reseed_matches_the_cpu() {
         assert!((x - y).abs() <= 1e-5 * scale, "velocity {x} vs {y}");
     }
 }
+
+/// A frame's first `control_volume` takes the liquid area its closing measure found
+/// (phi not rebuilt since) instead of reducing the same fractions again: the controller's
+/// state must be the one a fresh reduction gives, bit for bit, on both backends, and a
+/// level set rebuilt after the particles moved must not reuse the old area.
+#[test]
+fn control_volume_after_a_measure_equals_a_fresh_reduction() {
+    use wavetank::volume_control::{VolumeControl, VolumeControlState};
+    let sc = Scene::builtin("block").unwrap().with_cells_x(48).unwrap();
+    let st = warm_state(&sc, Method::Flip, 12);
+    let mp = wavetank::backend::MeasureParams {
+        rho: 997.0,
+        gravity: sc.physics.gravity,
+        particle_mass: 1.0,
+    };
+    let start = VolumeControlState {
+        divergence: 0.0,
+        integral: 1e-4,
+    };
+    let ctx = context();
+    let make = |st: &wavetank::state::State, gpu: bool| -> Box<dyn Backend> {
+        if gpu {
+            Box::new(GpuBackend::with_context(ctx.clone().unwrap(), st).unwrap())
+        } else {
+            Box::new(CpuBackend::new(st, 2))
+        }
+    };
+    // the controller's state from `start` after a level-set build (and no measure)
+    let control = |b: &mut dyn Backend, vc: &VolumeControl| {
+        b.build_level_set(6);
+        b.classify_cells();
+        b.set_volume_control_state(start);
+        b.control_volume(vc, 0.004);
+        b.volume_control_state()
+    };
+    let backends: &[bool] = if ctx.is_some() {
+        &[false, true]
+    } else {
+        &[false]
+    };
+    for &gpu in backends {
+        let what = if gpu { "gpu" } else { "cpu" };
+        let mut b = make(&st, gpu);
+        b.build_level_set(6);
+        b.classify_cells();
+        let area = b.measure(&mp).volume;
+        let vc = VolumeControl::for_substep(1.002 * area, 3.0, 0.004, 0.033);
+        b.set_volume_control_state(start);
+        b.control_volume(&vc, 0.004);
+        let reused = b.volume_control_state();
+        let fresh = control(make(&st, gpu).as_mut(), &vc);
+        assert_eq!(reused, fresh, "{what}: the measured area reused");
+        assert!(
+            reused.divergence > 0.0,
+            "{what}: 0.2 % too little liquid expands"
+        );
+        // the particles move and the level set is rebuilt: a new area
+        b.advect_particles(0.02);
+        let moved = control(b.as_mut(), &vc);
+        let fresh = control(make(&b.download(), gpu).as_mut(), &vc);
+        eprintln!("{what}: reused {reused:?}, after moving {moved:?}");
+        assert_eq!(moved, fresh, "{what}: after the particles moved");
+        assert_ne!(moved, reused, "{what}: the area did not change");
+    }
+}

@@ -78,6 +78,10 @@ pub struct CpuBackend {
     threads: usize,
     /// The volume controller's state ([`Backend::control_volume`]).
     volume_control: VolumeControlState,
+    /// The liquid area (m²) the last [`Backend::measure`] found, while phi is still the one
+    /// it measured: a frame's first [`Backend::control_volume`] takes it instead of summing
+    /// the same fractions again (the same value, bit for bit).
+    measured_area: Option<f64>,
     /// The frame start kept by [`Backend::save_frame_start`].
     saved: Option<Box<FrameStart>>,
 }
@@ -135,6 +139,7 @@ impl CpuBackend {
             projected_divergence: 0.0,
             threads,
             volume_control: VolumeControlState::default(),
+            measured_area: None,
             saved: None,
         };
         b.upload(state);
@@ -281,6 +286,7 @@ impl Backend for CpuBackend {
         self.bins = Bins::default();
         self.binned = false;
         self.volume_control = VolumeControlState::default();
+        self.measured_area = None;
     }
 
     fn download(&self) -> State {
@@ -288,6 +294,7 @@ impl Backend for CpuBackend {
     }
 
     fn build_level_set(&mut self, band: usize) {
+        self.measured_area = None;
         let g = self.st.grid;
         self.bin_particles();
         let new_active = if self.st.particles.is_empty() {
@@ -423,10 +430,12 @@ impl Backend for CpuBackend {
     fn control_volume(&mut self, vc: &VolumeControl, dt: f64) {
         let g = self.st.grid;
         // the measure's area: the same fractions, summed in the same (row) order
-        let area: f64 = measure::liquid_fractions(&g, &self.st.phi, self.cov.active)
-            .iter()
-            .sum();
-        let volume = area * (g.dx as f64 * g.dx as f64);
+        let volume = self.measured_area.unwrap_or_else(|| {
+            let area: f64 = measure::liquid_fractions(&g, &self.st.phi, self.cov.active)
+                .iter()
+                .sum();
+            area * (g.dx as f64 * g.dx as f64)
+        });
         self.volume_control = vc.update(volume, dt, self.volume_control);
     }
 
@@ -691,11 +700,12 @@ impl Backend for CpuBackend {
         self.st.clone_from(&s.st);
         self.cov.clone_from(&s.cov);
         self.volume_control = s.volume_control;
+        self.measured_area = None;
         self.binned = false;
     }
 
     fn measure(&mut self, mp: &MeasureParams) -> Measures {
-        measure::frame_measures(
+        let m = measure::frame_measures(
             &self.st,
             self.cov.active,
             self.cov.liquid_region,
@@ -704,7 +714,9 @@ impl Backend for CpuBackend {
             self.bins.max_count(),
             self.binned.then_some(&self.bins),
             mp,
-        )
+        );
+        self.measured_area = Some(m.volume);
+        m
     }
 }
 

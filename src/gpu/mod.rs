@@ -236,6 +236,10 @@ pub struct GpuBackend {
     /// The volume controller's state as last read back (with the measures) or set; `None`
     /// after a [`Backend::control_volume`] not yet read back.
     vc_state: Cell<Option<VolumeControlState>>,
+    /// Whether the measures buffer's `PART[0].x` still holds the liquid area of the
+    /// current phi (the last measure's, phi not rebuilt since): a frame's first
+    /// [`Backend::control_volume`] then skips the area reduction.
+    area_measured: Cell<bool>,
 }
 
 /// What [`Backend::save_frame_start`] keeps: device copies of the state buffers (in the
@@ -311,6 +315,7 @@ impl GpuBackend {
             defer: false,
             measured_ctl: RefCell::new(None),
             vc_state: Cell::new(Some(VolumeControlState::default())),
+            area_measured: Cell::new(false),
         };
         be.upload(state);
         be.ctx.wait();
@@ -782,6 +787,7 @@ impl GpuBackend {
     /// reduction of [`Backend::max_speed`] is recorded first and comes back with those control
     /// words (the returned value; else 0).
     fn build_level_set_with_speed(&mut self, band: usize, speed: bool) -> f32 {
+        self.area_measured.set(false);
         self.settle();
         if self.faulted() {
             return 0.0;
@@ -1058,6 +1064,7 @@ impl GpuBackend {
         let cells = ((g.nx + 1).div_ceil(8) * (g.ny + 1).div_ceil(8)) as u32;
         let (px, py) = groups256(cap);
         b.meas = buffers::zeroed(dev, "measures", (4 + 2 * cells.max(px * py) as usize) * 16);
+        self.area_measured.set(false);
     }
 
     /// Records the inclusive prefix sum of the first `n` u32 of `data` in place
@@ -1446,6 +1453,7 @@ impl Backend for GpuBackend {
         self.old_saved = false;
         // the new control words start at zero: no target, no integral
         self.vc_state.set(Some(VolumeControlState::default()));
+        self.area_measured.set(false);
     }
 
     fn download(&self) -> State {
@@ -1896,6 +1904,7 @@ impl Backend for GpuBackend {
         self.speed_cache.set(None);
         // the control words (the volume controller's among them) come back from the copy
         self.vc_state.set(None);
+        self.area_measured.set(false);
         let mut enc = self.encoder();
         for (&(buf, bytes), copy) in self.frame_state().iter().zip(&saved.copies) {
             if bytes > 0 {

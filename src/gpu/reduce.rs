@@ -513,6 +513,19 @@ fn iterate(
     scal
 }
 
+/// Records `shaders/measure.wgsl`'s grid reductions (`cells`, then `finish`: the area,
+/// energies and liquid statistics into `PART[0..3]`) with `p` (gravity and the lowest
+/// corner in `f0..f3`); returns `p` with the group count `finish` reads.
+fn record_grid_measures(be: &GpuBackend, enc: &mut wgpu::CommandEncoder, mut p: Params) -> Params {
+    let gg = be.grid_groups();
+    p.u1 = gg.0 * gg.1;
+    let b = &be.b;
+    let mb = [&b.phi, &b.u, &b.v, &b.kinds, &b.pressure, &b.start, &b.meas];
+    be.run(enc, &be.k.m_cells, p, &mb, gg);
+    be.run(enc, &be.k.m_finish, p, &mb, (1, 1));
+    p
+}
+
 /// The volume controller's update on the device (`shaders/measure.wgsl`: the measure's
 /// area reduction, then `control_volume`), at a substep's start: no readback, the state
 /// stays in the control words for `assemble` and comes back with the frame's measures.
@@ -521,15 +534,14 @@ pub fn control_volume(be: &mut GpuBackend, vc: &VolumeControl, dt: f64) {
         return;
     }
     let cell_area = (be.grid.dx as f64).powi(2);
-    // the area alone is used: gravity 0 for the potential column
-    let mut p = be.params();
-    let gg = be.grid_groups();
-    p.u1 = gg.0 * gg.1;
     let mut enc = be.encoder();
+    // the area alone is used: gravity 0 for the potential column; a frame's first substep
+    // finds the frame-end measure's area still in place
+    if !be.area_measured.get() {
+        record_grid_measures(be, &mut enc, be.params());
+    }
     let b = &be.b;
     let mb = [&b.phi, &b.u, &b.v, &b.kinds, &b.pressure, &b.start, &b.meas];
-    be.run(&mut enc, &be.k.m_cells, p, &mb, gg);
-    be.run(&mut enc, &be.k.m_finish, p, &mb, (1, 1));
     let mut q = be.params();
     q.dt = dt as f32;
     q.f0 = (vc.volume0 / cell_area) as f32;
@@ -555,13 +567,9 @@ pub fn measure(be: &mut GpuBackend, mp: &MeasureParams) -> Measures {
     p.f1 = gv[1] as f32;
     p.f2 = if gv[0] > 0.0 { w as f32 } else { 0.0 };
     p.f3 = if gv[1] > 0.0 { h as f32 } else { 0.0 };
-    let gg = be.grid_groups();
-    p.u1 = gg.0 * gg.1;
     let mut enc = be.encoder();
+    let p = record_grid_measures(be, &mut enc, p);
     let b = &be.b;
-    let mb = [&b.phi, &b.u, &b.v, &b.kinds, &b.pressure, &b.start, &b.meas];
-    be.run(&mut enc, &be.k.m_cells, p, &mb, gg);
-    be.run(&mut enc, &be.k.m_finish, p, &mb, (1, 1));
     // while a reseeding's counts are pending the particle kernels run over its bound and
     // take the count from the device; the control words read below bring the counts
     let pg = super::buffers::groups256(be.np_bound());
@@ -586,6 +594,7 @@ pub fn measure(be: &mut GpuBackend, mp: &MeasureParams) -> Measures {
     be.settle_with(ctl[CTL_RS_REMOVED], ctl[CTL_RS_REMOVED + 1]);
     be.measured_ctl.replace(Some(ctl.clone()));
     be.vc_state.set(Some(GpuBackend::volume_control_in(&ctl)));
+    be.area_measured.set(true);
     if be.fold_speed {
         let v = f32::from_bits(ctl[super::buffers::CTL_MAXBITS]);
         be.speed_cache.set(Some((be.epoch.get(), v)));
