@@ -8,8 +8,10 @@ use wavetank::failure::names;
 use wavetank::sim::Fixes;
 
 /// The seed's failure case (`sideways`: gravity (15, −9.8) at dt 0.033 s, 300 frames,
-/// 128²) with the fixes on, every method: no non-finite values, no clumping, volume at
-/// the end within ±2 %. (The seed's own code loses 50–97 % here.)
+/// 128²) with the fixes on, every method: no non-finite values, no clumping, volume
+/// within ±2 % at the end (the target) and within ±1 % on every frame (measured,
+/// session 30, with the volume controller at every substep: −0.19 … +0.40 %; once per
+/// frame it had passed through up to 1.39 %). (The seed's own code loses 50–97 % here.)
 #[test]
 fn sideways_with_the_fixes_on_holds_volume_for_every_method() {
     let sc = scene("sideways", None);
@@ -33,6 +35,11 @@ fn sideways_with_the_fixes_on_holds_volume_for_every_method() {
         }
         if end.abs() > 2.0 {
             bad.push(format!("{m}: volume changed by {end:+.2} %"));
+        }
+        if exc > 1.0 {
+            bad.push(format!(
+                "{m}: volume passed {exc:.2} % on the way (bound 1 %)"
+            ));
         }
     }
     eprintln!("{}", report.join("\n"));
