@@ -1021,7 +1021,7 @@ impl Simulation {
         band: usize,
         times: &mut StageTimes,
     ) -> SolveStats {
-        let cfg = self.cfg.clone();
+        let cfg = &self.cfg;
         let control = (cfg.fixes.volume_control && self.volume0 > 0.0).then(|| {
             VolumeControl::for_substep(self.volume0, cfg.fixes.volume_steps, dt, cfg.frame_dt)
         });

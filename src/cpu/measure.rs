@@ -34,6 +34,14 @@ pub fn liquid_fractions(g: &GridSize, phi: &Field2<f32>, region: Region) -> Vec<
     fractions_from_corners(phi, region, &corner_means(g, phi, region))
 }
 
+/// Liquid area of `region` (m²): [`liquid_fractions`] summed in row order, times the
+/// cell area — the value [`frame_measures`] reports as `volume`, bit for bit (the measure
+/// skips the empty cells, whose +0 leaves the sum as it is).
+pub fn liquid_area(g: &GridSize, phi: &Field2<f32>, region: Region) -> f64 {
+    let cells: f64 = liquid_fractions(g, phi, region).iter().sum();
+    cells * (g.dx as f64 * g.dx as f64)
+}
+
 /// `phi` at the corners `(i, j)`, `i` in `i0..=i1`, `j` in `j0..=j1` of `region` (row-major):
 /// the mean of the (up to four) cell centres around each.
 fn corner_means(g: &GridSize, phi: &Field2<f32>, region: Region) -> Vec<f32> {

@@ -428,14 +428,9 @@ impl Backend for CpuBackend {
     }
 
     fn control_volume(&mut self, vc: &VolumeControl, dt: f64) {
-        let g = self.st.grid;
-        // the measure's area: the same fractions, summed in the same (row) order
-        let volume = self.measured_area.unwrap_or_else(|| {
-            let area: f64 = measure::liquid_fractions(&g, &self.st.phi, self.cov.active)
-                .iter()
-                .sum();
-            area * (g.dx as f64 * g.dx as f64)
-        });
+        let volume = self
+            .measured_area
+            .unwrap_or_else(|| measure::liquid_area(&self.st.grid, &self.st.phi, self.cov.active));
         self.volume_control = vc.update(volume, dt, self.volume_control);
     }
 

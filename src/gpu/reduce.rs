@@ -513,14 +513,19 @@ fn iterate(
     scal
 }
 
+/// `shaders/measure.wgsl`'s storage buffers, in its binding order.
+fn grid_measure_buffers(be: &GpuBackend) -> [&wgpu::Buffer; 7] {
+    let b = &be.b;
+    [&b.phi, &b.u, &b.v, &b.kinds, &b.pressure, &b.start, &b.meas]
+}
+
 /// Records `shaders/measure.wgsl`'s grid reductions (`cells`, then `finish`: the area,
 /// energies and liquid statistics into `PART[0..3]`) with `p` (gravity and the lowest
 /// corner in `f0..f3`); returns `p` with the group count `finish` reads.
 fn record_grid_measures(be: &GpuBackend, enc: &mut wgpu::CommandEncoder, mut p: Params) -> Params {
     let gg = be.grid_groups();
     p.u1 = gg.0 * gg.1;
-    let b = &be.b;
-    let mb = [&b.phi, &b.u, &b.v, &b.kinds, &b.pressure, &b.start, &b.meas];
+    let mb = grid_measure_buffers(be);
     be.run(enc, &be.k.m_cells, p, &mb, gg);
     be.run(enc, &be.k.m_finish, p, &mb, (1, 1));
     p
@@ -540,8 +545,7 @@ pub fn control_volume(be: &mut GpuBackend, vc: &VolumeControl, dt: f64) {
     if !be.area_measured.get() {
         record_grid_measures(be, &mut enc, be.params());
     }
-    let b = &be.b;
-    let mb = [&b.phi, &b.u, &b.v, &b.kinds, &b.pressure, &b.start, &b.meas];
+    let mb = grid_measure_buffers(be);
     let mut q = be.params();
     q.dt = dt as f32;
     q.f0 = (vc.volume0 / cell_area) as f32;
