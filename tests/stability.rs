@@ -353,32 +353,27 @@ fn a_sweep_that_cannot_be_resumed_is_refused() {
         &["--resume", "--pressure", "jpcg"],
         &["--pressure is jpcg", "ran with the default"],
     );
-    // a sweep from before the level set's nearest-particle bound (its record has none)
+    // records written before a setting existed lack its field: each must be refused
     let rec = out.join("sweep.json");
     let json = std::fs::read_to_string(&rec).unwrap();
     assert!(json.contains("\"nearest_bound\": 0.7"), "{json}");
-    let mut old: serde_json::Value = serde_json::from_str(&json).unwrap();
-    old.as_object_mut()
-        .unwrap()
-        .remove("nearest_bound")
-        .unwrap();
-    std::fs::write(&rec, serde_json::to_string_pretty(&old).unwrap()).unwrap();
-    refused(
-        &["--resume"],
+    let refused_without = |field: &str, messages: &[&str]| {
+        let mut old: serde_json::Value = serde_json::from_str(&json).unwrap();
+        old.as_object_mut().unwrap().remove(field).unwrap();
+        std::fs::write(&rec, serde_json::to_string_pretty(&old).unwrap()).unwrap();
+        refused(&["--resume"], messages);
+    };
+    // a sweep from before the level set's nearest-particle bound
+    refused_without(
+        "nearest_bound",
         &[
             "this sweep's level-set nearest-particle bound is 0.7 cells",
             "ran with none (a sweep from before session 29); one sweep cannot mix the two",
         ],
     );
-    // a sweep from before the controller acted at every substep (its record has none)
-    let mut old: serde_json::Value = serde_json::from_str(&json).unwrap();
-    old.as_object_mut()
-        .unwrap()
-        .remove("volume_control")
-        .unwrap();
-    std::fs::write(&rec, serde_json::to_string_pretty(&old).unwrap()).unwrap();
-    refused(
-        &["--resume"],
+    // a sweep from before the controller acted at every substep
+    refused_without(
+        "volume_control",
         &[
             "this sweep's volume controller is every substep",
             "ran with once per frame (a sweep from before session 30); one sweep cannot mix the two",
